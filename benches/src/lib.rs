@@ -1,0 +1,1 @@
+//! Benchmarks of momac live in `benches/`.
