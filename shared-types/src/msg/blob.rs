@@ -1,0 +1,83 @@
+//! `vision/blobs`: what `segment` saw of the target in each image (thesis §2.4, eq 3.46–3.47).
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use super::channel::{Channel, STATE_QOS};
+use super::trace::Trace;
+
+/// The blob channel.
+pub const CHANNEL: Channel = Channel {
+    service: "momac/vision/blobs",
+    event: "momac/vision/blobs/event",
+    qos: STATE_QOS,
+};
+
+/// The target as one camera saw it: raw image moments of the bright pixels and what follows
+/// from them. Image coordinates: px, origin at the top-left pixel centre, v down.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("momac::CameraBlob")]
+pub struct CameraBlob {
+    /// Non-zero when at least `min_area` pixels were above the threshold. When zero, every
+    /// field but the moments is zero: "not seen" is this flag, never a NaN.
+    pub seen: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 7],
+    /// `m00`: number of bright pixels (exact integer).
+    pub m00: f64,
+    /// `m10 = Σu`, px.
+    pub m10: f64,
+    /// `m01 = Σv`, px.
+    pub m01: f64,
+    /// `m20 = Σu²`, px².
+    pub m20: f64,
+    /// `m11 = Σuv`, px².
+    pub m11: f64,
+    /// `m02 = Σv²`, px².
+    pub m02: f64,
+    /// Centroid column `m10/m00`, px.
+    pub centroid_u_px: f64,
+    /// Centroid row `m01/m00`, px.
+    pub centroid_v_px: f64,
+    /// Orientation of the major axis, `½·atan2(2μ11, μ20 − μ02)` (eq 3.47 with atan2), rad,
+    /// in (−π/2, π/2], measured from +u towards +v (clockwise on screen).
+    pub orientation_rad: f64,
+    /// Semi-major axis of the equivalent ellipse `2√λ1`, px.
+    pub major_axis_px: f64,
+    /// Semi-minor axis of the equivalent ellipse `2√λ2`, px.
+    pub minor_axis_px: f64,
+}
+
+impl CameraBlob {
+    /// Whether the target was seen.
+    pub fn is_seen(&self) -> bool {
+        self.seen != 0
+    }
+
+    /// Major over minor axis (1 for a disc; large for an elongated target); `None` when not
+    /// seen or degenerate (a one-pixel-wide line has minor axis 0).
+    pub fn elongation(&self) -> Option<f64> {
+        (self.is_seen() && self.minor_axis_px > 0.0).then(|| self.major_axis_px / self.minor_axis_px)
+    }
+}
+
+/// Both cameras' view of one stereo frame.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("momac::BlobPair")]
+pub struct BlobPair {
+    /// The frame's trace, stamped `Stage::Segment`.
+    pub trace: Trace,
+    /// The left image.
+    pub left: CameraBlob,
+    /// The right image.
+    pub right: CameraBlob,
+}
+
+impl BlobPair {
+    /// Whether both cameras saw the target (triangulation needs both).
+    pub fn both_seen(&self) -> bool {
+        self.left.is_seen() && self.right.is_seen()
+    }
+}

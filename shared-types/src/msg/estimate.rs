@@ -1,0 +1,108 @@
+//! `vision/estimate`: where the target is, from `triangulate` (SPEC §4).
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use super::channel::{Channel, STATE_QOS};
+use super::code_enum;
+use super::trace::Trace;
+
+/// The estimate channel.
+pub const CHANNEL: Channel = Channel {
+    service: "momac/vision/estimate",
+    event: "momac/vision/estimate/event",
+    qos: STATE_QOS,
+};
+
+code_enum! {
+    /// Which triangulation produced the point.
+    Triangulation {
+        /// Midpoint of the closest points of the two rays (eq 4.13–4.16, 7.3–7.6).
+        Midpoint = 1,
+        /// The thesis's planar projection (eq 7.7–7.19, eq 7.12 corrected).
+        PlanarProjection = 2,
+    }
+}
+
+code_enum! {
+    /// How the target's motion is predicted across latency (eq 7.33–7.36).
+    Predictor {
+        /// No prediction: the last measurement as it is.
+        None = 0,
+        /// Thesis: velocity from the last two measurements, extrapolated linearly.
+        Linear = 1,
+        /// Constant-velocity Kalman filter.
+        Kalman = 2,
+        /// Constant-velocity alpha-beta filter.
+        AlphaBeta = 3,
+    }
+}
+
+/// Bit flags of [`TargetEstimate::flags`].
+pub mod flags {
+    /// The point is valid: both cameras saw the target and triangulation had a solution.
+    pub const VALID: u32 = 1 << 0;
+    /// The left camera saw the target.
+    pub const SEEN_LEFT: u32 = 1 << 1;
+    /// The right camera saw the target.
+    pub const SEEN_RIGHT: u32 = 1 << 2;
+    /// Both saw it but the rays were near parallel or met behind the cameras.
+    pub const NO_SOLUTION: u32 = 1 << 3;
+    /// Undistortion did not converge for a centroid.
+    pub const UNDISTORT_FAILED: u32 = 1 << 4;
+    /// The velocity is meaningful (the predictor has at least two measurements).
+    pub const VELOCITY_VALID: u32 = 1 << 5;
+    /// The blob is elongated (major/minor above the configured ratio): grip vertically.
+    pub const ELONGATED: u32 = 1 << 6;
+}
+
+/// The target's position, triangulated from one stereo frame.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("momac::TargetEstimate")]
+pub struct TargetEstimate {
+    /// The frame's trace, stamped `Stage::Triangulate`.
+    pub trace: Trace,
+    /// Bit set of [`flags`].
+    pub flags: u32,
+    /// [`Triangulation`] code.
+    pub method: u8,
+    /// [`Predictor`] code of the filter that produced `velocity_arm_mm_s`.
+    pub predictor: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 2],
+    /// Target in the left camera frame `FL` (x right, y down, z forward), mm.
+    pub point_left_mm: [f64; 3],
+    /// Target in the manipulator base frame `Fm` (x forward, y up, z right; eq 7.22), mm.
+    pub point_arm_mm: [f64; 3],
+    /// Filtered target velocity in `Fm`, mm/s (valid with `VELOCITY_VALID`).
+    pub velocity_arm_mm_s: [f64; 3],
+    /// The target centroid in the left image (`C_T` of eq 7.31 is `[0]`), px.
+    pub left_centroid_px: [f64; 2],
+    /// Orientation of the blob in the left image (drives the gripper roll), rad.
+    pub orientation_rad: f64,
+    /// Major over minor axis of the left blob (1 for a compact target).
+    pub elongation: f64,
+}
+
+impl TargetEstimate {
+    /// Whether `flag` (one of [`flags`]) is set.
+    pub fn has(&self, flag: u32) -> bool {
+        self.flags & flag != 0
+    }
+
+    /// Whether the point is usable.
+    pub fn is_valid(&self) -> bool {
+        self.has(flags::VALID)
+    }
+
+    /// The triangulation method, if known.
+    pub fn method(&self) -> Option<Triangulation> {
+        Triangulation::from_code(self.method)
+    }
+
+    /// The capture time of the frame the estimate was made from, monotonic ns.
+    pub fn measured_ns(&self) -> u64 {
+        self.trace.stamps_ns[0]
+    }
+}

@@ -1,0 +1,127 @@
+//! The trace header: which frame a message derives from and when each stage produced it.
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use super::code_enum;
+
+code_enum! {
+    /// A stage of the pipeline, in data-flow order; the index into [`Trace::stamps_ns`].
+    Stage {
+        /// The instant the frame represents (exposure), stamped by `capture`.
+        Capture = 0,
+        /// `segment` published the blob pair.
+        Segment = 1,
+        /// `triangulate` published the target estimate.
+        Triangulate = 2,
+        /// `control` published the actuator command.
+        Control = 3,
+        /// `bridge` handed the command's last byte to the serial port (the write completed).
+        Bridge = 4,
+    }
+}
+
+/// Number of [`Stage`]s.
+pub const STAGE_COUNT: usize = 5;
+
+impl Stage {
+    /// The stage's name as reports and histograms tag it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Stage::Capture => "capture",
+            Stage::Segment => "segment",
+            Stage::Triangulate => "triangulate",
+            Stage::Control => "control",
+            Stage::Bridge => "bridge",
+        }
+    }
+}
+
+/// Carried by every message: the frame it derives from and the `CLOCK_MONOTONIC` time (ns) at
+/// which each stage produced it, 0 where a stage has not (yet) touched it. Each stage copies
+/// its input's trace and stamps its own slot, so any downstream process can compute per-stage
+/// and end-to-end latency without asking anyone.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("momac::Trace")]
+pub struct Trace {
+    /// Sequence number of the stereo frame this message derives from (frames count from 1;
+    /// 0 = derived from no frame, e.g. a command issued while the target is lost).
+    pub frame_seq: u64,
+    /// Monotonic time per [`Stage`] (index = `Stage::code()`), ns; 0 = not stamped.
+    pub stamps_ns: [u64; STAGE_COUNT],
+}
+
+impl Trace {
+    /// A trace for frame `frame_seq` captured at `capture_ns`.
+    pub fn for_frame(frame_seq: u64, capture_ns: u64) -> Self {
+        let mut t = Trace { frame_seq, ..Trace::default() };
+        t.stamp(Stage::Capture, capture_ns);
+        t
+    }
+
+    /// Records that `stage` produced this message at `now_ns`.
+    pub fn stamp(&mut self, stage: Stage, now_ns: u64) {
+        self.stamps_ns[stage.code() as usize] = now_ns;
+    }
+
+    /// When `stage` produced this message, if it did.
+    pub fn at(&self, stage: Stage) -> Option<u64> {
+        match self.stamps_ns[stage.code() as usize] {
+            0 => None,
+            t => Some(t),
+        }
+    }
+
+    /// Time from `from` to `to`, ns; `None` unless both are stamped and in order.
+    pub fn latency_ns(&self, from: Stage, to: Stage) -> Option<u64> {
+        self.at(to)?.checked_sub(self.at(from)?)
+    }
+
+    /// The latency of `stage` itself: from the nearest earlier stamped stage to it.
+    pub fn stage_latency_ns(&self, stage: Stage) -> Option<u64> {
+        let end = self.at(stage)?;
+        let prev = (0..stage.code()).rev().find_map(|c| self.at(Stage::from_code(c)?))?;
+        end.checked_sub(prev)
+    }
+
+    /// Capture to command on the wire: the end-to-end figure of SPEC §8.
+    pub fn end_to_end_ns(&self) -> Option<u64> {
+        self.latency_ns(Stage::Capture, Stage::Bridge)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latencies_follow_the_stamps() {
+        let mut t = Trace::for_frame(7, 1_000);
+        t.stamp(Stage::Segment, 1_500);
+        t.stamp(Stage::Control, 4_000);
+        t.stamp(Stage::Bridge, 10_000);
+        assert_eq!(t.stage_latency_ns(Stage::Segment), Some(500));
+        // Triangulate not stamped: control's latency counts from the segment stamp.
+        assert_eq!(t.stage_latency_ns(Stage::Control), Some(2_500));
+        assert_eq!(t.stage_latency_ns(Stage::Triangulate), None);
+        assert_eq!(t.end_to_end_ns(), Some(9_000));
+        assert_eq!(t.stage_latency_ns(Stage::Capture), None);
+    }
+
+    #[test]
+    fn out_of_order_stamps_give_no_latency() {
+        let mut t = Trace::for_frame(1, 5_000);
+        t.stamp(Stage::Segment, 4_000);
+        assert_eq!(t.latency_ns(Stage::Capture, Stage::Segment), None);
+    }
+
+    #[test]
+    fn stage_codes_round_trip() {
+        assert_eq!(Stage::ALL.len(), STAGE_COUNT);
+        for s in Stage::ALL {
+            assert_eq!(Stage::from_code(s.code()), Some(*s));
+        }
+        assert_eq!(Stage::from_code(200), None);
+    }
+}
