@@ -25,5 +25,6 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod config;
 pub mod geometry;
 pub mod msg;
