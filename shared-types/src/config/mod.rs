@@ -1,9 +1,34 @@
 //! Configuration files: `robot.toml`, `rig.toml`, `controller.toml`, `timing.toml`.
 //!
 //! Two stages, as ripgrep's `LowArgs → HiArgs`: serde reads a raw struct that mirrors the file
-//! (unknown keys are errors), then `validate` turns it into the typed config, checking ranges and
-//! fields against each other. Every error names the file, the key and its line.
+//! (unknown and missing keys are errors: no value silently falls back to a default), then
+//! validation turns it into the typed config, checking ranges and fields against each other.
+//! Every error names the file, the key and its line:
+//!
+//! ```
+//! use momac_types::config::{parse_timing, Source};
+//!
+//! let text = "frame_period_ms = 33.3\ncontrol_period_ms = 50.0\ncommand_timeout_periods = 3\n\
+//!             firmware_watchdog_ms = 250.0\nstats_period_ms = 1000.0\n";
+//! let err = parse_timing(&Source::from_text("timing.toml", text)).unwrap_err();
+//! assert!(err.to_string().starts_with("timing.toml:2: `control_period_ms`: must not exceed"));
+//! ```
 
+mod controller_file;
+mod rig_file;
+mod robot_file;
+mod set;
+mod source;
+mod timing_file;
 mod typed;
 
+pub use controller_file::{MAX_GAIN, parse_controller};
+pub use rig_file::parse_rig;
+pub use robot_file::parse_robot;
+pub use set::{Config, ConfigPaths, load_controller, load_rig, load_robot, load_timing};
+pub use source::{Checker, ConfigError, Problem, Source};
+pub use timing_file::parse_timing;
 pub use typed::*;
+
+#[cfg(test)]
+mod tests;

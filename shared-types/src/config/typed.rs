@@ -37,7 +37,10 @@ impl Default for RobotConfig {
             pots: [PotCalibration::THESIS_LINK1, PotCalibration::THESIS_LINK2],
             pitch_servo: ServoRange::HOBBY_180,
             roll_servo: ServoRange::HOBBY_180,
-            fingers: FingerPulses { open_us: 1000, closed_us: 2000 },
+            fingers: FingerPulses {
+                open_us: 1000,
+                closed_us: 2000,
+            },
             pwm_limit: 512,
         }
     }
@@ -70,7 +73,11 @@ impl ServoRange {
     pub fn pulse_us(&self, angle_rad: f64) -> u16 {
         let span = (self.max_pulse_us - self.min_pulse_us) as f64;
         let t = (angle_rad - self.min_rad) / (self.max_rad - self.min_rad);
-        let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.5 };
+        let t = if t.is_finite() {
+            t.clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
         (self.min_pulse_us as f64 + t * span).round() as u16
     }
 
@@ -140,7 +147,11 @@ pub struct SegmentConfig {
 
 impl Default for SegmentConfig {
     fn default() -> Self {
-        Self { threshold: 200, min_area_px: 12, elongation_ratio: 2.0 }
+        Self {
+            threshold: 200,
+            min_area_px: 12,
+            elongation_ratio: 2.0,
+        }
     }
 }
 
@@ -308,13 +319,25 @@ impl Default for JointsConfig {
             p_bias: [
                 PBiasGains {
                     kp: 1200,
-                    bias_minus: BiasLine { slope: -0.4374, offset: 285.1043 },
-                    bias_plus: BiasLine { slope: 0.6933, offset: -453.9456 },
+                    bias_minus: BiasLine {
+                        slope: -0.4374,
+                        offset: 285.1043,
+                    },
+                    bias_plus: BiasLine {
+                        slope: 0.6933,
+                        offset: -453.9456,
+                    },
                 },
                 PBiasGains {
                     kp: 1400,
-                    bias_minus: BiasLine { slope: -0.6089, offset: 383.6040 },
-                    bias_plus: BiasLine { slope: -0.7962, offset: 148.7899 },
+                    bias_minus: BiasLine {
+                        slope: -0.6089,
+                        offset: 383.6040,
+                    },
+                    bias_plus: BiasLine {
+                        slope: -0.7962,
+                        offset: 148.7899,
+                    },
                 },
             ],
         }

@@ -37,7 +37,10 @@ pub struct OutOfReach {
 
 impl ArmGeometry {
     /// SPEC §1's assumed default robot: `l1 = 300 mm`, `l2 = 250 mm`.
-    pub const THESIS_ASSUMED: Self = Self { l1_mm: 300.0, l2_mm: 250.0 };
+    pub const THESIS_ASSUMED: Self = Self {
+        l1_mm: 300.0,
+        l2_mm: 250.0,
+    };
 
     /// The farthest reach, mm.
     pub fn reach_mm(&self) -> f64 {
@@ -63,18 +66,29 @@ impl ArmGeometry {
         let (l1, l2) = (self.l1_mm, self.l2_mm);
         let d = (x_mm * x_mm + y_mm * y_mm - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
         if !(d.abs() <= 1.0 + 1e-12) {
-            return Err(OutOfReach { x_mm, y_mm, cos_theta2: d });
+            return Err(OutOfReach {
+                x_mm,
+                y_mm,
+                cos_theta2: d,
+            });
         }
         let theta2 = -d.clamp(-1.0, 1.0).acos();
         let theta1 = y_mm.atan2(x_mm) - (l2 * theta2.sin()).atan2(l1 + l2 * theta2.cos());
-        Ok(JointAngles { theta1_rad: wrap_pi(theta1), theta2_rad: theta2 })
+        Ok(JointAngles {
+            theta1_rad: wrap_pi(theta1),
+            theta2_rad: theta2,
+        })
     }
 }
 
 /// Wraps an angle to (−π, π].
 pub fn wrap_pi(a: f64) -> f64 {
     let w = a.rem_euclid(std::f64::consts::TAU);
-    if w > std::f64::consts::PI { w - std::f64::consts::TAU } else { w }
+    if w > std::f64::consts::PI {
+        w - std::f64::consts::TAU
+    } else {
+        w
+    }
 }
 
 /// A potentiometer's calibration line (eq 6.10–6.11): `θ = rad_per_count · V + offset_rad`,
@@ -92,9 +106,15 @@ pub const ADC_MAX_COUNTS: u16 = 1023;
 
 impl PotCalibration {
     /// Eq 6.10, link 1: `θ1 = 0.0087·V − 2.6331`.
-    pub const THESIS_LINK1: Self = Self { rad_per_count: 0.0087, offset_rad: -2.6331 };
+    pub const THESIS_LINK1: Self = Self {
+        rad_per_count: 0.0087,
+        offset_rad: -2.6331,
+    };
     /// Eq 6.11, link 2: `θ2 = 0.0044·V − 3.3175`.
-    pub const THESIS_LINK2: Self = Self { rad_per_count: 0.0044, offset_rad: -3.3175 };
+    pub const THESIS_LINK2: Self = Self {
+        rad_per_count: 0.0044,
+        offset_rad: -3.3175,
+    };
 
     /// The angle a reading stands for, rad.
     pub fn angle_rad(&self, counts: f64) -> f64 {
@@ -110,7 +130,9 @@ impl PotCalibration {
     /// `0..=1023` (the joint cannot be commanded there).
     pub fn counts(&self, angle_rad: f64) -> Option<u16> {
         let c = self.counts_exact(angle_rad).round();
-        (0.0..=ADC_MAX_COUNTS as f64).contains(&c).then_some(c as u16)
+        (0.0..=ADC_MAX_COUNTS as f64)
+            .contains(&c)
+            .then_some(c as u16)
     }
 }
 
@@ -180,10 +202,17 @@ mod tests {
     /// column does not fit eq 6.10, a thesis inconsistency; SPEC §6 says not to test it.)
     #[test]
     fn eq_6_11_matches_table_6_1_link_2() {
-        let table = [(-3.0 * PI / 4.0, 220.0), (-2.0 * PI / 3.0, 280.0), (-PI / 2.0, 400.0)];
+        let table = [
+            (-3.0 * PI / 4.0, 220.0),
+            (-2.0 * PI / 3.0, 280.0),
+            (-PI / 2.0, 400.0),
+        ];
         for (angle, counts) in table {
             let model = PotCalibration::THESIS_LINK2.angle_rad(counts);
-            assert!((model - angle).abs() <= 0.015, "{counts} counts: {model} vs {angle}");
+            assert!(
+                (model - angle).abs() <= 0.015,
+                "{counts} counts: {model} vs {angle}"
+            );
         }
     }
 
@@ -203,8 +232,10 @@ mod tests {
         for a in [-10.0, -PI, -1.0, 0.0, 1.0, PI, 7.0, 100.0] {
             let w = wrap_pi(a);
             assert!(w > -PI - 1e-12 && w <= PI + 1e-12);
-            assert!(((w - a) / std::f64::consts::TAU).fract().abs() < 1e-9
-                || (1.0 - ((w - a) / std::f64::consts::TAU).fract().abs()) < 1e-9);
+            assert!(
+                ((w - a) / std::f64::consts::TAU).fract().abs() < 1e-9
+                    || (1.0 - ((w - a) / std::f64::consts::TAU).fract().abs()) < 1e-9
+            );
         }
     }
 }

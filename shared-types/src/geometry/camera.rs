@@ -39,7 +39,12 @@ pub struct Distortion {
 impl Distortion {
     /// From Bouguet's `kc` vector `[k1, k2, p1, p2]`.
     pub const fn from_kc(kc: [f64; 4]) -> Self {
-        Self { k1: kc[0], k2: kc[1], p1: kc[2], p2: kc[3] }
+        Self {
+            k1: kc[0],
+            k2: kc[1],
+            p1: kc[2],
+            p2: kc[3],
+        }
     }
 
     /// Bouguet's `kc` vector `[k1, k2, p1, p2]`.
@@ -135,7 +140,10 @@ impl Camera {
     /// The distorted normalised coordinates of a pixel (intrinsics removed, lens not).
     #[inline]
     pub fn distorted_normalized(&self, px: Pixel) -> Vector2<f64> {
-        Vector2::new((px.u - self.cx_px) / self.fx_px, (px.v - self.cy_px) / self.fy_px)
+        Vector2::new(
+            (px.u - self.cx_px) / self.fx_px,
+            (px.v - self.cy_px) / self.fy_px,
+        )
     }
 
     /// Undistorts a pixel to normalised coordinates `(x, y)` with `X = x·Z, Y = y·Z`: the

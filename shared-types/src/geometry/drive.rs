@@ -13,7 +13,10 @@ pub struct DriveGeometry {
 
 impl DriveGeometry {
     /// SPEC §1's assumed default: `r_w = 50 mm`, `b = 320 mm`.
-    pub const THESIS_ASSUMED: Self = Self { wheel_radius_mm: 50.0, track_width_mm: 320.0 };
+    pub const THESIS_ASSUMED: Self = Self {
+        wheel_radius_mm: 50.0,
+        track_width_mm: 320.0,
+    };
 
     /// Forward speed `v = ½(v_r + v_l)` (mm/s) and yaw rate `θ' = (v_r − v_l)/b` (rad/s) from
     /// the left and right rim speeds (mm/s).
@@ -45,7 +48,11 @@ impl DriveGeometry {
         let (v, omega) = self.body_velocity(v_left_mm_s, v_right_mm_s);
         let dtheta = omega * dt_s;
         let half = 0.5 * dtheta;
-        let sinc = if half.abs() < 1e-6 { 1.0 - half * half / 6.0 } else { half.sin() / half };
+        let sinc = if half.abs() < 1e-6 {
+            1.0 - half * half / 6.0
+        } else {
+            half.sin() / half
+        };
         let chord = v * dt_s * sinc;
         let heading = pose.theta_rad + half;
         Pose2 {
@@ -115,7 +122,15 @@ mod tests {
 
     #[test]
     fn straight_line_when_speeds_equal() {
-        let p = DRIVE.integrate(Pose2 { theta_rad: 0.5, ..Pose2::default() }, 100.0, 100.0, 2.0);
+        let p = DRIVE.integrate(
+            Pose2 {
+                theta_rad: 0.5,
+                ..Pose2::default()
+            },
+            100.0,
+            100.0,
+            2.0,
+        );
         assert!((p.x_mm - 200.0 * 0.5f64.cos()).abs() < 1e-9);
         assert!((p.y_mm - 200.0 * 0.5f64.sin()).abs() < 1e-9);
         assert_eq!(p.theta_rad, 0.5);

@@ -19,8 +19,11 @@ pub struct ArmMount {
 impl ArmMount {
     /// SPEC §1's assumed default: 150 mm ahead of the axle, 250 mm above the floor, arm plane
     /// through the base.
-    pub const THESIS_ASSUMED: Self =
-        Self { forward_mm: 150.0, height_mm: 250.0, plane_offset_mm: 0.0 };
+    pub const THESIS_ASSUMED: Self = Self {
+        forward_mm: 150.0,
+        height_mm: 250.0,
+        plane_offset_mm: 0.0,
+    };
 
     /// `Fm` in `Fv`: `Fm` is x forward, y up, z right; `Fv` is x forward, y left, z up.
     pub fn vehicle_from_arm(&self) -> Isometry3<f64> {
@@ -59,10 +62,26 @@ mod tests {
     #[test]
     fn arm_axes_land_on_vehicle_axes() {
         let iso = ArmMount::THESIS_ASSUMED.vehicle_from_arm();
-        assert_relative_eq!(iso * Point3::origin(), Point3::new(150.0, 0.0, 250.0), epsilon = 1e-9);
-        assert_relative_eq!(iso * Point3::new(100.0, 0.0, 0.0), Point3::new(250.0, 0.0, 250.0), epsilon = 1e-9);
-        assert_relative_eq!(iso * Point3::new(0.0, 100.0, 0.0), Point3::new(150.0, 0.0, 350.0), epsilon = 1e-9);
-        assert_relative_eq!(iso * Point3::new(0.0, 0.0, 100.0), Point3::new(150.0, -100.0, 250.0), epsilon = 1e-9);
+        assert_relative_eq!(
+            iso * Point3::origin(),
+            Point3::new(150.0, 0.0, 250.0),
+            epsilon = 1e-9
+        );
+        assert_relative_eq!(
+            iso * Point3::new(100.0, 0.0, 0.0),
+            Point3::new(250.0, 0.0, 250.0),
+            epsilon = 1e-9
+        );
+        assert_relative_eq!(
+            iso * Point3::new(0.0, 100.0, 0.0),
+            Point3::new(150.0, 0.0, 350.0),
+            epsilon = 1e-9
+        );
+        assert_relative_eq!(
+            iso * Point3::new(0.0, 0.0, 100.0),
+            Point3::new(150.0, -100.0, 250.0),
+            epsilon = 1e-9
+        );
     }
 
     #[test]
@@ -74,7 +93,11 @@ mod tests {
 
     #[test]
     fn turned_robot_points_its_arm_along_its_heading() {
-        let pose = Pose2 { x_mm: 1000.0, y_mm: 500.0, theta_rad: std::f64::consts::FRAC_PI_2 };
+        let pose = Pose2 {
+            x_mm: 1000.0,
+            y_mm: 500.0,
+            theta_rad: std::f64::consts::FRAC_PI_2,
+        };
         let p = world_from_arm_point(pose, &ArmMount::THESIS_ASSUMED, &Point3::origin());
         assert_relative_eq!(p, Point3::new(1000.0, 650.0, 250.0), epsilon = 1e-9);
     }

@@ -69,7 +69,11 @@ impl StereoRig {
 
     /// `R_LR` as a matrix.
     pub fn rotation_lr(&self) -> Matrix3<f64> {
-        *self.left_from_right().rotation.to_rotation_matrix().matrix()
+        *self
+            .left_from_right()
+            .rotation
+            .to_rotation_matrix()
+            .matrix()
     }
 
     /// `T_LR`: the right camera's centre in the left camera frame, mm.
@@ -156,7 +160,11 @@ mod tests {
     #[test]
     fn left_from_right_is_transposed_rotation_and_minus_rt_t() {
         let rig = StereoRig::thesis();
-        let r = rig.right_from_left.rotation.to_rotation_matrix().into_inner();
+        let r = rig
+            .right_from_left
+            .rotation
+            .to_rotation_matrix()
+            .into_inner();
         let t = rig.right_from_left.translation.vector;
         assert_relative_eq!(rig.rotation_lr(), r.transpose(), epsilon = 1e-12);
         assert_relative_eq!(rig.translation_lr(), -(r.transpose() * t), epsilon = 1e-9);
@@ -189,13 +197,22 @@ mod tests {
     fn non_rigid_matrices_are_rejected() {
         let mut rows = THESIS_ARM_FROM_LEFT;
         rows[0][2] = 2.0;
-        assert_eq!(isometry_from_rows(&rows), Err(RigidTransformError::NotRotation));
+        assert_eq!(
+            isometry_from_rows(&rows),
+            Err(RigidTransformError::NotRotation)
+        );
         let mut rows = THESIS_ARM_FROM_LEFT;
         rows[3][0] = 1.0;
-        assert_eq!(isometry_from_rows(&rows), Err(RigidTransformError::NotAffine));
+        assert_eq!(
+            isometry_from_rows(&rows),
+            Err(RigidTransformError::NotAffine)
+        );
         // A reflection is orthonormal but has det −1.
         let mut rows = THESIS_ARM_FROM_LEFT;
         rows[1][1] = 1.0;
-        assert_eq!(isometry_from_rows(&rows), Err(RigidTransformError::NotRotation));
+        assert_eq!(
+            isometry_from_rows(&rows),
+            Err(RigidTransformError::NotRotation)
+        );
     }
 }

@@ -58,7 +58,8 @@ impl CameraBlob {
     /// Major over minor axis (1 for a disc; large for an elongated target); `None` when not
     /// seen or degenerate (a one-pixel-wide line has minor axis 0).
     pub fn elongation(&self) -> Option<f64> {
-        (self.is_seen() && self.minor_axis_px > 0.0).then(|| self.major_axis_px / self.minor_axis_px)
+        (self.is_seen() && self.minor_axis_px > 0.0)
+            .then(|| self.major_axis_px / self.minor_axis_px)
     }
 }
 

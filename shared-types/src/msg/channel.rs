@@ -89,8 +89,10 @@ mod tests {
 
     #[test]
     fn service_and_event_names_are_unique() {
-        let mut names: Vec<&str> =
-            ALL_CHANNELS.iter().flat_map(|c| [c.service, c.event]).collect();
+        let mut names: Vec<&str> = ALL_CHANNELS
+            .iter()
+            .flat_map(|c| [c.service, c.event])
+            .collect();
         names.sort();
         let before = names.len();
         names.dedup();

@@ -42,7 +42,11 @@ impl ProcessName {
 
     /// The name; bytes that are not UTF-8 (a misbehaving peer) give `"?"`.
     pub fn as_str(&self) -> &str {
-        let len = self.bytes.iter().position(|&b| b == 0).unwrap_or(self.bytes.len());
+        let len = self
+            .bytes
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(self.bytes.len());
         std::str::from_utf8(&self.bytes[..len]).unwrap_or("?")
     }
 }

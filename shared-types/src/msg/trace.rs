@@ -55,7 +55,10 @@ pub struct Trace {
 impl Trace {
     /// A trace for frame `frame_seq` captured at `capture_ns`.
     pub fn for_frame(frame_seq: u64, capture_ns: u64) -> Self {
-        let mut t = Trace { frame_seq, ..Trace::default() };
+        let mut t = Trace {
+            frame_seq,
+            ..Trace::default()
+        };
         t.stamp(Stage::Capture, capture_ns);
         t
     }
@@ -81,7 +84,9 @@ impl Trace {
     /// The latency of `stage` itself: from the nearest earlier stamped stage to it.
     pub fn stage_latency_ns(&self, stage: Stage) -> Option<u64> {
         let end = self.at(stage)?;
-        let prev = (0..stage.code()).rev().find_map(|c| self.at(Stage::from_code(c)?))?;
+        let prev = (0..stage.code())
+            .rev()
+            .find_map(|c| self.at(Stage::from_code(c)?))?;
         end.checked_sub(prev)
     }
 

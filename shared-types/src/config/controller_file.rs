@@ -1,0 +1,349 @@
+//! `controller.toml`: raw form and validation (Tables 7.2/7.3, SPEC §4–§7).
+
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use super::source::{Checker, ConfigError, Source};
+use super::typed::{
+    BiasLine, ControllerConfig, JointsConfig, PBiasGains, PiGains, PlatformConfig,
+    PredictionConfig, ReferenceColumn, SegmentConfig, SequencerConfig, SequencerMode,
+};
+use crate::msg::{JointLaw, Predictor, Triangulation};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawController {
+    segment: RawSegment,
+    triangulation: RawTriangulation,
+    prediction: RawPrediction,
+    platform: RawPlatform,
+    sequencer: RawSequencer,
+    wheels: RawPi,
+    joints: RawJoints,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSegment {
+    threshold: i64,
+    min_area_px: i64,
+    elongation_ratio: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTriangulation {
+    method: Triangulation,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPrediction {
+    method: Predictor,
+    kalman_accel_noise: f64,
+    kalman_measurement_noise_mm: f64,
+    alpha: f64,
+    beta: f64,
+    max_extrapolation_ms: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum RawReferenceColumn {
+    Fixed,
+    Depth,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPlatform {
+    stop_distance_mm: f64,
+    max_speed_mm_s: f64,
+    angular_width_px: f64,
+    linear_width_mm: f64,
+    max_turn_mm_s: f64,
+    reference_column: RawReferenceColumn,
+    fixed_column_px: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSequencer {
+    mode: SequencerMode,
+    orient_tolerance_px: f64,
+    grip_tolerance_mm: f64,
+    grip_dwell_ms: f64,
+    close_time_ms: f64,
+    lost_timeout_ms: f64,
+    workspace_limit_mm: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPi {
+    kp: i64,
+    ki: i64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLine {
+    slope: f64,
+    offset: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPBias {
+    kp: i64,
+    minus: RawLine,
+    plus: RawLine,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLink {
+    pi: RawPi,
+    p_bias: RawPBias,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawJoints {
+    law: JointLaw,
+    link1: RawLink,
+    link2: RawLink,
+}
+
+/// Gains beyond this would overflow the firmware's 32-bit products (e ≤ 1023 counts).
+pub const MAX_GAIN: i64 = 1 << 20;
+
+/// A duration given in milliseconds.
+pub(super) fn millis(c: &mut Checker, key: &str, ms: f64, min_ms: f64, max_ms: f64) -> Duration {
+    c.within(key, ms, min_ms, max_ms, "ms");
+    if ms.is_finite() && ms >= 0.0 {
+        Duration::from_secs_f64(ms / 1000.0)
+    } else {
+        Duration::ZERO
+    }
+}
+
+fn pi(c: &mut Checker, key: &str, raw: &RawPi) -> PiGains {
+    for (k, v) in [("kp", raw.kp), ("ki", raw.ki)] {
+        c.require((0..=MAX_GAIN).contains(&v), &format!("{key}.{k}"), || {
+            format!("must be 0..={MAX_GAIN} (got {v})")
+        });
+    }
+    PiGains {
+        kp: raw.kp.clamp(0, MAX_GAIN) as i32,
+        ki: raw.ki.clamp(0, MAX_GAIN) as i32,
+    }
+}
+
+fn line(c: &mut Checker, key: &str, raw: &RawLine) -> BiasLine {
+    c.within(
+        &format!("{key}.slope"),
+        raw.slope,
+        -16.0,
+        16.0,
+        "PWM counts per ADC count",
+    );
+    c.within(
+        &format!("{key}.offset"),
+        raw.offset,
+        -4096.0,
+        4096.0,
+        "PWM counts",
+    );
+    BiasLine {
+        slope: raw.slope,
+        offset: raw.offset,
+    }
+}
+
+fn p_bias(c: &mut Checker, key: &str, raw: &RawPBias) -> PBiasGains {
+    c.require(
+        (0..=MAX_GAIN).contains(&raw.kp),
+        &format!("{key}.kp"),
+        || format!("must be 0..={MAX_GAIN} (got {})", raw.kp),
+    );
+    PBiasGains {
+        kp: raw.kp.clamp(0, MAX_GAIN) as i32,
+        bias_minus: line(c, &format!("{key}.minus"), &raw.minus),
+        bias_plus: line(c, &format!("{key}.plus"), &raw.plus),
+    }
+}
+
+/// Parses and validates `controller.toml`.
+pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError> {
+    let raw: RawController = source.parse()?;
+    let mut c = Checker::default();
+
+    let s = &raw.segment;
+    c.require(
+        (0..=254).contains(&s.threshold),
+        "segment.threshold",
+        || {
+            format!(
+                "must be 0..=254 grey levels (pixels strictly above it are the target) (got {})",
+                s.threshold
+            )
+        },
+    );
+    c.require(
+        (1..=1 << 24).contains(&s.min_area_px),
+        "segment.min_area_px",
+        || format!("must be at least 1 px (got {})", s.min_area_px),
+    );
+    c.within(
+        "segment.elongation_ratio",
+        s.elongation_ratio,
+        1.0,
+        100.0,
+        "",
+    );
+
+    let p = &raw.prediction;
+    c.above(
+        "prediction.kalman_accel_noise",
+        p.kalman_accel_noise,
+        0.0,
+        "(mm/s²)²·s",
+    );
+    c.above(
+        "prediction.kalman_measurement_noise_mm",
+        p.kalman_measurement_noise_mm,
+        0.0,
+        "mm",
+    );
+    c.require(
+        p.alpha.is_finite() && p.alpha > 0.0 && p.alpha <= 1.0,
+        "prediction.alpha",
+        || format!("must be in (0, 1] (got {})", p.alpha),
+    );
+    // Alpha-beta stability: 0 < β < 4 − 2α; β ≤ 2 for a sensible filter.
+    c.require(
+        p.beta.is_finite() && p.beta > 0.0 && p.beta < 4.0 - 2.0 * p.alpha,
+        "prediction.beta",
+        || {
+            format!(
+                "must be in (0, 4 − 2α) = (0, {}) for a stable filter (got {})",
+                4.0 - 2.0 * p.alpha,
+                p.beta
+            )
+        },
+    );
+    let max_extrapolation = millis(
+        &mut c,
+        "prediction.max_extrapolation_ms",
+        p.max_extrapolation_ms,
+        1.0,
+        60_000.0,
+    );
+
+    let pl = &raw.platform;
+    c.above("platform.stop_distance_mm", pl.stop_distance_mm, 0.0, "mm");
+    c.above("platform.max_speed_mm_s", pl.max_speed_mm_s, 0.0, "mm/s");
+    c.above("platform.angular_width_px", pl.angular_width_px, 0.0, "px");
+    c.above("platform.linear_width_mm", pl.linear_width_mm, 0.0, "mm");
+    c.above("platform.max_turn_mm_s", pl.max_turn_mm_s, 0.0, "mm/s");
+    c.finite("platform.fixed_column_px", pl.fixed_column_px);
+    let reference_column = match pl.reference_column {
+        RawReferenceColumn::Fixed => ReferenceColumn::Fixed {
+            column_px: pl.fixed_column_px,
+        },
+        RawReferenceColumn::Depth => ReferenceColumn::Depth,
+    };
+
+    let q = &raw.sequencer;
+    c.above(
+        "sequencer.orient_tolerance_px",
+        q.orient_tolerance_px,
+        0.0,
+        "px",
+    );
+    c.above(
+        "sequencer.grip_tolerance_mm",
+        q.grip_tolerance_mm,
+        0.0,
+        "mm",
+    );
+    let grip_dwell = millis(
+        &mut c,
+        "sequencer.grip_dwell_ms",
+        q.grip_dwell_ms,
+        0.0,
+        60_000.0,
+    );
+    let close_time = millis(
+        &mut c,
+        "sequencer.close_time_ms",
+        q.close_time_ms,
+        0.0,
+        60_000.0,
+    );
+    let lost_timeout = millis(
+        &mut c,
+        "sequencer.lost_timeout_ms",
+        q.lost_timeout_ms,
+        1.0,
+        60_000.0,
+    );
+    c.above(
+        "sequencer.workspace_limit_mm",
+        q.workspace_limit_mm,
+        0.0,
+        "mm",
+    );
+
+    let wheel_pi = pi(&mut c, "wheels", &raw.wheels);
+    let j = &raw.joints;
+    let joints = JointsConfig {
+        law: j.law,
+        pi: [
+            pi(&mut c, "joints.link1.pi", &j.link1.pi),
+            pi(&mut c, "joints.link2.pi", &j.link2.pi),
+        ],
+        p_bias: [
+            p_bias(&mut c, "joints.link1.p_bias", &j.link1.p_bias),
+            p_bias(&mut c, "joints.link2.p_bias", &j.link2.p_bias),
+        ],
+    };
+
+    c.finish(source, || ControllerConfig {
+        segment: SegmentConfig {
+            threshold: s.threshold.clamp(0, 254) as u8,
+            min_area_px: s.min_area_px.max(1) as u32,
+            elongation_ratio: s.elongation_ratio,
+        },
+        triangulation: raw.triangulation.method,
+        prediction: PredictionConfig {
+            method: p.method,
+            kalman_accel_noise: p.kalman_accel_noise,
+            kalman_measurement_noise_mm: p.kalman_measurement_noise_mm,
+            alpha: p.alpha,
+            beta: p.beta,
+            max_extrapolation,
+        },
+        platform: PlatformConfig {
+            stop_distance_mm: pl.stop_distance_mm,
+            max_speed_mm_s: pl.max_speed_mm_s,
+            angular_width_px: pl.angular_width_px,
+            linear_width_mm: pl.linear_width_mm,
+            max_turn_mm_s: pl.max_turn_mm_s,
+            reference_column,
+        },
+        sequencer: SequencerConfig {
+            mode: q.mode,
+            orient_tolerance_px: q.orient_tolerance_px,
+            grip_tolerance_mm: q.grip_tolerance_mm,
+            grip_dwell,
+            close_time,
+            lost_timeout,
+            workspace_limit_mm: q.workspace_limit_mm,
+        },
+        wheel_pi,
+        joints,
+    })
+}
