@@ -4,17 +4,51 @@
 use iceoryx2::prelude::*;
 use momac_types::msg::{self, ChannelQos, Stage, StereoFrameHeader, TargetEstimate};
 
-/// A node whose iceoryx2 files live under their own prefix and root path, so parallel tests
-/// (and a running pipeline) never see each other's services.
-fn isolated_node(tag: &str) -> (Node<ipc::Service>, std::path::PathBuf) {
-    let root = std::env::temp_dir().join(format!("momac-test-{tag}-{}/", std::process::id()));
-    std::fs::create_dir_all(&root).unwrap();
-    let mut config = Config::default();
-    config.global.prefix = FileName::new(format!("momac_{tag}_{}_", std::process::id()).as_bytes())
-        .expect("valid prefix");
-    config.global.set_root_path(&Path::new(root.to_str().unwrap().as_bytes()).unwrap());
-    let node = NodeBuilder::new().config(&config).create::<ipc::Service>().unwrap();
-    (node, root)
+/// An iceoryx2 domain of its own: a prefix and root path no other test (or running pipeline)
+/// uses, removed on drop — including the persistent per-prefix node-counter segment iceoryx2
+/// leaves in `/dev/shm` by design (`<prefix>node.<version>.global_mgmt`).
+struct Domain {
+    config: Config,
+    prefix: String,
+    root: std::path::PathBuf,
+}
+
+impl Domain {
+    fn new(tag: &str) -> Self {
+        let prefix = format!("momac_{tag}_{}_", std::process::id());
+        let root = std::env::temp_dir().join(format!("momac-test-{tag}-{}/", std::process::id()));
+        std::fs::create_dir_all(&root).unwrap();
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(prefix.as_bytes()).expect("valid prefix");
+        config
+            .global
+            .set_root_path(&Path::new(root.to_str().unwrap().as_bytes()).unwrap());
+        Self {
+            config,
+            prefix,
+            root,
+        }
+    }
+
+    fn node(&self) -> Node<ipc::Service> {
+        NodeBuilder::new()
+            .config(&self.config)
+            .create::<ipc::Service>()
+            .unwrap()
+    }
+}
+
+impl Drop for Domain {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.root).ok();
+        if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                    std::fs::remove_file(e.path()).ok();
+                }
+            }
+        }
+    }
 }
 
 fn apply_qos<P: std::fmt::Debug + IceoryxSend + ?Sized, H: std::fmt::Debug + ZeroCopySend>(
@@ -31,7 +65,8 @@ fn apply_qos<P: std::fmt::Debug + IceoryxSend + ?Sized, H: std::fmt::Debug + Zer
 
 #[test]
 fn stereo_frame_travels_as_header_and_in_place_pixels() {
-    let (node, root) = isolated_node("frame");
+    let domain = Domain::new("frame");
+    let node = domain.node();
     let ch = msg::frame::CHANNEL;
     let service = apply_qos(
         node.service_builder(&ch.service.try_into().unwrap())
@@ -55,7 +90,11 @@ fn stereo_frame_travels_as_header_and_in_place_pixels() {
     // Pixels are written straight into shared memory: left image ramps by column, right by row.
     let sample = sample.write_from_fn(|i| {
         let (img, px) = (i / header.image_len(), i % header.image_len());
-        if img == 0 { (px % 640) as u8 } else { (px / 640) as u8 }
+        if img == 0 {
+            (px % 640) as u8
+        } else {
+            (px / 640) as u8
+        }
     });
     sample.send().unwrap();
 
@@ -68,15 +107,16 @@ fn stereo_frame_travels_as_header_and_in_place_pixels() {
     assert_eq!(right[640 * 479], 479u32 as u8);
     drop(received);
     drop((publisher, subscriber, service, node));
-    std::fs::remove_dir_all(root).ok();
 }
 
 #[test]
 fn target_estimate_round_trips_bit_for_bit() {
-    let (node, root) = isolated_node("estimate");
+    let domain = Domain::new("estimate");
+    let node = domain.node();
     let ch = msg::estimate::CHANNEL;
     let service = apply_qos(
-        node.service_builder(&ch.service.try_into().unwrap()).publish_subscribe::<TargetEstimate>(),
+        node.service_builder(&ch.service.try_into().unwrap())
+            .publish_subscribe::<TargetEstimate>(),
         &ch.qos,
     )
     .open_or_create()
@@ -95,24 +135,58 @@ fn target_estimate_round_trips_bit_for_bit() {
     publisher.send_copy(estimate).unwrap();
     let got = subscriber.receive().unwrap().expect("an estimate");
     assert_eq!(*got.payload(), estimate);
-    assert_eq!(got.payload().trace.stage_latency_ns(Stage::Triangulate), Some(1_000));
+    assert_eq!(
+        got.payload().trace.stage_latency_ns(Stage::Triangulate),
+        Some(1_000)
+    );
     drop(got);
     drop((publisher, subscriber, service, node));
-    std::fs::remove_dir_all(root).ok();
 }
 
 #[test]
 fn a_mismatched_type_cannot_open_the_channel() {
     // The stable type names are what iceoryx2 compares across processes.
-    let (node, root) = isolated_node("mismatch");
+    let domain = Domain::new("mismatch");
+    let node = domain.node();
     let name: ServiceName = msg::command::CHANNEL.service.try_into().unwrap();
     let _svc = node
         .service_builder(&name)
         .publish_subscribe::<msg::ActuatorCommand>()
         .open_or_create()
         .unwrap();
-    let wrong = node.service_builder(&name).publish_subscribe::<msg::RobotTelemetry>().open();
+    let wrong = node
+        .service_builder(&name)
+        .publish_subscribe::<msg::RobotTelemetry>()
+        .open();
     assert!(wrong.is_err());
     drop((_svc, node));
-    std::fs::remove_dir_all(root).ok();
+}
+
+#[test]
+fn an_isolated_domain_leaves_nothing_in_dev_shm() {
+    let domain = Domain::new("cleanup");
+    let prefix = domain.prefix.clone();
+    let node = domain.node();
+    let service = node
+        .service_builder(&msg::world::CHANNEL.service.try_into().unwrap())
+        .publish_subscribe::<msg::WorldTruth>()
+        .open_or_create()
+        .unwrap();
+    let publisher = service.publisher_builder().create().unwrap();
+    publisher.send_copy(msg::WorldTruth::default()).unwrap();
+    let in_shm = || {
+        std::fs::read_dir("/dev/shm")
+            .map(|d| {
+                d.flatten()
+                    .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    assert!(
+        in_shm() > 0,
+        "the service should live in /dev/shm while open"
+    );
+    drop((publisher, service, node, domain));
+    assert_eq!(in_shm(), 0, "files of prefix {prefix} left in /dev/shm");
 }
