@@ -50,23 +50,23 @@ fn camera(c: &mut Checker, key: &str, raw: &RawCamera) -> Camera {
         &format!("{key}.height_px"),
         || format!("must be 16..=8192 px (got {})", raw.height_px),
     );
-    for i in 0..2 {
-        c.above(&format!("{key}.fc_px[{i}]"), raw.fc_px[i], 0.0, "px");
+    for (i, f) in raw.fc_px.iter().enumerate() {
+        c.above(&format!("{key}.fc_px[{i}]"), *f, 0.0, "px");
     }
     // A principal point outside the image is a calibration gone wrong (or a file written for
     // another resolution): the image size and the calibration must belong together.
     let size = [raw.width_px as f64, raw.height_px as f64];
-    for i in 0..2 {
+    for (i, (cc, size)) in raw.cc_px.iter().zip(size).enumerate() {
         c.within(
             &format!("{key}.cc_px[{i}]"),
-            raw.cc_px[i],
+            *cc,
             0.0,
-            size[i],
+            size,
             "px (inside the image)",
         );
     }
-    for i in 0..4 {
-        c.within(&format!("{key}.kc[{i}]"), raw.kc[i], -10.0, 10.0, "");
+    for (i, k) in raw.kc.iter().enumerate() {
+        c.within(&format!("{key}.kc[{i}]"), *k, -10.0, 10.0, "");
     }
     Camera {
         fx_px: raw.fc_px[0],

@@ -36,15 +36,19 @@ fn assert_names(err: &ConfigError, key: &str, line: usize) {
     assert!(text.contains(&format!(":{line}: `{key}`: ")), "{text}");
 }
 
+/// File, text to find, its replacement, the key the error must name, the parser.
+type Case = (
+    &'static str,
+    &'static str,
+    &'static str,
+    &'static str,
+    Parser,
+);
+type Parser = fn(&Source) -> Result<(), ConfigError>;
+
 #[test]
 fn out_of_range_values_name_key_and_line() {
-    let cases: [(
-        &str,
-        &str,
-        &str,
-        &str,
-        fn(&Source) -> Result<(), ConfigError>,
-    ); 8] = [
+    let cases: [Case; 8] = [
         (
             "robot.toml",
             "l1_mm = 300.0",

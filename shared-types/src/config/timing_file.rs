@@ -1,5 +1,7 @@
 //! `timing.toml`: raw form and validation.
 
+use std::cmp::Ordering;
+
 use serde::Deserialize;
 
 use super::controller_file::millis;
@@ -37,7 +39,7 @@ pub fn parse_timing(source: &Source) -> Result<TimingConfig, ConfigError> {
     // The thesis runs three control ticks per vision update (fig 7.11); a control loop slower
     // than vision would throw estimates away unused.
     c.require(
-        !(raw.control_period_ms > raw.frame_period_ms),
+        raw.control_period_ms.partial_cmp(&raw.frame_period_ms) != Some(Ordering::Greater),
         "control_period_ms",
         || {
             format!(
@@ -61,7 +63,8 @@ pub fn parse_timing(source: &Source) -> Result<TimingConfig, ConfigError> {
         10_000.0,
     );
     c.require(
-        !(raw.firmware_watchdog_ms <= raw.control_period_ms),
+        raw.firmware_watchdog_ms.partial_cmp(&raw.control_period_ms) != Some(Ordering::Less)
+            && raw.firmware_watchdog_ms != raw.control_period_ms,
         "firmware_watchdog_ms",
         || format!(
             "must exceed control_period_ms = {} or the robot stops between two commands (got {})",

@@ -65,7 +65,7 @@ impl ArmGeometry {
     pub fn inverse(&self, x_mm: f64, y_mm: f64) -> Result<JointAngles, OutOfReach> {
         let (l1, l2) = (self.l1_mm, self.l2_mm);
         let d = (x_mm * x_mm + y_mm * y_mm - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
-        if !(d.abs() <= 1.0 + 1e-12) {
+        if d.is_nan() || d.abs() > 1.0 + 1e-12 {
             return Err(OutOfReach {
                 x_mm,
                 y_mm,
