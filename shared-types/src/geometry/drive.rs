@@ -1,6 +1,6 @@
 //! Differential-drive kinematics (thesis §3.3, eq 3.10–3.15 and 3.27, corrected per SPEC §5):
-//! body velocities from rim speeds and the exact arc integration used for simulation and dead
-//! reckoning.
+//! body velocities from rim speeds, the exact arc integration (eq 3.14–3.15 with the sign of
+//! 3.15 corrected) used for simulation, and dead reckoning (§3.3.2).
 
 /// Wheel and axle geometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,6 +63,52 @@ impl DriveGeometry {
     }
 }
 
+/// Dead reckoning (thesis §3.3.2): the pose from a stream of timestamped wheel rim speeds,
+/// each held constant until the next sample (zero-order hold) and integrated exactly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeadReckoning {
+    geometry: DriveGeometry,
+    pose: Pose2,
+    last: Option<(u64, f64, f64)>,
+}
+
+impl DeadReckoning {
+    /// Starts at `pose`.
+    pub fn new(geometry: DriveGeometry, pose: Pose2) -> Self {
+        Self {
+            geometry,
+            pose,
+            last: None,
+        }
+    }
+
+    /// Adds a measurement of the rim speeds (mm/s) at monotonic time `t_ns`; the previous
+    /// speeds are integrated up to `t_ns`. Samples that go back in time are ignored (they
+    /// carry no interval to integrate) and reported as `false`.
+    pub fn update(&mut self, t_ns: u64, v_left_mm_s: f64, v_right_mm_s: f64) -> bool {
+        if let Some((t0, vl, vr)) = self.last {
+            let Some(dt_ns) = t_ns.checked_sub(t0) else {
+                return false;
+            };
+            self.pose = self
+                .geometry
+                .integrate(self.pose, vl, vr, dt_ns as f64 * 1e-9);
+        }
+        if v_left_mm_s.is_finite() && v_right_mm_s.is_finite() {
+            self.last = Some((t_ns, v_left_mm_s, v_right_mm_s));
+        } else {
+            // A non-finite speed is no measurement: hold still rather than poison the pose.
+            self.last = Some((t_ns, 0.0, 0.0));
+        }
+        true
+    }
+
+    /// The pose at the last update.
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+}
+
 /// A planar pose on the floor (`F0`): position of the mid-axle point and heading.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Pose2 {
@@ -118,6 +164,24 @@ mod tests {
             prop_assert!((once.x_mm - many.x_mm).abs() < 1e-6);
             prop_assert!((once.y_mm - many.y_mm).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn dead_reckoning_matches_one_exact_step_per_constant_segment() {
+        let mut dr = DeadReckoning::new(DRIVE, Pose2::default());
+        assert!(dr.update(0, 100.0, 120.0));
+        assert!(dr.update(1_000_000_000, -50.0, 50.0));
+        assert!(dr.update(1_500_000_000, 0.0, 0.0));
+        let p1 = DRIVE.integrate(Pose2::default(), 100.0, 120.0, 1.0);
+        let p2 = DRIVE.integrate(p1, -50.0, 50.0, 0.5);
+        assert_eq!(dr.pose(), p2);
+        // Back in time: ignored, pose unchanged.
+        assert!(!dr.update(1_000_000_000, 500.0, 500.0));
+        assert_eq!(dr.pose(), p2);
+        // A NaN speed holds still.
+        assert!(dr.update(2_000_000_000, f64::NAN, 1.0));
+        assert!(dr.update(3_000_000_000, 0.0, 0.0));
+        assert_eq!(dr.pose(), p2);
     }
 
     #[test]

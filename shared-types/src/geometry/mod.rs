@@ -12,6 +12,6 @@ pub mod rig;
 
 pub use arm::{ArmGeometry, JointAngles, OutOfReach, PotCalibration};
 pub use camera::{Camera, Distortion, Pixel};
-pub use drive::{DriveGeometry, Pose2};
+pub use drive::{DeadReckoning, DriveGeometry, Pose2};
 pub use frames::ArmMount;
 pub use rig::StereoRig;
