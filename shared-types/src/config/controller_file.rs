@@ -116,7 +116,8 @@ struct RawJoints {
     link2: RawLink,
 }
 
-/// Gains beyond this would overflow the firmware's 32-bit products (e ≤ 1023 counts).
+/// Gains beyond this would overflow the firmware's 32-bit products (e ≤ 1023 counts); the
+/// fixed-point laws in `momac_sim::firmware` rely on it (a test there keeps the two equal).
 pub const MAX_GAIN: i64 = 1 << 20;
 
 /// A duration given in milliseconds.
