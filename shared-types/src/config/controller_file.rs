@@ -72,6 +72,7 @@ struct RawPlatform {
 struct RawSequencer {
     mode: SequencerMode,
     orient_tolerance_px: f64,
+    reach_tolerance_mm: f64,
     grip_tolerance_mm: f64,
     grip_dwell_ms: f64,
     close_time_ms: f64,
@@ -265,6 +266,12 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
         "px",
     );
     c.above(
+        "sequencer.reach_tolerance_mm",
+        q.reach_tolerance_mm,
+        0.0,
+        "mm",
+    );
+    c.above(
         "sequencer.grip_tolerance_mm",
         q.grip_tolerance_mm,
         0.0,
@@ -338,6 +345,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
         sequencer: SequencerConfig {
             mode: q.mode,
             orient_tolerance_px: q.orient_tolerance_px,
+            reach_tolerance_mm: q.reach_tolerance_mm,
             grip_tolerance_mm: q.grip_tolerance_mm,
             grip_dwell,
             close_time,

@@ -244,6 +244,10 @@ pub struct SequencerConfig {
     pub mode: SequencerMode,
     /// "Oriented": `|C_T − C_r|` below this, px.
     pub orient_tolerance_px: f64,
+    /// "Reached": `d_T ≤ d_r + reach_tolerance_mm`. The proportional linear law only approaches
+    /// `d_r` asymptotically, so the literal `d_T ≤ d_r` would never become true; the arm takes
+    /// up the remainder.
+    pub reach_tolerance_mm: f64,
     /// Wrist within this distance of the target counts as on target, mm.
     pub grip_tolerance_mm: f64,
     /// Time on target before the fingers close.
@@ -261,6 +265,7 @@ impl Default for SequencerConfig {
         Self {
             mode: SequencerMode::Sequential,
             orient_tolerance_px: 10.0,
+            reach_tolerance_mm: 15.0,
             grip_tolerance_mm: 15.0,
             grip_dwell: Duration::from_millis(500),
             close_time: Duration::from_millis(500),

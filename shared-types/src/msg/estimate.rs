@@ -54,6 +54,8 @@ pub mod flags {
     pub const VELOCITY_VALID: u32 = 1 << 5;
     /// The blob is elongated (major/minor above the configured ratio): grip vertically.
     pub const ELONGATED: u32 = 1 << 6;
+    /// The points were moved forward from the capture time to `predicted_to_ns` (eq 7.34–7.36).
+    pub const PREDICTED: u32 = 1 << 7;
 }
 
 /// The target's position, triangulated from one stereo frame.
@@ -83,6 +85,9 @@ pub struct TargetEstimate {
     pub orientation_rad: f64,
     /// Major over minor axis of the left blob (1 for a compact target).
     pub elongation: f64,
+    /// With `PREDICTED`: the monotonic instant (ns) the points were predicted to; otherwise 0
+    /// (the points are as measured at the frame's capture time).
+    pub predicted_to_ns: u64,
 }
 
 impl TargetEstimate {

@@ -1,0 +1,752 @@
+//! The [`Controller`] facade: one estimate in, one [`ActuatorCommand`] out, every control tick.
+
+use std::time::Duration;
+
+use momac_types::config::{ControllerConfig, RobotConfig, SequencerMode};
+use momac_types::geometry::{JointAngles, StereoRig};
+use momac_types::msg::command::flags as cmd;
+use momac_types::msg::estimate::flags as est;
+use momac_types::msg::{ActuatorCommand, JointLaw, Phase, TargetEstimate, Trace};
+use nalgebra::Point3;
+
+use crate::arm::{ArmSolver, GripShape, JointTarget, ReachError};
+use crate::error::{ControlError, check};
+use crate::platform::{PlatformLaws, WheelSpeeds, floor_distance_mm};
+use crate::reference::{ReferenceColumnModel, in_common_field_of_view, target_column_px};
+use crate::sequencer::{ArmMode, Decision, Observation, PlatformMode, Sequencer};
+use crate::workspace::{CooperativeShare, Measurement};
+
+/// Joint references sent before any target was ever reached and without joint feedback: ADC
+/// mid-scale. They carry no meaning (`ARM_ACTIVE` is clear until the arm tracks), they only
+/// keep the field a legal reading.
+pub const UNCOMMANDED_JOINT_COUNTS: [u16; 2] = [512, 512];
+
+/// The control stage: platform laws, reference column, arm IK and the task sequencer behind
+/// one `step`.
+///
+/// `step` is a pure function of its inputs and the controller's own state (no clock, no I/O):
+/// the time is passed in, the estimate is passed in. Latency compensation is *not* done here:
+/// `triangulate` filters the target's velocity, and the caller moves the estimate to the time
+/// the command will act ([`crate::prediction::extrapolate`], eq 7.33–7.35) before `step`. The
+/// controller uses the point it is given; the orientation law's column `C_T` is re-projected
+/// from that point (eq 7.36), so a predicted point gives a predicted column.
+///
+/// The command's `PREDICTED` flag is set when the estimate it acted on was moved forward in
+/// time (the estimate's own `PREDICTED` flag, set by [`crate::prediction::extrapolate`]).
+#[derive(Debug, Clone)]
+pub struct Controller {
+    laws: PlatformLaws,
+    reference: ReferenceColumnModel,
+    rig: StereoRig,
+    arm: ArmSolver,
+    sequencer: Sequencer,
+    share: CooperativeShare,
+    mode: SequencerMode,
+    elongation_ratio: f64,
+    joint_law: JointLaw,
+    feedback_timeout: Duration,
+    sequence: u32,
+    /// The latest valid estimate, re-used on ticks without a new one.
+    last_valid: Option<TargetEstimate>,
+    /// The last reachable joint references (what the arm holds).
+    held: Option<JointTarget>,
+    /// Latest measured joint readings and when.
+    measured: Option<(u64, [u16; 2])>,
+    /// Shape and image orientation of the last valid target (wrist pitch and roll).
+    grip: (GripShape, f64),
+}
+
+/// What one valid estimate says, worked out once per tick.
+struct Seen {
+    estimate: TargetEstimate,
+    target_arm_mm: Point3<f64>,
+    target_column_px: Option<f64>,
+    reference_column_px: Option<f64>,
+    floor_distance_mm: f64,
+    solution: Result<JointTarget, ReachError>,
+    in_fov: bool,
+}
+
+impl Controller {
+    /// A controller for `robot` seen through `rig`, with the laws of `cfg`.
+    ///
+    /// Validates what the laws need (positive widths and limits, a servo range with
+    /// `min < max`, finite calibration); no I/O.
+    pub fn new(
+        robot: &RobotConfig,
+        rig: &StereoRig,
+        cfg: &ControllerConfig,
+    ) -> Result<Self, ControlError> {
+        validate(robot, rig, cfg)?;
+        let p = &cfg.platform;
+        let s = &cfg.sequencer;
+        Ok(Self {
+            laws: PlatformLaws::new(p),
+            reference: ReferenceColumnModel::new(
+                p.reference_column,
+                robot.mount.plane_offset_mm,
+                rig,
+            ),
+            rig: rig.clone(),
+            arm: ArmSolver::new(robot),
+            sequencer: Sequencer::new(s),
+            share: CooperativeShare::new(s.workspace_limit_mm, p.max_speed_mm_s),
+            mode: s.mode,
+            elongation_ratio: cfg.segment.elongation_ratio,
+            joint_law: cfg.joints.law,
+            feedback_timeout: s.lost_timeout,
+            sequence: 0,
+            last_valid: None,
+            held: None,
+            measured: None,
+            grip: (GripShape::Compact, 0.0),
+        })
+    }
+
+    /// The sequencer's current phase.
+    pub fn phase(&self) -> Phase {
+        self.sequencer.phase()
+    }
+
+    /// The sequence number of the last command made (0 before the first).
+    pub fn sequence(&self) -> u32 {
+        self.sequence
+    }
+
+    /// Feeds the measured joint positions (potentiometer counts of link 1 and link 2, from
+    /// `robot/telemetry`), read at `now_ns`. Optional: with them the grip dwell waits for the
+    /// *measured* wrist to be on the target; without them (or when they are older than
+    /// `lost_timeout`) it uses the commanded wrist, which is on the target as soon as it is
+    /// commanded, so the dwell then only checks that the target stayed reachable and aligned.
+    pub fn observe_joints(&mut self, now_ns: u64, counts: [u16; 2]) {
+        self.measured = Some((now_ns, counts));
+    }
+
+    fn fresh_measured(&self, now_ns: u64) -> Option<[u16; 2]> {
+        let (t, c) = self.measured?;
+        (u128::from(now_ns.saturating_sub(t)) <= self.feedback_timeout.as_nanos()).then_some(c)
+    }
+
+    fn shape_of(&self, e: &TargetEstimate) -> GripShape {
+        let by_ratio = e.elongation.is_finite() && e.elongation > self.elongation_ratio;
+        if e.has(est::ELONGATED) || by_ratio {
+            GripShape::Elongated
+        } else {
+            GripShape::Compact
+        }
+    }
+
+    fn see(&self, e: &TargetEstimate) -> Seen {
+        let p = Point3::from(e.point_arm_mm);
+        let centroid = Some(e.left_centroid_px[0]).filter(|u| u.is_finite());
+        Seen {
+            estimate: *e,
+            target_arm_mm: p,
+            target_column_px: target_column_px(&self.rig, &p).or(centroid),
+            reference_column_px: self.reference.column_px(&p),
+            floor_distance_mm: floor_distance_mm(&p),
+            solution: self.arm.solve(&p),
+            in_fov: in_common_field_of_view(&self.rig, &p),
+        }
+    }
+
+    fn observation(&self, now_ns: u64, seen: &Seen) -> Observation {
+        let wrist = match self.fresh_measured(now_ns) {
+            Some(counts) => Some(self.arm.wrist_from_counts(counts)),
+            None => seen
+                .solution
+                .as_ref()
+                .ok()
+                .map(|j| self.arm.wrist_from_counts(j.counts)),
+        };
+        Observation {
+            measured_ns: seen.estimate.measured_ns(),
+            column_error_px: seen
+                .target_column_px
+                .zip(seen.reference_column_px)
+                .map(|(t, r)| t - r),
+            floor_distance_mm: seen.floor_distance_mm,
+            in_workspace: seen.solution.is_ok() && seen.in_fov,
+            wrist_error_mm: wrist.map(|w| (w - seen.target_arm_mm).norm()),
+        }
+    }
+
+    /// One control tick at `now_ns` (monotonic ns) with the latest estimate, if any (already
+    /// predicted to the time the command acts).
+    ///
+    /// `None` means no new estimate this tick: the last valid one is used until it is older
+    /// than `lost_timeout`. An estimate without `VALID` means the target is not seen: `Lost`
+    /// at once (stop the platform, hold the arm), never driving blind. The command's trace is
+    /// the estimate's (the caller stamps `Stage::Control`); `sequence` counts calls from 1.
+    pub fn step(&mut self, now_ns: u64, estimate: Option<&TargetEstimate>) -> ActuatorCommand {
+        self.sequence = self.sequence.wrapping_add(1).max(1);
+        let valid =
+            |e: &&TargetEstimate| e.is_valid() && e.point_arm_mm.iter().all(|c| c.is_finite());
+        let (current, trace) = match estimate {
+            Some(e) if valid(&e) => {
+                self.last_valid = Some(*e);
+                (Some(*e), e.trace)
+            }
+            Some(e) => {
+                self.last_valid = None;
+                (None, e.trace)
+            }
+            None => (
+                self.last_valid,
+                self.last_valid.map(|e| e.trace).unwrap_or_default(),
+            ),
+        };
+        let seen = current.map(|e| self.see(&e));
+        let obs = seen.as_ref().map(|s| self.observation(now_ns, s));
+        let decision = self
+            .sequencer
+            .step(now_ns, obs.as_ref(), self.laws.stop_distance_mm());
+        // A command made without a (fresh) target derives from no frame, unless it answers an
+        // estimate that said "not seen".
+        let trace = if decision.target_lost && estimate.is_none() {
+            Trace::default()
+        } else {
+            trace
+        };
+        let seen = seen.filter(|_| !decision.target_lost);
+        self.command(now_ns, trace, &decision, seen.as_ref())
+    }
+
+    fn wheels(&mut self, now_ns: u64, decision: &Decision, seen: Option<&Seen>) -> WheelSpeeds {
+        let Some(seen) = seen else {
+            self.share.reset();
+            self.share.record_command(now_ns, 0.0);
+            return WheelSpeeds::STOPPED;
+        };
+        let turn = match (seen.target_column_px, seen.reference_column_px) {
+            (Some(t), Some(r)) => self.laws.turn_mm_s(t, r),
+            _ => 0.0,
+        };
+        // The share follows every new measurement, whatever the phase, so that it has a
+        // previous one to difference against the moment cooperative Reach begins.
+        let shared = if self.mode == SequencerMode::Cooperative {
+            let e = &seen.estimate;
+            self.share.update(&Measurement {
+                key: (e.trace.frame_seq, e.measured_ns()),
+                time_ns: e.measured_ns(),
+                target_arm_mm: seen.target_arm_mm,
+            })
+        } else {
+            0.0
+        };
+        let wheels = match decision.platform {
+            PlatformMode::Stopped => WheelSpeeds::STOPPED,
+            PlatformMode::Approach => {
+                WheelSpeeds::mix(self.laws.forward_mm_s(seen.floor_distance_mm), turn)
+            }
+            PlatformMode::Share => WheelSpeeds::mix(shared, turn),
+        };
+        self.share
+            .record_command(now_ns, 0.5 * (wheels.left_mm_s + wheels.right_mm_s));
+        wheels
+    }
+
+    fn command(
+        &mut self,
+        now_ns: u64,
+        trace: Trace,
+        decision: &Decision,
+        seen: Option<&Seen>,
+    ) -> ActuatorCommand {
+        let mut flags = 0;
+        let wheels = self.wheels(now_ns, decision, seen);
+
+        if let Some(seen) = seen {
+            let e = &seen.estimate;
+            self.grip = (self.shape_of(e), e.orientation_rad);
+            if e.has(est::PREDICTED) {
+                flags |= cmd::PREDICTED;
+            }
+            if seen.solution.is_err() {
+                flags |= cmd::OUT_OF_REACH;
+            }
+            if decision.arm == ArmMode::Track
+                && let Ok(j) = seen.solution
+            {
+                self.held = Some(j);
+            }
+        }
+        let arm_active = match decision.arm {
+            ArmMode::Track => true,
+            ArmMode::Hold => decision.phase == Phase::Gripped,
+        };
+        if arm_active && self.held.is_some() {
+            flags |= cmd::ARM_ACTIVE;
+        }
+        if decision.target_lost {
+            flags |= cmd::TARGET_LOST;
+            if decision.phase != Phase::Gripped {
+                flags |= cmd::STOP;
+            }
+        }
+
+        let counts = self
+            .held
+            .map(|j| j.counts)
+            .or_else(|| self.fresh_measured(now_ns))
+            .unwrap_or(UNCOMMANDED_JOINT_COUNTS);
+        let angles: JointAngles = self.arm.angles_from_counts(counts);
+        let (shape, orientation) = self.grip;
+        ActuatorCommand {
+            trace,
+            sequence: self.sequence,
+            flags,
+            wheel_rim_mm_s: wheels.as_array(),
+            joint_ref_counts: counts,
+            servo_pulse_us: self.arm.servo_pulses_us(
+                angles,
+                shape,
+                orientation,
+                decision.fingers_closed,
+            ),
+            joint_law: self.joint_law.code(),
+            phase: decision.phase.code(),
+            reserved: [0; 4],
+        }
+    }
+}
+
+fn validate(
+    robot: &RobotConfig,
+    rig: &StereoRig,
+    cfg: &ControllerConfig,
+) -> Result<(), ControlError> {
+    let positive = |v: f64| v > 0.0;
+    let non_negative = |v: f64| v >= 0.0;
+    check("robot.arm.l1_mm", robot.arm.l1_mm, "positive", positive)?;
+    check("robot.arm.l2_mm", robot.arm.l2_mm, "positive", positive)?;
+    check(
+        "robot.mount.plane_offset_mm",
+        robot.mount.plane_offset_mm,
+        "finite",
+        |_| true,
+    )?;
+    for (key_slope, key_offset, pot) in [
+        (
+            "robot.pots[0].rad_per_count",
+            "robot.pots[0].offset_rad",
+            &robot.pots[0],
+        ),
+        (
+            "robot.pots[1].rad_per_count",
+            "robot.pots[1].offset_rad",
+            &robot.pots[1],
+        ),
+    ] {
+        check(key_slope, pot.rad_per_count, "non-zero", |v| v != 0.0)?;
+        check(key_offset, pot.offset_rad, "finite", |_| true)?;
+    }
+    for (key_rad, key_pulse, servo) in [
+        (
+            "robot.pitch_servo.max_rad",
+            "robot.pitch_servo.max_pulse_us",
+            &robot.pitch_servo,
+        ),
+        (
+            "robot.roll_servo.max_rad",
+            "robot.roll_servo.max_pulse_us",
+            &robot.roll_servo,
+        ),
+    ] {
+        check(key_rad, servo.min_rad, "finite", |_| true)?;
+        check(key_rad, servo.max_rad, "greater than min_rad", |v| {
+            v > servo.min_rad
+        })?;
+        let requirement = "greater than min_pulse_us";
+        check(key_pulse, servo.max_pulse_us as f64, requirement, |v| {
+            v > servo.min_pulse_us as f64
+        })?;
+    }
+    let p = &cfg.platform;
+    check(
+        "controller.platform.stop_distance_mm",
+        p.stop_distance_mm,
+        "positive",
+        positive,
+    )?;
+    check(
+        "controller.platform.max_speed_mm_s",
+        p.max_speed_mm_s,
+        "non-negative",
+        non_negative,
+    )?;
+    check(
+        "controller.platform.angular_width_px",
+        p.angular_width_px,
+        "positive",
+        positive,
+    )?;
+    check(
+        "controller.platform.linear_width_mm",
+        p.linear_width_mm,
+        "positive",
+        positive,
+    )?;
+    check(
+        "controller.platform.max_turn_mm_s",
+        p.max_turn_mm_s,
+        "non-negative",
+        non_negative,
+    )?;
+    if let momac_types::config::ReferenceColumn::Fixed { column_px } = p.reference_column {
+        let width = rig.left.width_px as f64;
+        check(
+            "controller.platform.reference_column.column_px",
+            column_px,
+            "inside the left image",
+            |v| (-0.5..=width - 0.5).contains(&v),
+        )?;
+    }
+    let s = &cfg.sequencer;
+    check(
+        "controller.sequencer.orient_tolerance_px",
+        s.orient_tolerance_px,
+        "positive",
+        positive,
+    )?;
+    check(
+        "controller.sequencer.reach_tolerance_mm",
+        s.reach_tolerance_mm,
+        "positive",
+        positive,
+    )?;
+    check(
+        "controller.sequencer.grip_tolerance_mm",
+        s.grip_tolerance_mm,
+        "positive",
+        positive,
+    )?;
+    check(
+        "controller.sequencer.workspace_limit_mm",
+        s.workspace_limit_mm,
+        "positive",
+        positive,
+    )?;
+    check(
+        "controller.segment.elongation_ratio",
+        cfg.segment.elongation_ratio,
+        "at least 1",
+        |v| v >= 1.0,
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use momac_types::config::{ReferenceColumn, SequencerConfig};
+    use momac_types::msg::{Predictor, Stage};
+
+    const MS: u64 = 1_000_000;
+
+    fn controller(mode: SequencerMode) -> Controller {
+        let cfg = ControllerConfig {
+            sequencer: SequencerConfig {
+                mode,
+                ..SequencerConfig::default()
+            },
+            ..ControllerConfig::default()
+        };
+        Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg).unwrap()
+    }
+
+    /// A noiseless, unpredicted estimate of a target at `p` (in `Fm`), captured at `t_ms`.
+    fn estimate(frame: u64, t_ms: u64, p: [f64; 3]) -> TargetEstimate {
+        let rig = StereoRig::thesis();
+        let p_left = rig.arm_to_left(&Point3::from(p));
+        let px = rig.left.project(&p_left).unwrap();
+        let mut trace = Trace::for_frame(frame, t_ms * MS);
+        trace.stamp(Stage::Triangulate, t_ms * MS + 20 * MS);
+        TargetEstimate {
+            trace,
+            flags: est::VALID | est::SEEN_LEFT | est::SEEN_RIGHT,
+            point_left_mm: p_left.coords.into(),
+            point_arm_mm: p,
+            left_centroid_px: [px.u, px.v],
+            elongation: 1.0,
+            ..TargetEstimate::default()
+        }
+    }
+
+    fn not_seen(frame: u64, t_ms: u64) -> TargetEstimate {
+        TargetEstimate {
+            trace: Trace::for_frame(frame, t_ms * MS),
+            ..TargetEstimate::default()
+        }
+    }
+
+    #[test]
+    fn rejects_configs_the_laws_cannot_use() {
+        let robot = RobotConfig::default();
+        let rig = StereoRig::thesis();
+        let mut cfg = ControllerConfig::default();
+        cfg.platform.angular_width_px = 0.0;
+        let err = Controller::new(&robot, &rig, &cfg).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("controller.platform.angular_width_px"),
+            "{err}"
+        );
+        let mut cfg = ControllerConfig::default();
+        cfg.platform.reference_column = ReferenceColumn::Fixed { column_px: 700.0 };
+        assert!(Controller::new(&robot, &rig, &cfg).is_err());
+        let mut cfg = ControllerConfig::default();
+        cfg.sequencer.grip_tolerance_mm = f64::NAN;
+        assert!(Controller::new(&robot, &rig, &cfg).is_err());
+        let mut bad = RobotConfig::default();
+        bad.pitch_servo.max_pulse_us = 900;
+        let err = Controller::new(&bad, &rig, &ControllerConfig::default()).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("control(config): robot.pitch_servo"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn search_without_a_target_stops_and_numbers_the_commands() {
+        let mut c = controller(SequencerMode::Sequential);
+        for k in 1..=3 {
+            let out = c.step(k * 60 * MS, None);
+            assert_eq!(out.sequence, k as u32);
+            assert_eq!(out.phase(), Some(Phase::Search));
+            assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0]);
+            assert!(out.has(cmd::STOP) && out.has(cmd::TARGET_LOST) && !out.has(cmd::ARM_ACTIVE));
+            assert_eq!(out.trace, Trace::default());
+            assert_eq!(out.joint_law(), Some(JointLaw::PBias));
+            assert_eq!(out.servo_pulse_us[2], 1000, "fingers open");
+        }
+    }
+
+    #[test]
+    fn approach_turns_toward_and_drives_to_a_far_target() {
+        let mut c = controller(SequencerMode::Sequential);
+        let e = estimate(1, 0, [1300.0, -100.0, 250.0]); // far, to the right
+        let out = c.step(10 * MS, Some(&e));
+        assert_eq!(out.phase(), Some(Phase::Approach));
+        assert_eq!(out.trace, e.trace);
+        let [l, r] = out.wheel_rim_mm_s;
+        assert!(l > r, "turns right toward the target: {l} {r}");
+        assert!(
+            (0.5 * (l + r) - 100.0).abs() < 1e-9,
+            "saturated forward speed"
+        );
+        assert!(out.has(cmd::OUT_OF_REACH) && !out.has(cmd::ARM_ACTIVE) && !out.has(cmd::STOP));
+        assert!(!out.has(cmd::PREDICTED));
+    }
+
+    #[test]
+    fn sequential_reach_stops_the_platform_and_grips_after_the_dwell() {
+        let mut c = controller(SequencerMode::Sequential);
+        let p = [480.0, -100.0, 0.0]; // in the arm plane, inside d_r and reach
+        let mut t = 0;
+        let out = c.step(t * MS, Some(&estimate(1, t, p)));
+        assert_eq!(out.phase(), Some(Phase::Reach));
+        assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0]);
+        assert!(out.has(cmd::ARM_ACTIVE) && !out.has(cmd::OUT_OF_REACH));
+        let arm = ArmSolver::new(&RobotConfig::default());
+        let wrist = arm.wrist_from_counts(out.joint_ref_counts);
+        assert!((wrist - Point3::from(p)).norm() < 3.0);
+        // Fresh frames every 60 ms: Grip at 500 ms, Gripped 500 ms later.
+        let mut phases = vec![];
+        while t < 1200 {
+            t += 60;
+            let out = c.step(t * MS, Some(&estimate(t / 60 + 1, t, p)));
+            assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0]);
+            phases.push((t, out.phase().unwrap(), out.servo_pulse_us[2]));
+        }
+        let first = |ph| phases.iter().find(|x| x.1 == ph).map(|x| (x.0, x.2));
+        assert_eq!(first(Phase::Grip), Some((540, 2000)));
+        assert_eq!(first(Phase::Gripped), Some((1080, 2000)));
+    }
+
+    #[test]
+    fn measured_joints_delay_the_grip_until_the_wrist_arrives() {
+        let mut c = controller(SequencerMode::Sequential);
+        let p = [480.0, -100.0, 0.0];
+        let arm = ArmSolver::new(&RobotConfig::default());
+        let far = arm.solve(&Point3::new(200.0, 200.0, 0.0)).unwrap().counts;
+        let mut t = 0;
+        let out = c.step(0, Some(&estimate(1, 0, p)));
+        let goal = out.joint_ref_counts;
+        // The arm is still elsewhere for a second.
+        while t < 1000 {
+            t += 60;
+            c.observe_joints(t * MS, far);
+            assert_eq!(
+                c.step(t * MS, Some(&estimate(t, t, p))).phase(),
+                Some(Phase::Reach)
+            );
+        }
+        // It arrives; the dwell starts now.
+        let arrived = t;
+        while c.phase() == Phase::Reach {
+            t += 60;
+            c.observe_joints(t * MS, goal);
+            c.step(t * MS, Some(&estimate(t, t, p)));
+        }
+        assert!(t - arrived >= 500, "{arrived} → {t}");
+        assert_eq!(c.phase(), Phase::Grip);
+    }
+
+    #[test]
+    fn lost_target_stops_wheels_exactly_and_holds_the_arm_then_recovers() {
+        let mut c = controller(SequencerMode::Sequential);
+        let p = [700.0, -100.0, 60.0];
+        let out = c.step(0, Some(&estimate(1, 0, p)));
+        assert_eq!(out.phase(), Some(Phase::Approach));
+        assert!(out.wheel_rim_mm_s.iter().all(|w| w.abs() > 1.0));
+        let held = out.joint_ref_counts;
+        // The next frame does not see it.
+        let out = c.step(60 * MS, Some(&not_seen(2, 60)));
+        assert_eq!(out.phase(), Some(Phase::Lost));
+        assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0]);
+        assert!(out.has(cmd::STOP) && out.has(cmd::TARGET_LOST) && !out.has(cmd::ARM_ACTIVE));
+        assert_eq!(out.joint_ref_counts, held);
+        assert_eq!(out.trace.frame_seq, 2, "answers the frame that lost it");
+        // No new estimate: still lost, the invalid one is not forgotten into a valid one.
+        let out = c.step(120 * MS, None);
+        assert_eq!(
+            (out.phase(), out.wheel_rim_mm_s),
+            (Some(Phase::Lost), [0.0, 0.0])
+        );
+        // Seen again: Approach resumes and drives.
+        let out = c.step(180 * MS, Some(&estimate(3, 180, p)));
+        assert_eq!(out.phase(), Some(Phase::Approach));
+        assert!(!out.has(cmd::STOP) && out.wheel_rim_mm_s.iter().all(|w| w.abs() > 1.0));
+    }
+
+    #[test]
+    fn a_stale_estimate_times_out() {
+        let mut c = controller(SequencerMode::Sequential);
+        let e = estimate(1, 0, [900.0, -100.0, 0.0]);
+        let out = c.step(0, Some(&e));
+        assert_eq!(out.phase(), Some(Phase::Approach));
+        // Ticks without a new estimate keep acting on it until lost_timeout (600 ms).
+        let out = c.step(540 * MS, None);
+        assert_eq!(out.phase(), Some(Phase::Approach));
+        assert_eq!(out.trace, e.trace);
+        let out = c.step(600 * MS, None);
+        assert_eq!(
+            (out.phase(), out.wheel_rim_mm_s),
+            (Some(Phase::Lost), [0.0, 0.0])
+        );
+        assert_eq!(out.trace, Trace::default());
+    }
+
+    #[test]
+    fn out_of_reach_is_flagged_and_the_arm_keeps_the_last_reachable_pose() {
+        let mut c = controller(SequencerMode::Cooperative);
+        let p = [480.0, -100.0, 0.0];
+        let out = c.step(0, Some(&estimate(1, 0, p)));
+        assert_eq!(out.phase(), Some(Phase::Reach));
+        let reached = out.joint_ref_counts;
+        // The next frame puts the target beyond reach: back to Approach, refs held.
+        let out = c.step(180 * MS, Some(&estimate(2, 180, [900.0, -100.0, 0.0])));
+        assert!(out.has(cmd::OUT_OF_REACH));
+        assert_eq!(out.phase(), Some(Phase::Approach));
+        assert_eq!(out.joint_ref_counts, reached);
+        assert!(out.wheel_rim_mm_s.iter().all(|w| w.is_finite()));
+    }
+
+    #[test]
+    fn cooperative_platform_speed_is_the_one_minus_alpha_share() {
+        let mut c = controller(SequencerMode::Cooperative);
+        let p1 = [480.0, -100.0, 0.0];
+        let out = c.step(0, Some(&estimate(1, 0, p1)));
+        assert_eq!(out.phase(), Some(Phase::Reach));
+        assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0], "nothing to share yet");
+        // The target moves 9 mm away in 180 ms; the platform stood still meanwhile.
+        let p2 = [489.0, -100.0, 0.0];
+        let out = c.step(180 * MS, Some(&estimate(2, 180, p2)));
+        let x1 = 480f64.hypot(100.0);
+        let x2 = 489f64.hypot(100.0);
+        let alpha = crate::workspace::workspace_alpha(x2, 600.0);
+        let v = (1.0 - alpha) * (x2 - x1) / 0.18;
+        let [l, r] = out.wheel_rim_mm_s;
+        assert!((0.5 * (l + r) - v).abs() < 1e-9, "{l} {r} vs {v}");
+        assert!(v > 40.0 && (l - r).abs() < 1e-6, "forward, no turn");
+        assert_eq!(out.phase(), Some(Phase::Reach));
+        assert!(out.has(cmd::ARM_ACTIVE));
+        // Held on the next tick without a new frame.
+        let out = c.step(240 * MS, None);
+        assert!((0.5 * (out.wheel_rim_mm_s[0] + out.wheel_rim_mm_s[1]) - v).abs() < 1e-9);
+    }
+
+    #[test]
+    fn elongated_target_is_gripped_vertically() {
+        let arm = ArmSolver::new(&RobotConfig::default());
+        let p = [480.0, -100.0, 0.0];
+        let q = arm.solve(&Point3::from(p)).unwrap();
+        let q = arm.angles_from_counts(q.counts);
+        let mut c = controller(SequencerMode::Sequential);
+        let mut e = estimate(1, 0, p);
+        e.flags |= est::ELONGATED;
+        e.elongation = 3.0;
+        e.orientation_rad = 0.25;
+        let out = c.step(0, Some(&e));
+        let servo = RobotConfig::default().pitch_servo;
+        assert_eq!(
+            out.servo_pulse_us[0],
+            servo.pulse_us(-std::f64::consts::FRAC_PI_2 - q.theta1_rad - q.theta2_rad)
+        );
+        assert_eq!(
+            out.servo_pulse_us[1],
+            RobotConfig::default().roll_servo.pulse_us(0.25)
+        );
+        let mut c = controller(SequencerMode::Sequential);
+        let out = c.step(0, Some(&estimate(1, 0, p)));
+        assert_eq!(
+            out.servo_pulse_us[0],
+            servo.pulse_us(-q.theta1_rad - q.theta2_rad)
+        );
+        assert_eq!(out.servo_pulse_us[1], 1500);
+    }
+
+    #[test]
+    fn predicted_estimates_are_flagged() {
+        let mut c = controller(SequencerMode::Sequential);
+        let mut e = estimate(1, 10, [900.0, -100.0, 0.0]);
+        e.flags |= est::VELOCITY_VALID;
+        e.predictor = Predictor::Linear.code();
+        // A velocity alone is not a prediction: only an estimate moved forward is.
+        assert!(!c.step(30 * MS, Some(&e)).has(cmd::PREDICTED));
+        let moved = crate::prediction::extrapolate(
+            &e,
+            &StereoRig::thesis(),
+            50 * MS,
+            std::time::Duration::from_secs(1),
+        );
+        assert!(moved.has(est::PREDICTED) && moved.predicted_to_ns == 50 * MS);
+        assert!(c.step(60 * MS, Some(&moved)).has(cmd::PREDICTED));
+    }
+
+    #[test]
+    fn nonsense_estimates_never_produce_nan() {
+        let mut c = controller(SequencerMode::Cooperative);
+        for (k, p) in [
+            [f64::NAN, 0.0, 0.0],
+            [1e12, -1e12, 3.0],
+            [-500.0, 0.0, 0.0],
+            [83.0, 0.0, 0.0],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let mut e = estimate(1, 0, [500.0, -100.0, 0.0]);
+            e.point_arm_mm = p;
+            e.left_centroid_px = [f64::NAN, f64::NAN];
+            let out = c.step(k as u64 * 60 * MS, Some(&e));
+            assert!(
+                out.wheel_rim_mm_s.iter().all(|w| w.is_finite()),
+                "{p:?}: {out:?}"
+            );
+            assert!(out.servo_pulse_us.iter().all(|s| (1000..=2000).contains(s)));
+        }
+    }
+}

@@ -1,0 +1,539 @@
+//! The task sequencer (thesis §7.1, §7.5, Tables 7.2–7.3, SPEC §7) as a pure state machine.
+//!
+//! Phases (`momac_types::msg::Phase`): `Search → Approach → Reach → Grip → Gripped`, plus
+//! `Lost`. Each [`Sequencer::step`] takes the time and what the controller made of the latest
+//! estimate (an [`Observation`], or `None` when the target is not seen) and returns a
+//! [`Decision`]: the phase and what platform, arm and fingers must do. No clock, no I/O: a
+//! test drives it with made-up times and observations.
+//!
+//! | phase | platform | arm | fingers | leaves for |
+//! |---|---|---|---|---|
+//! | Search | stopped | holds | open | Approach when seen |
+//! | Approach | laws (eq 7.31–7.32) | holds | open | Reach when the target is in the workspace and reached (`d_T ≤ d_r + reach_tolerance_mm`); sequential: and oriented |
+//! | Reach | sequential: stopped; cooperative: angular law + share (eq 7.55) | tracks by IK | open | Grip after `grip_dwell` on target; Approach if the target leaves the workspace (sequential: or turns 2× the tolerance out of line) |
+//! | Grip | as Reach | tracks | closed | Gripped after `close_time` |
+//! | Gripped | stopped | holds the grip | closed | — (terminal) |
+//! | Lost | stopped | holds | unchanged | the phase it came from, when seen again |
+
+use std::time::Duration;
+
+use momac_types::config::{SequencerConfig, SequencerMode};
+use momac_types::msg::Phase;
+
+/// What the controller measured about the target this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// The instant the estimate represents (its capture time), ns: an estimate older than
+    /// `lost_timeout` counts as lost even when it keeps being offered.
+    pub measured_ns: u64,
+    /// `C_T − C_r` in the left image, px; `None` when either column is unknown.
+    pub column_error_px: Option<f64>,
+    /// `d_T`, the target's floor distance from the arm base, mm.
+    pub floor_distance_mm: f64,
+    /// The target is in the efficient workspace (fig 7.16): the arm reaches it (IK solved,
+    /// within the potentiometers' range) and both cameras see it.
+    pub in_workspace: bool,
+    /// Distance from the wrist to the target, mm; `None` when unknown.
+    pub wrist_error_mm: Option<f64>,
+}
+
+/// What the platform does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlatformMode {
+    /// Wheels at exactly zero.
+    Stopped,
+    /// Both platform laws (eq 7.31–7.32): approach.
+    Approach,
+    /// Cooperative: the angular law and the `(1 − α)` share of distance changes (eq 7.55).
+    Share,
+}
+
+/// What the arm does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArmMode {
+    /// The arm keeps its last references (or is not commanded at all before the first).
+    Hold,
+    /// The arm follows the instantaneous target by IK.
+    Track,
+}
+
+/// One tick's decision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Decision {
+    /// The phase after this tick.
+    pub phase: Phase,
+    /// Platform behaviour.
+    pub platform: PlatformMode,
+    /// Arm behaviour.
+    pub arm: ArmMode,
+    /// Fingers closed (`true`) or open.
+    pub fingers_closed: bool,
+    /// No usable target this tick.
+    pub target_lost: bool,
+}
+
+/// The state machine.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sequencer {
+    cfg: SequencerConfig,
+    phase: Phase,
+    /// The phase `Lost` came from and resumes.
+    resume: Phase,
+    /// When the wrist came within `grip_tolerance_mm` (Reach).
+    on_target_since_ns: Option<u64>,
+    /// When the fingers started closing (Grip).
+    closing_since_ns: Option<u64>,
+}
+
+fn elapsed(now_ns: u64, since_ns: u64, d: Duration) -> bool {
+    u128::from(now_ns.saturating_sub(since_ns)) >= d.as_nanos()
+}
+
+impl Sequencer {
+    /// Factor on `orient_tolerance_px` beyond which a sequential Reach gives the target back to
+    /// the platform: a hysteresis, so that noise around the tolerance does not toggle phases.
+    pub const REORIENT_FACTOR: f64 = 2.0;
+
+    /// A sequencer in `Search`.
+    pub fn new(cfg: &SequencerConfig) -> Self {
+        Self {
+            cfg: *cfg,
+            phase: Phase::Search,
+            resume: Phase::Search,
+            on_target_since_ns: None,
+            closing_since_ns: None,
+        }
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The configuration it runs with.
+    pub fn config(&self) -> &SequencerConfig {
+        &self.cfg
+    }
+
+    /// Whether an observation is fresh enough to act on at `now_ns`.
+    fn fresh(&self, now_ns: u64, obs: &Observation) -> bool {
+        !elapsed(now_ns, obs.measured_ns, self.cfg.lost_timeout)
+    }
+
+    fn oriented(&self, obs: &Observation, factor: f64) -> bool {
+        obs.column_error_px
+            .is_some_and(|e| e.abs() < factor * self.cfg.orient_tolerance_px)
+    }
+
+    /// Approach is done: the target is reached and in the workspace, and in sequential mode
+    /// also oriented (Table 7.2); cooperative mode does not wait for the orientation, its
+    /// angular law keeps running (Table 7.3).
+    ///
+    /// "Reached" is `d_T ≤ d_r + reach_tolerance_mm`, not the literal `d_T ≤ d_r`: the linear
+    /// law is proportional (`v = e·w_max`), so from beyond `d_r` the distance only approaches
+    /// it asymptotically (with the vision delay `k·τ ≈ 0.11 < 1/e` it does not even overshoot)
+    /// and the literal test would wait forever. The arm takes up the remaining few mm.
+    ///
+    /// Cooperative mode needs "reached" too, although SPEC §7 only says "once the target is in
+    /// the workspace": entering at the first reachable tick puts the arm at full stretch
+    /// (`x_i ≈ l1 + l2`, `α ≈ 0.01`), where the platform's delayed share cannot keep any
+    /// recession of the target inside the reach and the phases chatter. At `d_r` the arm has
+    /// the margin the thesis chose `d_r` for.
+    fn approach_done(&self, obs: &Observation, stop_distance_mm: f64) -> bool {
+        let reached = obs.floor_distance_mm <= stop_distance_mm + self.cfg.reach_tolerance_mm;
+        let oriented = match self.cfg.mode {
+            SequencerMode::Sequential => self.oriented(obs, 1.0),
+            SequencerMode::Cooperative => true,
+        };
+        obs.in_workspace && reached && oriented
+    }
+
+    /// Reach must go back to Approach.
+    fn reach_lost(&self, obs: &Observation) -> bool {
+        match self.cfg.mode {
+            SequencerMode::Sequential => {
+                !obs.in_workspace || !self.oriented(obs, Self::REORIENT_FACTOR)
+            }
+            SequencerMode::Cooperative => !obs.in_workspace,
+        }
+    }
+
+    /// The platform's mode while the arm works.
+    fn working_platform(&self) -> PlatformMode {
+        match self.cfg.mode {
+            SequencerMode::Sequential => PlatformMode::Stopped,
+            SequencerMode::Cooperative => PlatformMode::Share,
+        }
+    }
+
+    fn fingers_closed(phase: Phase) -> bool {
+        matches!(phase, Phase::Grip | Phase::Gripped)
+    }
+
+    fn decision(&self, target_lost: bool) -> Decision {
+        let (platform, arm) = match self.phase {
+            Phase::Search | Phase::Lost => (PlatformMode::Stopped, ArmMode::Hold),
+            Phase::Approach => (PlatformMode::Approach, ArmMode::Hold),
+            Phase::Reach | Phase::Grip => (self.working_platform(), ArmMode::Track),
+            Phase::Gripped => (PlatformMode::Stopped, ArmMode::Hold),
+        };
+        let fingers_phase = if self.phase == Phase::Lost {
+            self.resume
+        } else {
+            self.phase
+        };
+        Decision {
+            phase: self.phase,
+            platform,
+            arm,
+            fingers_closed: Self::fingers_closed(fingers_phase),
+            target_lost,
+        }
+    }
+
+    fn enter(&mut self, phase: Phase, now_ns: u64) {
+        match phase {
+            Phase::Reach => self.on_target_since_ns = None,
+            Phase::Grip if self.phase != Phase::Lost => self.closing_since_ns = Some(now_ns),
+            _ => {}
+        }
+        self.phase = phase;
+    }
+
+    /// Advances the machine by one control tick.
+    ///
+    /// `obs` is `None` when there is no valid estimate (the latest one is invalid, or there has
+    /// never been one); an observation older than `lost_timeout` counts as none. `stop_distance_mm`
+    /// is the platform's `d_r` (the "reached" threshold of Table 7.2).
+    pub fn step(
+        &mut self,
+        now_ns: u64,
+        obs: Option<&Observation>,
+        stop_distance_mm: f64,
+    ) -> Decision {
+        let obs = obs.filter(|o| self.fresh(now_ns, o));
+
+        // Gripped is terminal: the target is in the fingers (and may be hidden by them).
+        if self.phase == Phase::Gripped {
+            return self.decision(obs.is_none());
+        }
+
+        let Some(obs) = obs else {
+            match self.phase {
+                Phase::Search => {}
+                Phase::Lost => {
+                    // The fingers of a Grip keep closing open loop, vision or not: the grasp
+                    // completes while the target is out of sight.
+                    if self.resume == Phase::Grip
+                        && self
+                            .closing_since_ns
+                            .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time))
+                    {
+                        self.phase = Phase::Gripped;
+                    }
+                }
+                other => {
+                    self.resume = other;
+                    self.phase = Phase::Lost;
+                }
+            }
+            return self.decision(true);
+        };
+
+        if self.phase == Phase::Lost {
+            let resume = self.resume;
+            self.enter(resume, now_ns);
+        }
+
+        if self.phase == Phase::Search {
+            self.enter(Phase::Approach, now_ns);
+        }
+        if self.phase == Phase::Reach && self.reach_lost(obs) {
+            self.enter(Phase::Approach, now_ns);
+        } else if self.phase == Phase::Approach && self.approach_done(obs, stop_distance_mm) {
+            self.enter(Phase::Reach, now_ns);
+        }
+        // The dwell starts on the tick the wrist is on target, including the tick Reach began.
+        if self.phase == Phase::Reach {
+            if obs
+                .wrist_error_mm
+                .is_some_and(|e| e <= self.cfg.grip_tolerance_mm)
+            {
+                let since = *self.on_target_since_ns.get_or_insert(now_ns);
+                if elapsed(now_ns, since, self.cfg.grip_dwell) {
+                    self.enter(Phase::Grip, now_ns);
+                }
+            } else {
+                self.on_target_since_ns = None;
+            }
+        }
+        if self.phase == Phase::Grip
+            && self
+                .closing_since_ns
+                .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time))
+        {
+            self.enter(Phase::Gripped, now_ns);
+        }
+        self.decision(false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    const D_R: f64 = 500.0;
+
+    fn cfg(mode: SequencerMode) -> SequencerConfig {
+        SequencerConfig {
+            mode,
+            ..SequencerConfig::default()
+        } // tol 10 px, 15 mm, 500/500/600 ms
+    }
+
+    /// A target seen at `t_ms` with the given column error, distance and reach.
+    fn seen(t_ms: u64, err_px: f64, d_mm: f64, in_ws: bool, wrist_mm: f64) -> Observation {
+        Observation {
+            measured_ns: t_ms * MS,
+            column_error_px: Some(err_px),
+            floor_distance_mm: d_mm,
+            in_workspace: in_ws,
+            wrist_error_mm: Some(wrist_mm),
+        }
+    }
+
+    #[test]
+    fn search_stays_stopped_until_seen_then_approaches() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let d = s.step(0, None, D_R);
+        assert_eq!(
+            (d.phase, d.platform, d.arm),
+            (Phase::Search, PlatformMode::Stopped, ArmMode::Hold)
+        );
+        assert!(d.target_lost && !d.fingers_closed);
+        let d = s.step(60 * MS, Some(&seen(60, 100.0, 1500.0, false, 900.0)), D_R);
+        assert_eq!(
+            (d.phase, d.platform),
+            (Phase::Approach, PlatformMode::Approach)
+        );
+        assert!(!d.target_lost);
+    }
+
+    #[test]
+    fn approach_needs_orientation_distance_and_workspace_in_sequential_mode() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        s.step(0, Some(&seen(0, 100.0, 1500.0, false, 900.0)), D_R);
+        // Reached and in the workspace but not oriented.
+        assert_eq!(
+            s.step(60 * MS, Some(&seen(60, 12.0, 480.0, true, 5.0)), D_R)
+                .phase,
+            Phase::Approach
+        );
+        // Oriented and in the workspace but not reached.
+        assert_eq!(
+            s.step(120 * MS, Some(&seen(120, 3.0, 520.0, true, 5.0)), D_R)
+                .phase,
+            Phase::Approach
+        );
+        // Oriented and reached but out of the workspace.
+        assert_eq!(
+            s.step(180 * MS, Some(&seen(180, 3.0, 480.0, false, 5.0)), D_R)
+                .phase,
+            Phase::Approach
+        );
+        // All three.
+        let d = s.step(240 * MS, Some(&seen(240, -3.0, 500.0, true, 5.0)), D_R);
+        assert_eq!(
+            (d.phase, d.platform, d.arm),
+            (Phase::Reach, PlatformMode::Stopped, ArmMode::Track)
+        );
+    }
+
+    #[test]
+    fn reach_grip_gripped_with_dwell_timing() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        s.step(0, Some(&seen(0, 0.0, 490.0, true, 200.0)), D_R);
+        assert_eq!(s.phase(), Phase::Reach);
+        // The arm moves: off target, then on target from t = 300 ms.
+        assert_eq!(
+            s.step(100 * MS, Some(&seen(100, 0.0, 490.0, true, 80.0)), D_R)
+                .phase,
+            Phase::Reach
+        );
+        let mut t = 300;
+        while t < 800 {
+            let d = s.step(t * MS, Some(&seen(t, 0.0, 490.0, true, 10.0)), D_R);
+            assert_eq!(d.phase, Phase::Reach, "at {t} ms");
+            assert!(!d.fingers_closed);
+            t += 60;
+        }
+        // A wobble out of tolerance restarts the dwell.
+        s.step(800 * MS, Some(&seen(800, 0.0, 490.0, true, 16.0)), D_R);
+        for t in [860, 1000, 1300] {
+            assert_eq!(
+                s.step(t * MS, Some(&seen(t, 0.0, 490.0, true, 14.0)), D_R)
+                    .phase,
+                Phase::Reach
+            );
+        }
+        // 500 ms after 860 ms: grip.
+        let d = s.step(1360 * MS, Some(&seen(1360, 0.0, 490.0, true, 14.0)), D_R);
+        assert_eq!(
+            (d.phase, d.arm, d.platform),
+            (Phase::Grip, ArmMode::Track, PlatformMode::Stopped)
+        );
+        assert!(d.fingers_closed);
+        assert_eq!(
+            s.step(1800 * MS, Some(&seen(1800, 0.0, 490.0, true, 14.0)), D_R)
+                .phase,
+            Phase::Grip
+        );
+        let d = s.step(1860 * MS, Some(&seen(1860, 0.0, 490.0, true, 14.0)), D_R);
+        assert_eq!(
+            (d.phase, d.arm, d.platform),
+            (Phase::Gripped, ArmMode::Hold, PlatformMode::Stopped)
+        );
+        assert!(d.fingers_closed);
+        // Terminal, seen or not.
+        assert_eq!(s.step(5000 * MS, None, D_R).phase, Phase::Gripped);
+        assert_eq!(
+            s.step(
+                5060 * MS,
+                Some(&seen(5060, 200.0, 900.0, false, 300.0)),
+                D_R
+            )
+            .phase,
+            Phase::Gripped
+        );
+    }
+
+    #[test]
+    fn invalid_estimate_loses_the_target_and_stops_everything_then_recovers() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        s.step(0, Some(&seen(0, 50.0, 1200.0, false, 700.0)), D_R);
+        assert_eq!(s.phase(), Phase::Approach);
+        let d = s.step(60 * MS, None, D_R);
+        assert_eq!(
+            (d.phase, d.platform, d.arm),
+            (Phase::Lost, PlatformMode::Stopped, ArmMode::Hold)
+        );
+        assert!(d.target_lost);
+        assert_eq!(s.step(120 * MS, None, D_R).phase, Phase::Lost);
+        // Seen again: back to Approach.
+        let d = s.step(180 * MS, Some(&seen(180, 40.0, 1100.0, false, 600.0)), D_R);
+        assert_eq!(
+            (d.phase, d.platform),
+            (Phase::Approach, PlatformMode::Approach)
+        );
+    }
+
+    #[test]
+    fn a_stale_estimate_times_out_into_lost() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let old = seen(0, 50.0, 1200.0, false, 700.0);
+        // The same estimate offered tick after tick: fine until lost_timeout (600 ms).
+        for t in [0, 60, 300, 599] {
+            assert_eq!(
+                s.step(t * MS, Some(&old), D_R).phase,
+                Phase::Approach,
+                "{t} ms"
+            );
+        }
+        let d = s.step(600 * MS, Some(&old), D_R);
+        assert_eq!((d.phase, d.platform), (Phase::Lost, PlatformMode::Stopped));
+    }
+
+    #[test]
+    fn lost_during_reach_resumes_reach_with_a_fresh_dwell() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        s.step(0, Some(&seen(0, 0.0, 490.0, true, 5.0)), D_R);
+        s.step(400 * MS, Some(&seen(400, 0.0, 490.0, true, 5.0)), D_R);
+        let d = s.step(460 * MS, None, D_R);
+        assert_eq!((d.phase, d.arm), (Phase::Lost, ArmMode::Hold));
+        assert!(!d.fingers_closed);
+        let d = s.step(520 * MS, Some(&seen(520, 0.0, 490.0, true, 5.0)), D_R);
+        assert_eq!((d.phase, d.arm), (Phase::Reach, ArmMode::Track));
+        // The dwell restarted at 520 ms, not at 0.
+        assert_eq!(
+            s.step(1000 * MS, Some(&seen(1000, 0.0, 490.0, true, 5.0)), D_R)
+                .phase,
+            Phase::Reach
+        );
+        assert_eq!(
+            s.step(1020 * MS, Some(&seen(1020, 0.0, 490.0, true, 5.0)), D_R)
+                .phase,
+            Phase::Grip
+        );
+    }
+
+    #[test]
+    fn a_grip_completes_while_the_target_is_out_of_sight() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        s.step(0, Some(&seen(0, 0.0, 490.0, true, 5.0)), D_R);
+        assert_eq!(
+            s.step(500 * MS, Some(&seen(500, 0.0, 490.0, true, 5.0)), D_R)
+                .phase,
+            Phase::Grip
+        );
+        let d = s.step(700 * MS, None, D_R);
+        assert_eq!(d.phase, Phase::Lost);
+        assert!(d.fingers_closed, "the fingers keep closing");
+        assert_eq!(s.step(1000 * MS, None, D_R).phase, Phase::Gripped);
+    }
+
+    #[test]
+    fn reach_returns_to_approach_when_the_target_leaves() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        s.step(0, Some(&seen(0, 0.0, 490.0, true, 5.0)), D_R);
+        assert_eq!(s.phase(), Phase::Reach);
+        // Within the hysteresis (< 2 × 10 px): stays.
+        assert_eq!(
+            s.step(60 * MS, Some(&seen(60, 15.0, 490.0, true, 5.0)), D_R)
+                .phase,
+            Phase::Reach
+        );
+        assert_eq!(
+            s.step(120 * MS, Some(&seen(120, 25.0, 490.0, true, 5.0)), D_R)
+                .phase,
+            Phase::Approach
+        );
+        s.step(180 * MS, Some(&seen(180, 0.0, 490.0, true, 5.0)), D_R);
+        assert_eq!(s.phase(), Phase::Reach);
+        assert_eq!(
+            s.step(240 * MS, Some(&seen(240, 0.0, 700.0, false, 5.0)), D_R)
+                .phase,
+            Phase::Approach
+        );
+    }
+
+    #[test]
+    fn cooperative_mode_shares_once_in_the_workspace() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Cooperative));
+        s.step(0, Some(&seen(0, 80.0, 900.0, false, 400.0)), D_R);
+        assert_eq!(s.phase(), Phase::Approach);
+        // Reachable but beyond d_r: the arm would be at full stretch, keep approaching.
+        assert_eq!(
+            s.step(60 * MS, Some(&seen(60, 30.0, 540.0, true, 40.0)), D_R)
+                .phase,
+            Phase::Approach
+        );
+        // Reached, in the workspace and not oriented: cooperative Reach all the same.
+        let d = s.step(120 * MS, Some(&seen(120, 30.0, 505.0, true, 40.0)), D_R);
+        assert_eq!(
+            (d.phase, d.platform, d.arm),
+            (Phase::Reach, PlatformMode::Share, ArmMode::Track)
+        );
+        // Orientation and distance do not send it back; leaving the workspace does.
+        assert_eq!(
+            s.step(180 * MS, Some(&seen(180, 60.0, 540.0, true, 40.0)), D_R)
+                .phase,
+            Phase::Reach
+        );
+        assert_eq!(
+            s.step(240 * MS, Some(&seen(240, 0.0, 800.0, false, 40.0)), D_R)
+                .phase,
+            Phase::Approach
+        );
+    }
+}
