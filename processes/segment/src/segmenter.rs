@@ -1,0 +1,299 @@
+//! The stage: [`Segmenter`] for one camera, [`StereoSegmenter`] for a stereo frame.
+
+use momac_types::config::SegmentConfig;
+use momac_types::msg::{BlobPair, CameraBlob, Encoding, StereoFrameHeader};
+
+use crate::error::{CreateError, FrameError};
+use crate::kernel::{self, Window};
+use crate::moments::RawMoments;
+use crate::roi::Roi;
+
+/// Widest image accepted, px: the bound under which the integer moments cannot overflow and
+/// stay exact as `f64` (see [the crate docs](crate#performance-and-exactness)).
+pub const MAX_WIDTH_PX: u32 = 4096;
+
+/// Tallest image accepted, px (same reason as [`MAX_WIDTH_PX`]).
+pub const MAX_HEIGHT_PX: u32 = 4096;
+
+/// Threshold + moments for the images of one camera (thesis §2.4, eq 3.46–3.47).
+///
+/// Built once for an image geometry; [`Segmenter::step`] then segments one mono8 image per
+/// call in a single pass, without allocating. By default the moments are global — every bright
+/// pixel of the image, the thesis's behaviour; [`Segmenter::set_roi`] restricts them to a
+/// tracking window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segmenter {
+    config: SegmentConfig,
+    width_px: u32,
+    height_px: u32,
+    stride_bytes: u32,
+    image_len: usize,
+    roi: Option<Roi>,
+}
+
+impl Segmenter {
+    /// A segmenter for mono8 images of `width_px × height_px` pixels whose rows start
+    /// `stride_bytes` apart (the bytes between a row's end and the next row are padding and
+    /// are never read).
+    ///
+    /// # Errors
+    ///
+    /// [`CreateError`] when the image is empty, larger than [`MAX_WIDTH_PX`] ×
+    /// [`MAX_HEIGHT_PX`], the stride is shorter than a row, or the configuration cannot work
+    /// (`threshold = 255`, `min_area_px = 0`, `elongation_ratio` not finite or below 1).
+    pub fn new(
+        config: &SegmentConfig,
+        width_px: u32,
+        height_px: u32,
+        stride_bytes: u32,
+    ) -> Result<Self, CreateError> {
+        if width_px == 0 || height_px == 0 {
+            return Err(CreateError::EmptyImage {
+                width_px,
+                height_px,
+            });
+        }
+        if width_px > MAX_WIDTH_PX {
+            return Err(CreateError::TooWide { width_px });
+        }
+        if height_px > MAX_HEIGHT_PX {
+            return Err(CreateError::TooTall { height_px });
+        }
+        if stride_bytes < width_px {
+            return Err(CreateError::StrideTooShort {
+                stride_bytes,
+                width_px,
+            });
+        }
+        let image_len = usize::try_from(stride_bytes)
+            .ok()
+            .and_then(|s| s.checked_mul(height_px as usize))
+            .ok_or(CreateError::TooLarge {
+                stride_bytes,
+                height_px,
+            })?;
+        if config.threshold == u8::MAX {
+            return Err(CreateError::ThresholdTooHigh);
+        }
+        if config.min_area_px == 0 {
+            return Err(CreateError::ZeroMinArea);
+        }
+        if !(config.elongation_ratio.is_finite() && config.elongation_ratio >= 1.0) {
+            return Err(CreateError::BadElongationRatio {
+                ratio: config.elongation_ratio,
+            });
+        }
+        Ok(Self {
+            config: *config,
+            width_px,
+            height_px,
+            stride_bytes,
+            image_len,
+            roi: None,
+        })
+    }
+
+    /// Image width, px.
+    pub fn width_px(&self) -> u32 {
+        self.width_px
+    }
+
+    /// Image height, px.
+    pub fn height_px(&self) -> u32 {
+        self.height_px
+    }
+
+    /// Bytes from one row to the next.
+    pub fn stride_bytes(&self) -> u32 {
+        self.stride_bytes
+    }
+
+    /// Bytes of one image, `stride × height`: what [`Segmenter::step`] expects.
+    pub fn image_len(&self) -> usize {
+        self.image_len
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SegmentConfig {
+        &self.config
+    }
+
+    /// Restricts the moments to a tracking window (clipped to the image), or with `None`
+    /// returns to global moments over the whole image (the thesis's behaviour, the default).
+    /// Returns the window as clipped: an empty one means the next frames are "not seen".
+    pub fn set_roi(&mut self, roi: Option<Roi>) -> Option<Roi> {
+        self.roi = roi.map(|r| r.clip(self.width_px, self.height_px));
+        self.roi
+    }
+
+    /// The tracking window in force (clipped), `None` for global moments.
+    pub fn roi(&self) -> Option<Roi> {
+        self.roi
+    }
+
+    /// Segments one image: raw moments of the pixels strictly brighter than the threshold
+    /// (inside the window, if one is set), and the centroid, orientation and axes that follow.
+    /// The blob is "not seen" (`seen = 0`, derived fields zero) with fewer than `min_area_px`
+    /// bright pixels. One pass, no allocation.
+    ///
+    /// # Errors
+    ///
+    /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
+    pub fn step(&mut self, image: &[u8]) -> Result<CameraBlob, FrameError> {
+        Ok(self.moments(image)?.to_blob(self.config.min_area_px))
+    }
+
+    /// The raw moments [`Segmenter::step`] starts from (same checks, same pass).
+    ///
+    /// # Errors
+    ///
+    /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
+    pub fn moments(&self, image: &[u8]) -> Result<RawMoments, FrameError> {
+        if image.len() != self.image_len {
+            return Err(FrameError::ImageLength {
+                actual: image.len(),
+                expected: self.image_len,
+                stride_bytes: self.stride_bytes,
+                height_px: self.height_px,
+            });
+        }
+        let window = match self.roi {
+            None => Window::full(self.width_px as usize, self.height_px as usize),
+            Some(roi) => roi.window(),
+        };
+        Ok(kernel::accumulate(
+            image,
+            self.stride_bytes as usize,
+            window,
+            self.config.threshold,
+        ))
+    }
+
+    /// Whether a seen blob counts as elongated: major over minor axis at least
+    /// `elongation_ratio` (a one-pixel-wide line, minor axis 0, is elongated; a single pixel is
+    /// not). Decides the gripper pitch (thesis §3.4.3, SPEC §6).
+    pub fn is_elongated(&self, blob: &CameraBlob) -> bool {
+        blob.is_seen()
+            && blob.major_axis_px > 0.0
+            && blob.major_axis_px >= self.config.elongation_ratio * blob.minor_axis_px
+    }
+}
+
+/// Both cameras of a stereo frame: one [`Segmenter`] each, so that each can have its own
+/// tracking window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StereoSegmenter {
+    left: Segmenter,
+    right: Segmenter,
+}
+
+impl StereoSegmenter {
+    /// Segmenters for two images of the same geometry (see [`Segmenter::new`]).
+    ///
+    /// # Errors
+    ///
+    /// As [`Segmenter::new`].
+    pub fn new(
+        config: &SegmentConfig,
+        width_px: u32,
+        height_px: u32,
+        stride_bytes: u32,
+    ) -> Result<Self, CreateError> {
+        let left = Segmenter::new(config, width_px, height_px, stride_bytes)?;
+        Ok(Self {
+            right: left.clone(),
+            left,
+        })
+    }
+
+    /// Segmenters for the geometry a frame header announces.
+    ///
+    /// # Errors
+    ///
+    /// [`CreateError::UnsupportedEncoding`] unless the header says mono8; otherwise as
+    /// [`Segmenter::new`].
+    pub fn for_header(
+        config: &SegmentConfig,
+        header: &StereoFrameHeader,
+    ) -> Result<Self, CreateError> {
+        if header.encoding() != Some(Encoding::Mono8) {
+            return Err(CreateError::UnsupportedEncoding {
+                code: header.encoding,
+                mono8: Encoding::Mono8.code(),
+            });
+        }
+        Self::new(
+            config,
+            header.width_px,
+            header.height_px,
+            header.stride_bytes,
+        )
+    }
+
+    /// The left camera's segmenter.
+    pub fn left(&self) -> &Segmenter {
+        &self.left
+    }
+
+    /// The left camera's segmenter, e.g. to set its tracking window.
+    pub fn left_mut(&mut self) -> &mut Segmenter {
+        &mut self.left
+    }
+
+    /// The right camera's segmenter.
+    pub fn right(&self) -> &Segmenter {
+        &self.right
+    }
+
+    /// The right camera's segmenter, e.g. to set its tracking window.
+    pub fn right_mut(&mut self) -> &mut Segmenter {
+        &mut self.right
+    }
+
+    /// Segments both images of a frame (payload = left image then right image, as
+    /// `stereo/frames` carries them). The pair's trace is the header's, unchanged: the caller
+    /// stamps `Stage::Segment` when it publishes.
+    ///
+    /// # Errors
+    ///
+    /// [`FrameError::Encoding`] unless the header says mono8, [`FrameError::Geometry`] if its
+    /// size or stride is not the configured one, [`FrameError::PayloadLength`] if the payload is
+    /// not the two images the header announces.
+    pub fn step(
+        &mut self,
+        header: &StereoFrameHeader,
+        payload: &[u8],
+    ) -> Result<BlobPair, FrameError> {
+        if header.encoding() != Some(Encoding::Mono8) {
+            return Err(FrameError::Encoding {
+                code: header.encoding,
+                mono8: Encoding::Mono8.code(),
+            });
+        }
+        let geometry = (header.width_px, header.height_px, header.stride_bytes);
+        let expected = (
+            self.left.width_px,
+            self.left.height_px,
+            self.left.stride_bytes,
+        );
+        if geometry != expected {
+            return Err(FrameError::Geometry {
+                width_px: header.width_px,
+                height_px: header.height_px,
+                stride_bytes: header.stride_bytes,
+                expected_width_px: expected.0,
+                expected_height_px: expected.1,
+                expected_stride_bytes: expected.2,
+            });
+        }
+        let (left, right) = header.split(payload).ok_or(FrameError::PayloadLength {
+            actual: payload.len(),
+            expected: header.payload_len(),
+        })?;
+        Ok(BlobPair {
+            trace: header.trace,
+            left: self.left.step(left)?,
+            right: self.right.step(right)?,
+        })
+    }
+}
