@@ -51,6 +51,17 @@ pub struct Shape {
 }
 
 impl RawMoments {
+    /// Adds one pixel at column `u`, row `v` (the reference path: the fused kernel adds whole
+    /// row sums instead).
+    pub fn add_pixel(&mut self, u: u64, v: u64) {
+        self.m00 += 1;
+        self.m10 += u;
+        self.m01 += v;
+        self.m20 += u * u;
+        self.m11 += u * v;
+        self.m02 += v * v;
+    }
+
     /// The shape of the pixel set, or `None` for the empty set (`m00 = 0`).
     ///
     /// The central moments are formed exactly in `i128` (`m00²·μ'20 = m00·m20 − m10²`, …) and
@@ -166,12 +177,7 @@ mod tests {
     fn of(pixels: &[(u64, u64)]) -> RawMoments {
         let mut m = RawMoments::default();
         for &(u, v) in pixels {
-            m.m00 += 1;
-            m.m10 += u;
-            m.m01 += v;
-            m.m20 += u * u;
-            m.m11 += u * v;
-            m.m02 += v * v;
+            m.add_pixel(u, v);
         }
         m
     }

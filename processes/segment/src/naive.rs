@@ -50,13 +50,7 @@ pub fn mask_moments(mask: &[u8], width: usize) -> RawMoments {
     for (v, row) in mask.chunks(width).enumerate() {
         for (u, &set) in row.iter().enumerate() {
             if set != 0 {
-                let (u, v) = (u as u64, v as u64);
-                m.m00 += 1;
-                m.m10 += u;
-                m.m01 += v;
-                m.m20 += u * u;
-                m.m11 += u * v;
-                m.m02 += v * v;
+                m.add_pixel(u as u64, v as u64);
             }
         }
     }

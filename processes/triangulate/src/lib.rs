@@ -55,6 +55,9 @@ pub mod predict;
 pub mod stage;
 pub mod triangulation;
 
+#[cfg(test)]
+mod test_noise;
+
 pub use predict::{
     MotionPredictor, Prediction, PredictionConfigError, UpdateOutcome, left_column_of_arm_point_px,
     reproject_column_px,

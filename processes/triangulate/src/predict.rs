@@ -412,23 +412,7 @@ mod tests {
         Predictor::AlphaBeta,
     ];
 
-    /// Deterministic Gaussian noise (xorshift + Box–Muller).
-    struct Noise(u64);
-    impl Noise {
-        fn uniform(&mut self) -> f64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        }
-        fn gaussian(&mut self) -> f64 {
-            let (a, b) = (self.uniform(), self.uniform());
-            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-        }
-        fn vector(&mut self, sd: f64) -> Vector3<f64> {
-            Vector3::new(self.gaussian(), self.gaussian(), self.gaussian()) * sd
-        }
-    }
+    use crate::test_noise::Noise;
 
     fn along(p0: Point3<f64>, v_mm_s: Vector3<f64>, t_ns: u64) -> Point3<f64> {
         p0 + v_mm_s * (t_ns as f64 * 1e-9)

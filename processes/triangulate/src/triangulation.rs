@@ -484,21 +484,7 @@ mod tests {
         }
     }
 
-    /// Standard normal deviates from a fixed xorshift stream (Box–Muller): reproducible noise
-    /// without a dependency.
-    struct Noise(u64);
-    impl Noise {
-        fn uniform(&mut self) -> f64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        }
-        fn gaussian(&mut self) -> f64 {
-            let (a, b) = (self.uniform(), self.uniform());
-            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-        }
-    }
+    use crate::test_noise::Noise;
 
     /// Pixel noise of σ = 0.5 px on all four centroid coordinates, over a grid of points in
     /// both views at 0.5–2 m. Per point, the error is normalised by the depth resolution
