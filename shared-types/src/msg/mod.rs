@@ -42,6 +42,39 @@ pub const ALL_CHANNELS: [Channel; 8] = [
     stats::HEARTBEAT_CHANNEL,
 ];
 
+/// A message of one channel: what the process harness needs to publish and subscribe to it
+/// generically, and what the recorder needs to log it.
+pub trait Message:
+    Copy + std::fmt::Debug + iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend
+{
+    /// The channel this message travels on (for frames: the user header of the frame channel).
+    const CHANNEL: Channel;
+    /// The trace header every message carries.
+    fn trace(&self) -> &Trace;
+}
+
+macro_rules! impl_message {
+    ($($ty:ty => $channel:expr),+ $(,)?) => {
+        $(impl Message for $ty {
+            const CHANNEL: Channel = $channel;
+            fn trace(&self) -> &Trace {
+                &self.trace
+            }
+        })+
+    };
+}
+
+impl_message! {
+    StereoFrameHeader => frame::CHANNEL,
+    BlobPair => blob::CHANNEL,
+    TargetEstimate => estimate::CHANNEL,
+    ActuatorCommand => command::CHANNEL,
+    RobotTelemetry => telemetry::CHANNEL,
+    WorldTruth => world::CHANNEL,
+    ProcessStats => stats::STATS_CHANNEL,
+    Heartbeat => stats::HEARTBEAT_CHANNEL,
+}
+
 /// Reads a `u8` code back into an enum; unknown codes give `None`.
 macro_rules! code_enum {
     ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $variant:ident = $code:literal),+ $(,)? }) => {
@@ -70,3 +103,47 @@ macro_rules! code_enum {
     };
 }
 pub(crate) use code_enum;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn channel_of<M: Message>() -> Channel {
+        M::CHANNEL
+    }
+
+    #[test]
+    fn every_channel_has_exactly_one_message_type() {
+        let mut by_type = [
+            channel_of::<StereoFrameHeader>(),
+            channel_of::<BlobPair>(),
+            channel_of::<TargetEstimate>(),
+            channel_of::<ActuatorCommand>(),
+            channel_of::<RobotTelemetry>(),
+            channel_of::<WorldTruth>(),
+            channel_of::<ProcessStats>(),
+            channel_of::<Heartbeat>(),
+        ]
+        .map(|c| c.service);
+        let mut all = ALL_CHANNELS.map(|c| c.service);
+        by_type.sort();
+        all.sort();
+        assert_eq!(by_type, all);
+    }
+
+    #[test]
+    fn messages_stay_small() {
+        // The shared-memory budget of docs/ARCHITECTURE.md counts ≤ 256 B a state sample.
+        for (name, size) in [
+            ("BlobPair", std::mem::size_of::<BlobPair>()),
+            ("TargetEstimate", std::mem::size_of::<TargetEstimate>()),
+            ("ActuatorCommand", std::mem::size_of::<ActuatorCommand>()),
+            ("RobotTelemetry", std::mem::size_of::<RobotTelemetry>()),
+            ("WorldTruth", std::mem::size_of::<WorldTruth>()),
+            ("ProcessStats", std::mem::size_of::<ProcessStats>()),
+            ("Heartbeat", std::mem::size_of::<Heartbeat>()),
+        ] {
+            assert!(size <= 256, "{name} is {size} B");
+        }
+    }
+}

@@ -4,6 +4,7 @@ use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 use super::channel::{Channel, PROCESS_QOS};
+use super::trace::Trace;
 
 /// The stats channel (one message per process per second).
 pub const STATS_CHANNEL: Channel = Channel {
@@ -56,6 +57,8 @@ impl ProcessName {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[type_name("momac::Heartbeat")]
 pub struct Heartbeat {
+    /// No frame and no stage (`frame_seq` 0); carried so every channel has the same header.
+    pub trace: Trace,
     /// Which process.
     pub process: ProcessName,
     /// Its OS process id.
@@ -92,6 +95,8 @@ pub struct LatencySummary {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[type_name("momac::ProcessStats")]
 pub struct ProcessStats {
+    /// No frame and no stage (`frame_seq` 0); carried so every channel has the same header.
+    pub trace: Trace,
     /// Which process.
     pub process: ProcessName,
     /// Its OS process id.

@@ -4,6 +4,7 @@ use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 use super::channel::{Channel, STATE_QOS};
+use super::trace::Trace;
 
 /// The world-truth channel.
 pub const CHANNEL: Channel = Channel {
@@ -17,6 +18,9 @@ pub const CHANNEL: Channel = Channel {
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("momac::WorldTruth")]
 pub struct WorldTruth {
+    /// No frame and no stage (`frame_seq` 0): world truth is the cause of frames, not derived
+    /// from one. Carried so every channel has the same header.
+    pub trace: Trace,
     /// Simulation time since start, ns.
     pub sim_time_ns: u64,
     /// Monotonic time of this state, ns (what a camera exposed now would see).
