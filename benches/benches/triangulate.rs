@@ -69,38 +69,39 @@ fn name(method: Triangulation) -> &'static str {
     }
 }
 
+/// Both methods over the same points; `per_point` is what one iteration measures (generic, so
+/// it is inlined: an indirect call would cost as much as the triangulation core itself).
+fn compare<R>(
+    c: &mut Criterion,
+    group: &str,
+    rig: &StereoRig,
+    set: &[Sample],
+    per_point: impl Fn(&Triangulator, &Sample) -> R,
+) {
+    let mut group = c.benchmark_group(group);
+    for method in [Triangulation::Midpoint, Triangulation::PlanarProjection] {
+        let t = Triangulator::new(rig.clone(), method);
+        group.bench_function(name(method), |b| {
+            let mut i = 0;
+            b.iter(|| {
+                i = (i + 1) & (POINTS - 1);
+                per_point(&t, black_box(&set[i]))
+            })
+        });
+    }
+    group.finish();
+}
+
 fn bench_triangulation(c: &mut Criterion) {
     let rig = StereoRig::thesis();
     let set = samples(&rig);
-    let methods = [Triangulation::Midpoint, Triangulation::PlanarProjection];
 
-    let mut group = c.benchmark_group("triangulate/with_undistortion");
-    for method in methods {
-        let t = Triangulator::new(rig.clone(), method);
-        group.bench_function(name(method), |b| {
-            let mut i = 0;
-            b.iter(|| {
-                i = (i + 1) & (POINTS - 1);
-                let s = &set[i];
-                t.triangulate_px(black_box(s.left_px), black_box(s.right_px))
-            })
-        });
-    }
-    group.finish();
-
-    let mut group = c.benchmark_group("triangulate/core");
-    for method in methods {
-        let t = Triangulator::new(rig.clone(), method);
-        group.bench_function(name(method), |b| {
-            let mut i = 0;
-            b.iter(|| {
-                i = (i + 1) & (POINTS - 1);
-                let s = &set[i];
-                t.triangulate_normalized(black_box(s.left_n), black_box(s.right_n))
-            })
-        });
-    }
-    group.finish();
+    compare(c, "triangulate/with_undistortion", &rig, &set, |t, s| {
+        t.triangulate_px(black_box(s.left_px), black_box(s.right_px))
+    });
+    compare(c, "triangulate/core", &rig, &set, |t, s| {
+        t.triangulate_normalized(black_box(s.left_n), black_box(s.right_n))
+    });
 
     // For scale: what the two undistortions alone cost per point.
     let mut group = c.benchmark_group("triangulate/undistort_pair");

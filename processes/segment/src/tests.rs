@@ -606,15 +606,18 @@ fn led_frame(led: &Ellipse, reflection: bool) -> Vec<u8> {
     image
 }
 
+/// A 9 px LED off the pixel grid, as the camera renderer would draw it.
+const LED: Ellipse = Ellipse {
+    centre_u_px: 412.37,
+    centre_v_px: 131.81,
+    a_px: 9.0,
+    b_px: 9.0,
+    phi_rad: 0.0,
+};
+
 #[test]
 fn led_on_noisy_background() {
-    let led = Ellipse {
-        centre_u_px: 412.37,
-        centre_v_px: 131.81,
-        a_px: 9.0,
-        b_px: 9.0,
-        phi_rad: 0.0,
-    };
+    let led = LED;
     let image = led_frame(&led, false);
     let mut seg = Segmenter::new(&SegmentConfig::default(), 640, 480, 640).unwrap();
     let blob = seg.step(&image).unwrap();
@@ -644,13 +647,7 @@ fn led_on_noisy_background() {
 
 #[test]
 fn tracking_window_ignores_a_reflection_that_global_moments_include() {
-    let led = Ellipse {
-        centre_u_px: 412.37,
-        centre_v_px: 131.81,
-        a_px: 9.0,
-        b_px: 9.0,
-        phi_rad: 0.0,
-    };
+    let led = LED;
     let image = led_frame(&led, true);
     let mut seg = Segmenter::new(&SegmentConfig::default(), 640, 480, 640).unwrap();
     let alone = seg.step(&led_frame(&led, false)).unwrap();
