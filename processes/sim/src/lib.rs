@@ -44,4 +44,6 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod body;
 pub mod firmware;
+pub mod scenario;

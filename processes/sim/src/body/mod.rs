@@ -1,0 +1,1 @@
+//! The robot body: motors, platform, arm, servos and the servo nodes that drive them (stub).
