@@ -1,4 +1,5 @@
-//! Configuration files: `robot.toml`, `rig.toml`, `controller.toml`, `timing.toml`.
+//! Configuration files: `robot.toml`, `rig.toml`, `controller.toml`, `timing.toml`, and the
+//! serial line's `serial.toml`.
 //!
 //! Two stages, as ripgrep's `LowArgs → HiArgs`: serde reads a raw struct that mirrors the file
 //! (unknown and missing keys are errors: no value silently falls back to a default), then
@@ -17,6 +18,7 @@
 mod controller_file;
 mod rig_file;
 mod robot_file;
+mod serial_file;
 mod set;
 mod source;
 mod timing_file;
@@ -25,7 +27,10 @@ mod typed;
 pub use controller_file::{MAX_GAIN, parse_controller};
 pub use rig_file::parse_rig;
 pub use robot_file::parse_robot;
-pub use set::{Config, ConfigPaths, load_controller, load_rig, load_robot, load_timing};
+pub use serial_file::{STANDARD_BAUDS, SerialConfig, parse_serial};
+pub use set::{
+    Config, ConfigPaths, load_controller, load_rig, load_robot, load_serial, load_timing,
+};
 pub use source::{Checker, ConfigError, Problem, Source};
 pub use timing_file::parse_timing;
 pub use typed::*;

@@ -36,6 +36,7 @@ struct RawMount {
 struct RawDrive {
     wheel_radius_mm: f64,
     track_width_mm: f64,
+    emf_counts_per_rad_s: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -151,6 +152,12 @@ pub fn parse_robot(source: &Source) -> Result<RobotConfig, ConfigError> {
         "mm",
     );
     c.above("drive.track_width_mm", raw.drive.track_width_mm, 0.0, "mm");
+    c.above(
+        "drive.emf_counts_per_rad_s",
+        raw.drive.emf_counts_per_rad_s,
+        0.0,
+        "counts per rad/s",
+    );
     let pots = [
         pot(&mut c, "pots.link1", &raw.pots.link1),
         pot(&mut c, "pots.link2", &raw.pots.link2),
@@ -198,6 +205,7 @@ pub fn parse_robot(source: &Source) -> Result<RobotConfig, ConfigError> {
             wheel_radius_mm: raw.drive.wheel_radius_mm,
             track_width_mm: raw.drive.track_width_mm,
         },
+        wheel_emf_counts_per_rad_s: raw.drive.emf_counts_per_rad_s,
         pots,
         pitch_servo,
         roll_servo,

@@ -63,6 +63,11 @@ pub fn load_controller(path: impl AsRef<Path>) -> Result<ControllerConfig, Confi
     parse_controller(&Source::read(path)?)
 }
 
+/// Loads and validates `serial.toml`.
+pub fn load_serial(path: impl AsRef<Path>) -> Result<super::SerialConfig, ConfigError> {
+    super::parse_serial(&Source::read(path)?)
+}
+
 /// Loads and validates `timing.toml`.
 pub fn load_timing(path: impl AsRef<Path>) -> Result<TimingConfig, ConfigError> {
     parse_timing(&Source::read(path)?)

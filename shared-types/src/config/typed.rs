@@ -7,6 +7,10 @@ use std::time::Duration;
 use crate::geometry::{ArmGeometry, ArmMount, DriveGeometry, PotCalibration, StereoRig};
 use crate::msg::{JointLaw, Predictor, Triangulation};
 
+/// Default wheel EMF calibration: a PMDC wheel motor with K = 1.8 V·s/rad referred to the wheel
+/// (60 rpm at 12 V, SPEC §1) seen through gain 1/6 into a 10-bit ADC over 5 V: 1.8·1023/30.
+pub const WHEEL_EMF_COUNTS_PER_RAD_S: f64 = 61.38;
+
 /// `robot.toml`: the robot's geometry and calibration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotConfig {
@@ -16,6 +20,11 @@ pub struct RobotConfig {
     pub mount: ArmMount,
     /// Wheels and axle.
     pub drive: DriveGeometry,
+    /// Back-EMF velocity calibration of the wheel nodes: signed ADC counts of the EMF estimate
+    /// (eq 2.1–2.2: armature voltage through gain 1/6 and a 2.5 V bias into the 10-bit ADC) per
+    /// rad/s of the wheel. The wheel PI loops run on these counts; `bridge` converts rim mm/s
+    /// with it.
+    pub wheel_emf_counts_per_rad_s: f64,
     /// Potentiometer calibration of link 1 and link 2 (eq 6.10–6.11).
     pub pots: [PotCalibration; 2],
     /// Gripper pitch servo.
@@ -34,6 +43,7 @@ impl Default for RobotConfig {
             arm: ArmGeometry::THESIS_ASSUMED,
             mount: ArmMount::THESIS_ASSUMED,
             drive: DriveGeometry::THESIS_ASSUMED,
+            wheel_emf_counts_per_rad_s: WHEEL_EMF_COUNTS_PER_RAD_S,
             pots: [PotCalibration::THESIS_LINK1, PotCalibration::THESIS_LINK2],
             pitch_servo: ServoRange::HOBBY_180,
             roll_servo: ServoRange::HOBBY_180,
