@@ -1,2 +1,34 @@
-//! The bridge's library: the serial link to the robot's main controller (port, reconnect, watchdog, acks), without shared memory.
+//! # momac-bridge
+//!
+//! The only code that touches the robot: the PC end of the serial protocol
+//! (`docs/protocol.md`). The `bridge` process (`processes/bridge/bin`) wires it to shared
+//! memory; this library has no IPC and is tested without it.
+//!
+//! - [`link`]: the protocol state machine, sans I/O — handshake, sequence numbers, acks and
+//!   their round trip, the laws sent after each handshake, the command watchdog;
+//! - [`convert`]: rim mm/s ↔ back-EMF counts, gains ↔ firmware integers, telemetry;
+//! - [`port`]: the serial device (open raw at the configured baud, non-blocking reads, writes
+//!   that return when the driver has the bytes);
+//! - [`backoff`]: reopening a lost port without a busy loop.
+//!
+//! ```
+//! use std::time::Duration;
+//! use momac_bridge::link::{Link, LinkConfig, LinkState};
+//! use momac_types::config::{ControllerConfig, RobotConfig};
+//!
+//! let config = LinkConfig {
+//!     command_timeout: Duration::from_millis(60),
+//!     handshake_timeout: Duration::from_millis(250),
+//! };
+//! let mut link = Link::new(config, &RobotConfig::default(), &ControllerConfig::default());
+//! link.port_opened(1_000);
+//! assert!(matches!(link.state(), LinkState::Handshaking { .. }));
+//! let hello = link.next_frame().unwrap(); // the first frame on a fresh port is Hello
+//! assert_eq!(*hello.bytes().last().unwrap(), 0x00); // COBS frame delimiter
+//! ```
 #![warn(missing_docs)]
+
+pub mod backoff;
+pub mod convert;
+pub mod link;
+pub mod port;

@@ -1,1 +1,324 @@
-fn main() {}
+//! `bridge`: the only process that touches the robot. Subscribes to `control/command`, writes
+//! each command to the serial line as soon as it arrives, publishes `robot/telemetry` from what
+//! the robot reports, stops the robot when control goes quiet, and survives the port vanishing.
+//!
+//! Exit codes: 0 clean stop (SIGINT/SIGTERM), 2 bad configuration or arguments, 1 runtime failure.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use momac_bridge::backoff::Backoff;
+use momac_bridge::link::{FrameKind, Link, LinkConfig, LinkEvent};
+use momac_bridge::port::Port;
+use momac_harness::{Interest, Process, ProcessOptions, Token, Wake};
+use momac_types::config::{self, ConfigError, ConfigPaths};
+use momac_types::msg::{ActuatorCommand, RobotTelemetry, Stage};
+use tracing::{debug, info, warn};
+
+/// The bridge between control and the robot's serial line.
+#[derive(Parser, Debug)]
+#[command(name = "bridge", version, about)]
+struct Args {
+    #[command(flatten)]
+    process: ProcessOptions,
+    /// Folder holding robot.toml, controller.toml, timing.toml and serial.toml.
+    #[arg(long, default_value = "config", value_name = "DIR")]
+    config: PathBuf,
+    /// Timing file instead of DIR/timing.toml (e.g. config/timing-thesis.toml).
+    #[arg(long, value_name = "FILE")]
+    timing: Option<PathBuf>,
+    /// Serial device instead of serial.toml's `port` (in simulation: the sim's pty symlink).
+    #[arg(long, value_name = "PATH")]
+    port: Option<PathBuf>,
+    /// Baud rate instead of serial.toml's `baud`.
+    #[arg(long, value_name = "BAUD")]
+    baud: Option<u32>,
+}
+
+struct Settings {
+    robot: config::RobotConfig,
+    controller: config::ControllerConfig,
+    timing: config::TimingConfig,
+    serial: config::SerialConfig,
+}
+
+fn load(args: &Args) -> Result<Settings, ConfigError> {
+    let paths = ConfigPaths::in_dir(&args.config);
+    let mut serial = config::load_serial(args.config.join("serial.toml"))?;
+    if let Some(port) = &args.port {
+        serial.port = port.clone();
+    }
+    if let Some(baud) = args.baud {
+        serial.baud = baud;
+    }
+    Ok(Settings {
+        robot: config::load_robot(&paths.robot)?,
+        controller: config::load_controller(&paths.controller)?,
+        timing: config::load_timing(args.timing.as_ref().unwrap_or(&paths.timing))?,
+        serial,
+    })
+}
+
+fn main() -> ExitCode {
+    momac_harness::init_logging();
+    let args = Args::parse();
+    let settings = match load(&args) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("bridge: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(args.process.named("bridge"), settings) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("bridge: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The open port and its registration in the event loop.
+struct OpenPort {
+    port: Port,
+    token: Token,
+}
+
+fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
+    let process = Process::start(opts)?;
+    let commands = process.subscriber::<ActuatorCommand>()?;
+    let telemetry = process.publisher::<RobotTelemetry>()?;
+    let stats = process.stats();
+    let ack_rtt = stats.histogram("ack_rtt");
+    let write_time = stats.histogram("port_write");
+    let wire_time = stats.histogram("wire");
+    let e2e = stats.histogram("e2e");
+    let byte_ns = s.serial.byte_time().as_nanos() as u64;
+
+    let link_config = LinkConfig {
+        command_timeout: s.timing.command_timeout,
+        handshake_timeout: s.serial.handshake_timeout,
+    };
+    let mut link = Link::new(link_config, &s.robot, &s.controller);
+    let mut backoff = Backoff::new(s.serial.reconnect_min, s.serial.reconnect_max);
+    let path = s.serial.port.clone();
+    let baud = s.serial.baud;
+
+    let mut lp = process.event_loop();
+    let command_token = lp.watch(&commands, None);
+    let mut port: Option<OpenPort> = None;
+    let mut retry: Option<Token> = None;
+    let mut link_timer: Option<(Token, u64)> = None;
+    let mut down_since_ns = Some(lp.now_ns());
+    let mut buf = [0u8; 512];
+
+    info!(
+        "bridge: serial {} at {baud} baud, command timeout {:?}",
+        path.display(),
+        s.timing.command_timeout
+    );
+    process.ready()?;
+
+    // Opens the port; on failure schedules the next attempt. Logs the first failure of an
+    // outage and the recovery, not every attempt.
+    let try_open = |lp: &mut momac_harness::EventLoop<'_>,
+                    link: &mut Link,
+                    backoff: &mut Backoff,
+                    retry: &mut Option<Token>,
+                    port: &mut Option<OpenPort>,
+                    down_since_ns: &mut Option<u64>| {
+        match Port::open(&path, baud) {
+            Ok(p) => {
+                let token = lp.watch_fd(p.raw_fd(), Interest::Readable);
+                let attempts = backoff.failures();
+                backoff.succeeded();
+                let down_ms = down_since_ns
+                    .take()
+                    .map_or(0, |t| (lp.now_ns() - t) / 1_000_000);
+                info!(
+                    "bridge: port {} open (after {attempts} failed attempts, {down_ms} ms without it); handshaking",
+                    path.display()
+                );
+                link.port_opened(lp.now_ns());
+                // A lone delimiter ends whatever line noise preceded us (docs/protocol.md).
+                let mut p = p;
+                if let Err(e) = p.write_frame(&[0]) {
+                    debug!("bridge: {e}");
+                }
+                *port = Some(OpenPort { port: p, token });
+            }
+            Err(e) => {
+                let wait = backoff.failed();
+                if backoff.failures() == 1 {
+                    warn!(
+                        "bridge: {e}; retrying every ≤ {:?} until it is back",
+                        s.serial.reconnect_max
+                    );
+                } else {
+                    debug!("bridge: {e}; next attempt in {wait:?}");
+                }
+                *retry = Some(lp.after(wait));
+            }
+        }
+    };
+
+    try_open(
+        &mut lp,
+        &mut link,
+        &mut backoff,
+        &mut retry,
+        &mut port,
+        &mut down_since_ns,
+    );
+
+    let exit = lp.run(|lp, wake| {
+        let now = lp.now_ns();
+        let mut lost: Option<String> = None;
+        let mut on_event = |event: LinkEvent| match event {
+            LinkEvent::Telemetry(t) => {
+                if let Err(e) = telemetry.publish(&t) {
+                    warn!("bridge(robot/telemetry): {e:#}");
+                    stats.count_error();
+                }
+            }
+            LinkEvent::Acked {
+                kind, round_trip_ns, ..
+            } => {
+                if kind == FrameKind::Command {
+                    ack_rtt.record(round_trip_ns);
+                }
+            }
+            LinkEvent::Up { firmware_id } => info!(
+                "bridge: robot up, firmware {:?}, protocol agreed",
+                String::from_utf8_lossy(&firmware_id)
+            ),
+            LinkEvent::VersionRefused { robot_version } => {
+                warn!("bridge: the robot speaks protocol version {robot_version}; refusing to drive it");
+                stats.count_error();
+            }
+            LinkEvent::RobotReset => warn!("bridge: the robot restarted; handshaking again"),
+            LinkEvent::Nacked { seq, reason } => {
+                warn!("bridge: robot refused frame {seq}: {reason:?}");
+                stats.count_error();
+            }
+            LinkEvent::WatchdogStop { silent_ns } => warn!(
+                "bridge: no fresh command for {} ms (timeout {:?}): sent Stop (wheels 0, arm holds)",
+                silent_ns / 1_000_000,
+                s.timing.command_timeout
+            ),
+            LinkEvent::WatchdogCleared => info!("bridge: commands are back; watchdog cleared"),
+            LinkEvent::BadFrame(e) => {
+                debug!("bridge: skipped a bad frame from the robot: {e}");
+                stats.count_error();
+            }
+        };
+        match wake {
+            Wake::Message(t) if t == command_token => {
+                if let Some(cmd) = commands.latest() {
+                    link.command(&cmd, now, &mut on_event);
+                }
+            }
+            Wake::Readable(t) if port.as_ref().is_some_and(|p| p.token == t) => {
+                let p = port.as_mut().expect("checked above");
+                loop {
+                    match p.port.read_available(&mut buf) {
+                        Ok(0) => break,
+                        Ok(n) => link.received(&buf[..n], lp.now_ns(), &mut on_event),
+                        Err(e) => {
+                            lost = Some(e.to_string());
+                            break;
+                        }
+                    }
+                }
+            }
+            Wake::Hangup(t) if port.as_ref().is_some_and(|p| p.token == t) => {
+                lost = Some(format!("{}: hung up", path.display()));
+            }
+            Wake::Timer(t) if retry == Some(t) => {
+                retry = None;
+                try_open(lp, &mut link, &mut backoff, &mut retry, &mut port, &mut down_since_ns);
+            }
+            Wake::Timer(t) if link_timer.is_some_and(|(tok, _)| tok == t) => {
+                link_timer = None;
+            }
+            _ => {}
+        }
+        link.tick(lp.now_ns(), &mut on_event);
+
+        // Write what the link wants written, stamping each command when its last byte is
+        // with the driver.
+        if lost.is_none()
+            && let Some(p) = port.as_mut()
+        {
+            while let Some(frame) = link.next_frame() {
+                let before = lp.now_ns();
+                if let Err(e) = p.port.write_frame(frame.bytes()) {
+                    lost = Some(e.to_string());
+                    break;
+                }
+                let done = lp.now_ns();
+                write_time.record(done - before);
+                wire_time.record(frame.bytes().len() as u64 * byte_ns);
+                if let Some(trace) = link.written(frame.seq, done) {
+                    stats.count_out(1);
+                    stats.loop_tick(done);
+                    if let Some(ns) = trace.stage_latency_ns(Stage::Bridge) {
+                        stats.record_stage_latency_ns(ns);
+                    }
+                    if let Some(ns) = trace.end_to_end_ns() {
+                        e2e.record(ns);
+                    }
+                }
+            }
+        }
+        if let Some(why) = lost {
+            if let Some(p) = port.take() {
+                lp.unwatch(p.token);
+            }
+            link.port_lost();
+            stats.count_error();
+            down_since_ns = Some(lp.now_ns());
+            let wait = backoff.failed();
+            warn!("bridge: lost the port ({why}); the robot's own watchdog stops it; reopening with backoff");
+            if let Some(t) = retry.take() {
+                lp.unwatch(t);
+            }
+            retry = Some(lp.after(wait));
+        }
+        // One timer for the link's next deadline (handshake retry, watchdog).
+        match link.next_deadline_ns() {
+            Some(due) if link_timer.is_none_or(|(_, d)| d != due) => {
+                if let Some((t, _)) = link_timer.take() {
+                    lp.unwatch(t);
+                }
+                let delay = Duration::from_nanos(due.saturating_sub(lp.now_ns()));
+                link_timer = Some((lp.after(delay), due));
+            }
+            None => {
+                if let Some((t, _)) = link_timer.take() {
+                    lp.unwatch(t);
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    });
+    let exit = exit.context("bridge: event loop")?;
+    let c = link.counters();
+    let d = link.decode_counts();
+    info!(
+        "bridge: stopping ({exit:?}): {} commands sent, {} dropped while down, {} acked, {} watchdog stops, {} bad frames; ack round trip {:?}",
+        c.commands_sent,
+        c.commands_dropped,
+        c.acked,
+        c.watchdog_stops,
+        d.bad_frames(),
+        ack_rtt.whole_run()
+    );
+    drop(lp);
+    process.shutdown();
+    Ok(())
+}
