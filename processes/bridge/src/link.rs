@@ -466,6 +466,9 @@ impl Link {
                 }
                 events(LinkEvent::Nacked { seq, reason });
             }
+            // Before the handshake, telemetry is from an earlier session (bytes left in the
+            // port's buffer): not the robot's state now.
+            FromRobot::Telemetry(_) if self.state != LinkState::Up => {}
             FromRobot::Telemetry(t) => {
                 if let Some(prev) = self.last_firmware_us {
                     // The firmware clock is u32 µs (71 min): a small step back is a reset,

@@ -1,6 +1,6 @@
 //! The serial port itself (`serialport`, default features off): open it raw at the configured
 //! baud, read what is there without blocking, write a frame and wait until the driver has taken
-//! every byte. Any failure of the device is reported as [`PortError`] so the caller can drop
+//! them. Any failure of the device is reported as [`PortError`] so the caller can drop
 //! the port and reopen it with backoff — a USB unplug, a robot reset or a restarted `sim` is
 //! not a crash.
 
@@ -108,11 +108,15 @@ impl Port {
         }
     }
 
-    /// Writes the whole frame and waits until the driver has it. The caller stamps the time
-    /// after this returns: "the command's last byte handed to the port".
+    /// Writes the whole frame: returns when the driver has taken its last byte. The caller
+    /// stamps the time after this returns — "the command's last byte handed to the port".
+    ///
+    /// Deliberately no `tcdrain` (`flush`): waiting for the UART to shift the bytes out would
+    /// block the bridge for the whole wire time (5.7 ms per command at 38400 baud), and on a
+    /// pseudo-terminal it waits for the other end to read, which can be for ever. The wire
+    /// time shows in the ack round trip instead.
     pub fn write_frame(&mut self, bytes: &[u8]) -> Result<(), PortError> {
-        self.tty.write_all(bytes).map_err(|e| self.io(e))?;
-        self.tty.flush().map_err(|e| self.io(e))
+        self.tty.write_all(bytes).map_err(|e| self.io(e))
     }
 
     fn io(&self, source: std::io::Error) -> PortError {

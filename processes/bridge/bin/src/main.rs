@@ -173,6 +173,8 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         &mut port,
         &mut down_since_ns,
     );
+    // The handler writes what the link queued (the Hello): run it once right away.
+    lp.after(Duration::ZERO);
 
     let exit = lp.run(|lp, wake| {
         let now = lp.now_ns();
