@@ -1,0 +1,557 @@
+//! Typed publish-subscribe ports with their wake-up events.
+//!
+//! Every channel is two iceoryx2 services: the publish-subscribe service `CHANNEL.service` that
+//! carries the samples, and the event service `CHANNEL.event` whose notification wakes the
+//! subscribers' event loops (a publisher sends, then notifies). Both ends open-or-create both
+//! services with the *same* settings, all taken from `CHANNEL.qos`, so whichever process starts
+//! first creates them and the order of start does not matter.
+//!
+//! Ports of `ipc::Service` are `!Send`: create them on the thread that uses them.
+
+use std::cell::Cell;
+use std::fmt::Debug;
+
+use anyhow::{Result, anyhow, bail};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
+use momac_types::msg::{self, Channel, ChannelQos, Message, StereoFrameHeader};
+
+use crate::stats::Stats;
+
+/// Bytes of the largest stereo frame payload a frame publisher accepts by default: two mono8
+/// 640×480 images.
+pub const FRAME_MAX_PAYLOAD_BYTES: usize = 2 * 640 * 480;
+
+pub(crate) fn service_name(name: &str) -> Result<ServiceName> {
+    name.try_into()
+        .map_err(|e| anyhow!("{name:?} is not a valid iceoryx2 service name ({e:?})"))
+}
+
+fn apply_qos<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
+    b: PubSubBuilder<P, H, ipc::Service>,
+    q: &ChannelQos,
+) -> PubSubBuilder<P, H, ipc::Service> {
+    b.history_size(q.history_size)
+        .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(q.subscriber_max_borrowed_samples)
+        .max_subscribers(q.max_subscribers)
+        .max_publishers(q.max_publishers)
+        .enable_safe_overflow(q.enable_safe_overflow)
+}
+
+/// The wake-up event service of a channel: one notifier per publisher, one listener per
+/// subscriber.
+fn event_service(
+    node: &Node<ipc::Service>,
+    ch: &Channel,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+    node.service_builder(&service_name(ch.event)?)
+        .event()
+        .max_notifiers(ch.qos.max_publishers)
+        .max_listeners(ch.qos.max_subscribers)
+        .open_or_create()
+        .map_err(|e| anyhow!("{}: opening event service: {e:?}", ch.event))
+}
+
+/// Something an event loop can wait on: a subscription's wake-up listener. Implemented by
+/// [`Sub`] and [`FrameSub`]; not meant to be implemented elsewhere.
+pub trait Watchable {
+    /// The listener whose fd becomes readable when a publisher notifies.
+    #[doc(hidden)]
+    fn listener(&self) -> &Listener<ipc::Service>;
+    /// Called by the event loop when the subscription's deadline passed without a message.
+    #[doc(hidden)]
+    fn note_deadline_miss(&self);
+    /// The channel's service name (for logs).
+    fn service(&self) -> &'static str;
+}
+
+/// A publisher of one message type on its channel.
+pub struct Pub<M: Message + 'static> {
+    publisher: Publisher<ipc::Service, M, ()>,
+    notifier: Notifier<ipc::Service>,
+    stats: Stats,
+    counted: bool,
+    _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
+    _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
+
+impl<M: Message + 'static> Debug for Pub<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Pub({})", M::CHANNEL.service)
+    }
+}
+
+fn reject_frame_channel(ch: &Channel) -> Result<()> {
+    if ch.service == msg::frame::CHANNEL.service {
+        bail!(
+            "{}: stereo frames are a [u8] payload with a user header: use frame_publisher/frame_subscriber",
+            ch.service
+        );
+    }
+    Ok(())
+}
+
+impl<M: Message + 'static> Pub<M> {
+    pub(crate) fn open(node: &Node<ipc::Service>, stats: Stats, counted: bool) -> Result<Self> {
+        let ch = M::CHANNEL;
+        reject_frame_channel(&ch)?;
+        let service = apply_qos(
+            node.service_builder(&service_name(ch.service)?)
+                .publish_subscribe::<M>(),
+            &ch.qos,
+        )
+        .open_or_create()
+        .map_err(|e| anyhow!("{}: opening publish-subscribe service: {e:?}", ch.service))?;
+        let publisher = service
+            .publisher_builder()
+            .max_loaned_samples(ch.qos.publisher_max_loaned_samples)
+            .create()
+            .map_err(|e| anyhow!("{}: creating publisher: {e:?}", ch.service))?;
+        let event = event_service(node, &ch)?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow!("{}: creating notifier: {e:?}", ch.event))?;
+        Ok(Self {
+            publisher,
+            notifier,
+            stats,
+            counted,
+            _service: service,
+            _event: event,
+        })
+    }
+
+    /// Publishes a copy of `msg` (≤ 256 B, so copying into the loaned sample costs less than a
+    /// cache miss) and wakes the subscribers. Returns how many subscribers received it.
+    pub fn publish(&self, msg: &M) -> Result<usize> {
+        let delivered = self
+            .publisher
+            .send_copy(*msg)
+            .map_err(|e| anyhow!("{}: send: {e:?}", M::CHANNEL.service))?;
+        if self.counted {
+            self.stats.count_out(1);
+        }
+        notify(&self.notifier, M::CHANNEL.event, &self.stats);
+        Ok(delivered)
+    }
+}
+
+fn notify(notifier: &Notifier<ipc::Service>, event: &str, stats: &Stats) {
+    if let Err(e) = notifier.notify() {
+        // The sample is delivered; only the wake-up failed (a listener died). Subscribers with a
+        // deadline still notice, and the next notify retries.
+        stats.count_error();
+        tracing::warn!("{event}: notify failed: {e:?}");
+    }
+}
+
+/// A subscription to one message type, with the listener its event loop waits on.
+pub struct Sub<M: Message + 'static> {
+    subscriber: Subscriber<ipc::Service, M, ()>,
+    listener: Listener<ipc::Service>,
+    stats: Stats,
+    dropped: Cell<u64>,
+    deadline_misses: Cell<u64>,
+    _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
+    _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
+
+impl<M: Message + 'static> Debug for Sub<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Sub({})", M::CHANNEL.service)
+    }
+}
+
+impl<M: Message + 'static> Sub<M> {
+    pub(crate) fn open(node: &Node<ipc::Service>, stats: Stats) -> Result<Self> {
+        let ch = M::CHANNEL;
+        reject_frame_channel(&ch)?;
+        let service = apply_qos(
+            node.service_builder(&service_name(ch.service)?)
+                .publish_subscribe::<M>(),
+            &ch.qos,
+        )
+        .open_or_create()
+        .map_err(|e| anyhow!("{}: opening publish-subscribe service: {e:?}", ch.service))?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("{}: creating subscriber: {e:?}", ch.service))?;
+        let event = event_service(node, &ch)?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow!("{}: creating listener: {e:?}", ch.event))?;
+        Ok(Self {
+            subscriber,
+            listener,
+            stats,
+            dropped: Cell::new(0),
+            deadline_misses: Cell::new(0),
+            _service: service,
+            _event: event,
+        })
+    }
+
+    fn receive(&self) -> Option<M> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => {
+                self.stats.count_in(1);
+                Some(*sample.payload())
+            }
+            Ok(None) => None,
+            Err(e) => {
+                self.stats.count_error();
+                tracing::warn!("{}: receive: {e:?}", M::CHANNEL.service);
+                None
+            }
+        }
+    }
+
+    /// Drains the queue and returns the newest message; the older ones are counted as dropped
+    /// (stale). `None` when nothing arrived since the last call.
+    pub fn latest(&self) -> Option<M> {
+        let mut newest = None;
+        let mut skipped = 0u64;
+        while let Some(m) = self.receive() {
+            if newest.replace(m).is_some() {
+                skipped += 1;
+            }
+        }
+        if skipped > 0 {
+            self.dropped.set(self.dropped.get() + skipped);
+            self.stats.count_dropped(skipped);
+        }
+        newest
+    }
+
+    /// Hands every queued message to `f`, oldest first; returns how many.
+    pub fn drain(&self, mut f: impl FnMut(&M)) -> usize {
+        let mut n = 0;
+        while let Some(m) = self.receive() {
+            f(&m);
+            n += 1;
+        }
+        n
+    }
+
+    /// Messages this subscription skipped as stale in [`Sub::latest`].
+    pub fn dropped(&self) -> u64 {
+        self.dropped.get()
+    }
+
+    /// Deadlines this subscription missed.
+    pub fn deadline_misses(&self) -> u64 {
+        self.deadline_misses.get()
+    }
+}
+
+impl<M: Message + 'static> Watchable for Sub<M> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+    fn note_deadline_miss(&self) {
+        self.deadline_misses.set(self.deadline_misses.get() + 1);
+    }
+    fn service(&self) -> &'static str {
+        M::CHANNEL.service
+    }
+}
+
+type FrameService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    [u8],
+    StereoFrameHeader,
+>;
+
+fn open_frame_service(node: &Node<ipc::Service>) -> Result<FrameService> {
+    let ch = msg::frame::CHANNEL;
+    apply_qos(
+        node.service_builder(&service_name(ch.service)?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<StereoFrameHeader>(),
+        &ch.qos,
+    )
+    .open_or_create()
+    .map_err(|e| anyhow!("{}: opening publish-subscribe service: {e:?}", ch.service))
+}
+
+/// The stereo frame publisher: header as iceoryx2 user header, both images as the `[u8]`
+/// payload, written in place into the loaned shared-memory sample (no frame copy).
+pub struct FramePub {
+    publisher: Publisher<ipc::Service, [u8], StereoFrameHeader>,
+    notifier: Notifier<ipc::Service>,
+    max_payload_bytes: usize,
+    stats: Stats,
+    _service: FrameService,
+    _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
+
+impl Debug for FramePub {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "FramePub(max {} B)", self.max_payload_bytes)
+    }
+}
+
+impl FramePub {
+    pub(crate) fn open(
+        node: &Node<ipc::Service>,
+        stats: Stats,
+        max_payload_bytes: usize,
+    ) -> Result<Self> {
+        let ch = msg::frame::CHANNEL;
+        let service = open_frame_service(node)?;
+        let publisher = service
+            .publisher_builder()
+            .initial_max_slice_len(max_payload_bytes)
+            .max_loaned_samples(ch.qos.publisher_max_loaned_samples)
+            .create()
+            .map_err(|e| anyhow!("{}: creating publisher: {e:?}", ch.service))?;
+        let event = event_service(node, &ch)?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow!("{}: creating notifier: {e:?}", ch.event))?;
+        Ok(Self {
+            publisher,
+            notifier,
+            max_payload_bytes,
+            stats,
+            _service: service,
+            _event: event,
+        })
+    }
+
+    /// Loans a sample sized for `header` (`header.payload_len()` bytes), lets `fill` write the
+    /// left and right images straight into shared memory (and adjust the header, e.g. stamp the
+    /// capture time), then sends it and wakes the subscribers. `fill`'s result is returned.
+    ///
+    /// The images hold whatever the sample last carried (an older frame, or zeros): `fill`
+    /// must write every pixel it means to publish. Changing the header's size fields (width,
+    /// height, stride) in `fill` is an error (the sample is not sent).
+    pub fn publish_with<R>(
+        &self,
+        header: StereoFrameHeader,
+        fill: impl FnOnce(&mut StereoFrameHeader, &mut [u8], &mut [u8]) -> R,
+    ) -> Result<R> {
+        let service = msg::frame::CHANNEL.service;
+        let len = header.payload_len();
+        if len > self.max_payload_bytes {
+            bail!(
+                "{service}: frame {}x{} (stride {}) needs {len} B, more than this publisher's {} B",
+                header.width_px,
+                header.height_px,
+                header.stride_bytes,
+                self.max_payload_bytes
+            );
+        }
+        if header.stride_bytes < header.width_px {
+            bail!(
+                "{service}: stride {} B is shorter than a row of {} px",
+                header.stride_bytes,
+                header.width_px
+            );
+        }
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| anyhow!("{service}: loan of {len} B: {e:?}"))?;
+        let mut h = header;
+        let result = {
+            let payload = sample.payload_mut();
+            // SAFETY: the slice lies in a POSIX shared-memory mapping that the kernel
+            // zero-filled when it was created and that since then only ever held bytes (earlier
+            // frames); every bit pattern is a valid `u8`, so viewing it as initialized `[u8]` is
+            // sound. Pointer and length come from the live `&mut [MaybeUninit<u8>]`.
+            let bytes: &mut [u8] = unsafe {
+                std::slice::from_raw_parts_mut(payload.as_mut_ptr().cast::<u8>(), payload.len())
+            };
+            let (left, right) = bytes.split_at_mut(header.image_len());
+            fill(&mut h, left, right)
+        };
+        if (h.width_px, h.height_px, h.stride_bytes)
+            != (header.width_px, header.height_px, header.stride_bytes)
+        {
+            bail!(
+                "{service}: fill changed the frame size ({}x{} stride {} → {}x{} stride {}); not sent",
+                header.width_px,
+                header.height_px,
+                header.stride_bytes,
+                h.width_px,
+                h.height_px,
+                h.stride_bytes
+            );
+        }
+        *sample.user_header_mut() = h;
+        // SAFETY: every byte of the payload is initialized (see above).
+        let sample = unsafe { sample.assume_init() };
+        sample
+            .send()
+            .map_err(|e| anyhow!("{service}: send: {e:?}"))?;
+        self.stats.count_out(1);
+        notify(&self.notifier, msg::frame::CHANNEL.event, &self.stats);
+        Ok(result)
+    }
+}
+
+/// A received stereo frame, read in place in shared memory (held until dropped: a frame
+/// subscriber may hold only `FRAME_QOS.subscriber_max_borrowed_samples` = 1 at a time).
+pub struct FrameSample {
+    sample: Sample<ipc::Service, [u8], StereoFrameHeader>,
+    image_len: usize,
+}
+
+impl Debug for FrameSample {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameSample")
+            .field("header", self.header())
+            .finish_non_exhaustive()
+    }
+}
+
+impl FrameSample {
+    /// The frame header.
+    pub fn header(&self) -> &StereoFrameHeader {
+        self.sample.user_header()
+    }
+
+    /// The left image, `stride × height` bytes.
+    pub fn left(&self) -> &[u8] {
+        &self.sample.payload()[..self.image_len]
+    }
+
+    /// The right image, `stride × height` bytes.
+    pub fn right(&self) -> &[u8] {
+        &self.sample.payload()[self.image_len..]
+    }
+}
+
+/// The stereo frame subscription.
+pub struct FrameSub {
+    subscriber: Subscriber<ipc::Service, [u8], StereoFrameHeader>,
+    listener: Listener<ipc::Service>,
+    stats: Stats,
+    dropped: Cell<u64>,
+    deadline_misses: Cell<u64>,
+    _service: FrameService,
+    _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
+
+impl Debug for FrameSub {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "FrameSub")
+    }
+}
+
+impl FrameSub {
+    pub(crate) fn open(node: &Node<ipc::Service>, stats: Stats) -> Result<Self> {
+        let ch = msg::frame::CHANNEL;
+        let service = open_frame_service(node)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("{}: creating subscriber: {e:?}", ch.service))?;
+        let event = event_service(node, &ch)?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow!("{}: creating listener: {e:?}", ch.event))?;
+        Ok(Self {
+            subscriber,
+            listener,
+            stats,
+            dropped: Cell::new(0),
+            deadline_misses: Cell::new(0),
+            _service: service,
+            _event: event,
+        })
+    }
+
+    /// The next frame in arrival order, checked against its header (a payload whose length the
+    /// header does not announce is counted as an error and skipped).
+    pub fn next(&self) -> Option<FrameSample> {
+        loop {
+            let sample = match self.subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => return None,
+                Err(e) => {
+                    self.stats.count_error();
+                    tracing::warn!(
+                        "{}: receive: {e:?} (is an earlier FrameSample still held?)",
+                        msg::frame::CHANNEL.service
+                    );
+                    return None;
+                }
+            };
+            self.stats.count_in(1);
+            let h = *sample.user_header();
+            if h.split(sample.payload()).is_none() {
+                self.stats.count_error();
+                tracing::warn!(
+                    "{}: frame {} announces {}x{} stride {} ({} B) but carries {} B; skipped",
+                    msg::frame::CHANNEL.service,
+                    h.sequence(),
+                    h.width_px,
+                    h.height_px,
+                    h.stride_bytes,
+                    h.payload_len(),
+                    sample.payload().len()
+                );
+                continue;
+            }
+            return Some(FrameSample {
+                image_len: h.image_len(),
+                sample,
+            });
+        }
+    }
+
+    /// The newest frame; older queued frames are released unread and counted as dropped.
+    /// Frames are borrowed one at a time, so an older one is released before the next is taken.
+    pub fn latest(&self) -> Option<FrameSample> {
+        let mut skipped = 0u64;
+        let newest = loop {
+            let Some(frame) = self.next() else {
+                break None;
+            };
+            match self.subscriber.has_samples() {
+                Ok(true) => skipped += 1,
+                _ => break Some(frame),
+            }
+        };
+        if skipped > 0 {
+            self.dropped.set(self.dropped.get() + skipped);
+            self.stats.count_dropped(skipped);
+        }
+        newest
+    }
+
+    /// Frames skipped as stale in [`FrameSub::latest`].
+    pub fn dropped(&self) -> u64 {
+        self.dropped.get()
+    }
+
+    /// Deadlines this subscription missed.
+    pub fn deadline_misses(&self) -> u64 {
+        self.deadline_misses.get()
+    }
+}
+
+impl Watchable for FrameSub {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+    fn note_deadline_miss(&self) {
+        self.deadline_misses.set(self.deadline_misses.get() + 1);
+    }
+    fn service(&self) -> &'static str {
+        msg::frame::CHANNEL.service
+    }
+}
