@@ -1,21 +1,26 @@
 //! # momac-sim
 //!
 //! The simulated robot: what sits on the other end of the serial line in place of the thesis's
-//! main controller, its four servo nodes and the mechanics they drive. Its first part, here, is
-//! [`firmware`]: the control laws the PIC servo nodes run, in the integer fixed-point arithmetic
-//! a 16/32-bit microcontroller uses —
+//! main controller, its four servo nodes and the mechanics they drive. The `sim` process
+//! (`processes/sim/bin`) wires these together; this library has no IPC (it does not depend on
+//! iceoryx2) and every part is tested on its own.
 //!
-//! - the discrete PI of eq 6.9 (wheels: velocity, Table 7.2 `Kp 400, Ki 10`; links: position,
-//!   `Kp 1200, Ki 4` and `Kp 1400, Ki 6`), with anti-windup;
-//! - the thesis's model-based P law with gravity/spring bias of eq 7.47–7.48, the bias lines of
-//!   eq 7.40–7.43 in Q16;
-//! - the run-time choice between them a link node makes, and the PWM encoding (1024 slots,
-//!   ±512 effort, ±12 V).
-//!
-//! The physics (arm dynamics eq 3.76, 3.84–3.92, DC motors eq 6.1–6.7, the platform), the
-//! serial protocol and the pseudo-terminal the simulated firmware speaks it over come with a
-//! later issue. This library has no IPC: it does not depend on iceoryx2, and its laws know
-//! nothing of where their references come from.
+//! - [`firmware`]: the servo nodes' laws in the integer fixed point a PIC uses — the discrete PI
+//!   of eq 6.9 (wheels: velocity, Table 7.2 `Kp 400, Ki 10`; links: position, `Kp 1200, Ki 4`
+//!   and `Kp 1400, Ki 6`) with anti-windup, the model-based P + gravity/spring bias law of
+//!   eq 7.47–7.48 (bias lines eq 7.40–7.43 in Q16), the motor polarity a node is wired with,
+//!   and the PWM encoding (1024 slots, ±512 effort, ±12 V);
+//! - [`body`]: the physics the nodes drive — PMDC motors (eq 6.1–6.7) with back-EMF and
+//!   current sensing through 10-bit ADCs (eq 2.1–2.2), the platform with wheel dynamics
+//!   (eq 3.17–3.27), the 2-link arm with gravity, springs and stick-slip friction (eq 3.76,
+//!   3.84–3.92 corrected), hobby servos; `physics.toml`; and the bias-line identification of
+//!   fig 7.17–7.18 run on the simulated arm;
+//! - [`scenario`]: the world around the robot — scenario files, target motion, grasp;
+//! - [`main_controller`]: the main controller's firmware speaking `docs/protocol.md`: handshake,
+//!   acks, relaying references, telemetry every cycle, the 250 ms watchdog;
+//! - [`line`]: the serial line's speed (a pty is instant, 38400 baud is 260 µs a byte);
+//! - [`pty`]: the pseudo-terminal and its symlink at the configured port path;
+//! - [`settings`]: the simulator's own file, `sim.toml`.
 //!
 //! ```
 //! use momac_sim::firmware::{JointServo, PiLaw, ServoLaw, duty_slots_from_effort, volts_from_effort};
@@ -46,4 +51,8 @@
 
 pub mod body;
 pub mod firmware;
+pub mod line;
+pub mod main_controller;
+pub mod pty;
 pub mod scenario;
+pub mod settings;

@@ -127,7 +127,11 @@ mod tests {
         line.to_robot.offer(&frame, 1_000_000);
         // SPEC §9: a 24-byte frame takes 6.25 ms at 38400 baud.
         let end = line.to_robot.last_due_ns().unwrap();
-        assert!((end - 1_000_000).abs_diff(6_250_000) < 24, "{}", end - 1_000_000);
+        assert!(
+            (end - 1_000_000).abs_diff(6_250_000) < 24,
+            "{}",
+            end - 1_000_000
+        );
         let mut out = Vec::new();
         assert_eq!(line.to_robot.deliver(1_000_000 + 3_125_010, &mut out), 12);
         assert_eq!(line.to_robot.deliver(end - 1, &mut out), 11);

@@ -118,7 +118,13 @@ impl MainController {
     }
 
     /// Bytes that finished arriving over the line by `now_ns`; answers go to `send`.
-    pub fn received(&mut self, bytes: &[u8], body: &mut Body, now_ns: u64, send: &mut impl FnMut(&[u8])) {
+    pub fn received(
+        &mut self,
+        bytes: &[u8],
+        body: &mut Body,
+        now_ns: u64,
+        send: &mut impl FnMut(&[u8]),
+    ) {
         for &b in bytes {
             match self.decoder.push(b) {
                 Some(Ok(packet)) => self.apply(packet, body, now_ns, send),
@@ -142,7 +148,13 @@ impl MainController {
         send(&buf[..n]);
     }
 
-    fn apply(&mut self, packet: Packet<ToRobot>, body: &mut Body, now_ns: u64, send: &mut impl FnMut(&[u8])) {
+    fn apply(
+        &mut self,
+        packet: Packet<ToRobot>,
+        body: &mut Body,
+        now_ns: u64,
+        send: &mut impl FnMut(&[u8]),
+    ) {
         let seq = packet.seq;
         let fw_us = self.firmware_time_us(now_ns);
         match packet.msg {

@@ -238,7 +238,11 @@ mod tests {
         let link = dir.join("robot.tty");
         let pty = Pty::open(&link).unwrap();
         assert_eq!(std::fs::read_link(&link).unwrap(), pty.slave_path());
-        let mut slave = std::fs::OpenOptions::new().read(true).write(true).open(&link).unwrap();
+        let mut slave = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&link)
+            .unwrap();
         // Binary, including what a cooked tty would eat: NUL, CR, ^C, ^D, XON/XOFF.
         let all: Vec<u8> = (0..=255u8).collect();
         slave.write_all(&all).unwrap();

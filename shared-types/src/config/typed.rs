@@ -8,8 +8,9 @@ use crate::geometry::{ArmGeometry, ArmMount, DriveGeometry, PotCalibration, Ster
 use crate::msg::{JointLaw, Predictor, Triangulation};
 
 /// Default wheel EMF calibration: a PMDC wheel motor with K = 1.8 V·s/rad referred to the wheel
-/// (60 rpm at 12 V, SPEC §1) seen through gain 1/6 into a 10-bit ADC over 5 V: 1.8·1023/30.
-pub const WHEEL_EMF_COUNTS_PER_RAD_S: f64 = 61.38;
+/// (60 rpm at 12 V, SPEC §1) seen through gain 1/6 into the 10-bit ADC (1024 codes over 5 V,
+/// zero at code 512): 1.8·1024/30. The simulator's wheel model (`physics.toml`) has the same K.
+pub const WHEEL_EMF_COUNTS_PER_RAD_S: f64 = 61.44;
 
 /// `robot.toml`: the robot's geometry and calibration.
 #[derive(Debug, Clone, PartialEq)]

@@ -8,7 +8,8 @@
 //! - [`PiLaw`]: `u(k) = Kp·e(k) + Ki·Σe(i)` with anti-windup;
 //! - [`PBiasLaw`]: `u = Kp·e + u_bias^±(θ)` with the bias lines in Q16 ([`BiasLineQ16`]);
 //! - [`JointServo`]: one link's node holding both laws, the active one chosen at run time by
-//!   [`JointLaw`](momac_types::msg::JointLaw) as the PC relays it;
+//!   [`JointLaw`](momac_types::msg::JointLaw) as the PC relays it, and the wiring
+//!   [`MotorPolarity`] of its motor;
 //! - [`ServoLaw`]: the `step`/`reset` interface all three share;
 //! - [`pwm`]: signed effort ↔ duty slots ↔ volts.
 //!
@@ -57,6 +58,40 @@ pub use pwm::{
     effort_from_duty_slots, volts_from_duty_slots, volts_from_effort,
 };
 pub use servo::{JointServo, LinkGainError};
+
+/// Which way a link's motor turns its potentiometer: a fact of the wiring, which the node's
+/// firmware is built for.
+///
+/// The feedback terms of the link laws (the PI, and the `Kp·e` of P + bias) are computed in the
+/// laws' convention — a positive error `e = reference − measured` asks for a higher count —
+/// and multiplied by [`sign`](Self::sign) to give the PWM effort. The bias lines of eq
+/// 7.40–7.43 are *not*: they were identified as raw duties (fig 7.17–7.18: raise the duty
+/// until the link moves), so they already carry the wiring.
+///
+/// The thesis's lines say its links were [`Reversed`](Self::Reversed): `u⁺` (the duty that
+/// starts the count rising) lies below `u⁻` over the working range (eq 7.40–7.43; at 420
+/// counts `u1⁺ = −162.8`, `u1⁻ = +101.4`). For a motor where +PWM raised the count, the duty
+/// that raises it against a static load and static friction would be the *larger* one, whatever
+/// the load; only a reversed motor makes `u⁺ < u⁻`. Printed with a [`Direct`](Self::Direct)
+/// `Kp·e`, eq 7.47–7.48 would be positive feedback on such a motor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MotorPolarity {
+    /// A positive effort drives the potentiometer count up.
+    #[default]
+    Direct,
+    /// A positive effort drives the potentiometer count down.
+    Reversed,
+}
+
+impl MotorPolarity {
+    /// `+1` (direct) or `−1` (reversed): what the feedback terms are multiplied by.
+    pub const fn sign(self) -> i32 {
+        match self {
+            Self::Direct => 1,
+            Self::Reversed => -1,
+        }
+    }
+}
 
 use momac_types::geometry::arm::ADC_MAX_COUNTS;
 
@@ -154,8 +189,9 @@ pub enum GainError {
 pub trait ServoLaw {
     /// One control period: the signed effort, PWM counts within ±`pwm_limit`, for a reference
     /// and a measurement in ADC counts (positions) or velocity counts (wheels). A positive
-    /// error gives a non-negative proportional effort: the law's convention, whatever the
-    /// motor's polarity (that is the plant's business).
+    /// error gives a non-negative proportional effort times the law's [`MotorPolarity`] sign
+    /// ([`PiLaw`] has none: a velocity loop on back-EMF counts measures in the bridge's own
+    /// sign, so its polarity is always direct).
     fn step(&mut self, reference_counts: i16, measured_counts: i16) -> i16;
 
     /// Forgets the loop's history (the PI integrator), as the node does on Stop, on a gain

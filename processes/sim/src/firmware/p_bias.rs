@@ -3,8 +3,8 @@
 use momac_types::config::{BiasLine, PBiasGains};
 
 use super::{
-    BIAS_FRAC_BITS, ERROR_LIMIT_COUNTS, GAIN_SHIFT, GainError, MAX_BIAS_COUNTS, ServoLaw,
-    check_gain, check_pwm_limit, error_counts, round_q8, round_shift, saturate,
+    BIAS_FRAC_BITS, ERROR_LIMIT_COUNTS, GAIN_SHIFT, GainError, MAX_BIAS_COUNTS, MotorPolarity,
+    ServoLaw, check_gain, check_pwm_limit, error_counts, round_q8, round_shift, saturate,
 };
 
 /// One bias line `u = slope·θ + offset` (eq 7.40–7.43; θ in ADC counts, u in PWM counts) in
@@ -37,11 +37,6 @@ const PLUS: LineNames = LineNames {
     line: "bias_plus",
     slope: "bias_plus.slope",
     offset: "bias_plus.offset",
-};
-const HOLD: LineNames = LineNames {
-    line: "bias mean (e = 0)",
-    slope: "bias mean (e = 0) slope",
-    offset: "bias mean (e = 0) offset",
 };
 const SINGLE: LineNames = LineNames {
     line: "bias",
@@ -86,6 +81,25 @@ impl BiasLineQ16 {
             "Q16 bound"
         );
         Ok(q)
+    }
+
+    /// The mean of two lines, slope and offset each rounded to the nearest LSB (ties away
+    /// from zero). Its magnitude bound is at most the larger of the two lines', so it is in
+    /// range whenever they are.
+    pub fn mean(a: Self, b: Self) -> Self {
+        let half = |x: i32, y: i32| {
+            let sum = i64::from(x) + i64::from(y);
+            // |sum| ≤ 2·|i32::MAX|: the halved, rounded value fits i32.
+            (if sum >= 0 {
+                (sum + 1) / 2
+            } else {
+                (sum - 1) / 2
+            }) as i32
+        };
+        Self {
+            slope_q16: half(a.slope_q16, b.slope_q16),
+            offset_q16: half(a.offset_q16, b.offset_q16),
+        }
     }
 
     /// Slope, 2⁻¹⁶ PWM counts per ADC count.
@@ -142,19 +156,27 @@ impl BiasLineQ16 {
 /// is the effort that balances the static (gravity + spring) load with neither friction
 /// direction assumed, the farthest from either breakaway. A zero effort instead would let the
 /// link sag wherever the static load exceeds static friction, turning a reached reference into
-/// a limit cycle between the two lines. The mean line is converted to Q16 at construction like
-/// the other two.
+/// a limit cycle between the two lines. The mean line is the mean of the two Q16 lines
+/// (slope and offset each rounded to the nearest LSB), so that the law is a function of its
+/// Q16 lines alone and [`gains`](Self::gains) rebuilds it exactly.
 ///
-/// # Note on polarity
+/// # Polarity
 ///
 /// On the thesis's lines `u^+` lies *below* `u^−` over most of the range (link 2 everywhere,
 /// link 1 below θ ≈ 654 counts): the robot needed a more negative duty to move its count up
-/// than to move it down. SPEC §6 says the lines encode the robot's motor polarity and static
-/// load; making a simulated plant consistent with both them and the sign of the `Kp·e` term is
-/// the physics' business. This law is eq 7.47–7.48 exactly as written.
+/// than to move it down, which only a motor wired so that +PWM drives the count *down* gives
+/// ([`MotorPolarity`]). The lines are raw duties and are added as they are; the proportional
+/// term is multiplied by the node's polarity,
+///
+/// `u = sat(round((p·Kp·e + 256·u_bias(θ)) / 256))`, `p = ±1`,
+///
+/// so that the feedback is negative on the robot the lines were identified on.
+/// [`new`](Self::new) builds the law with [`MotorPolarity::Direct`] (`p = +1`, eq 7.47–7.48
+/// exactly as printed); [`with_polarity`](Self::with_polarity) takes the wiring.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PBiasLaw {
     kp: i32,
+    polarity: MotorPolarity,
     minus: BiasLineQ16,
     plus: BiasLineQ16,
     hold: BiasLineQ16,
@@ -164,19 +186,26 @@ pub struct PBiasLaw {
 impl PBiasLaw {
     /// The law for `gains` (`kp` in 0..=[`MAX_GAIN`](super::MAX_GAIN); lines finite with
     /// `|slope|·1023 + |offset| ≤` [`MAX_BIAS_COUNTS`]), saturating at ±`pwm_limit_counts`
-    /// (1..=512).
+    /// (1..=512), for a [`MotorPolarity::Direct`] motor.
     pub fn new(gains: PBiasGains, pwm_limit_counts: i16) -> Result<Self, GainError> {
+        Self::with_polarity(gains, pwm_limit_counts, MotorPolarity::Direct)
+    }
+
+    /// The law for `gains` on a motor wired with `polarity`: the proportional term is
+    /// multiplied by its sign, the bias lines are not.
+    pub fn with_polarity(
+        gains: PBiasGains,
+        pwm_limit_counts: i16,
+        polarity: MotorPolarity,
+    ) -> Result<Self, GainError> {
         let limit_counts = check_pwm_limit(pwm_limit_counts)?;
         let kp = check_gain("kp", gains.kp)?;
         let minus = BiasLineQ16::named(gains.bias_minus, &MINUS)?;
         let plus = BiasLineQ16::named(gains.bias_plus, &PLUS)?;
-        let mean = BiasLine {
-            slope: 0.5 * (gains.bias_minus.slope + gains.bias_plus.slope),
-            offset: 0.5 * (gains.bias_minus.offset + gains.bias_plus.offset),
-        };
-        let hold = BiasLineQ16::named(mean, &HOLD)?;
+        let hold = BiasLineQ16::mean(minus, plus);
         Ok(Self {
             kp,
+            polarity,
             minus,
             plus,
             hold,
@@ -192,6 +221,21 @@ impl PBiasLaw {
     /// The saturation, PWM counts either side of zero.
     pub fn pwm_limit_counts(&self) -> i16 {
         self.limit_counts
+    }
+
+    /// The motor wiring the proportional term is signed for.
+    pub fn polarity(&self) -> MotorPolarity {
+        self.polarity
+    }
+
+    /// The gains this law runs, the lines as their exact Q16 values (so that
+    /// `PBiasLaw::new(law.gains(), …)` rebuilds the same law).
+    pub fn gains(&self) -> PBiasGains {
+        PBiasGains {
+            kp: self.kp,
+            bias_minus: self.minus.line(),
+            bias_plus: self.plus.line(),
+        }
     }
 
     /// `u^−`, used for a negative error.
@@ -224,8 +268,9 @@ impl PBiasLaw {
     pub fn effort(&self, reference_counts: i16, measured_counts: i16) -> i16 {
         let e = error_counts(reference_counts, measured_counts);
         let bias_q8 = self.bias_line(e).bias_q8(measured_counts);
-        // |Kp·e| < 2³⁰ and |bias_q8| < 2²³ (module docs).
-        saturate(round_q8(self.kp * e + bias_q8), self.limit_counts)
+        // |Kp·e| < 2³⁰ and |bias_q8| < 2²³ (module docs); the sign flip keeps the bound.
+        let p_term = self.polarity.sign() * self.kp * e;
+        saturate(round_q8(p_term + bias_q8), self.limit_counts)
     }
 }
 
@@ -343,6 +388,52 @@ mod tests {
                 };
                 assert!((lo..=hi).contains(&u));
             }
+        }
+    }
+
+    /// A reversed motor flips the proportional term and nothing else: the bias lines are raw
+    /// duties, the hold at `e = 0` is the same, and the gains read back exactly.
+    #[test]
+    fn reversed_polarity_flips_only_the_proportional_term() {
+        let [l1, _] = thesis();
+        let direct = PBiasLaw::new(l1, 512).unwrap();
+        let reversed = PBiasLaw::with_polarity(l1, 512, MotorPolarity::Reversed).unwrap();
+        assert_eq!(direct.polarity(), MotorPolarity::Direct);
+        assert_eq!(reversed.polarity(), MotorPolarity::Reversed);
+        // e = +10 at 420: ±1200·10/256 = ±46.875 on top of u1+(420) = −162.76.
+        assert_eq!(direct.effort(430, 420), -116);
+        assert_eq!(reversed.effort(430, 420), -210);
+        // e = −10: ∓46.875 on top of u1−(420) = +101.40.
+        assert_eq!(direct.effort(410, 420), 55);
+        assert_eq!(reversed.effort(410, 420), 148);
+        // e = 0: the mean of the lines, whatever the wiring.
+        assert_eq!(direct.effort(420, 420), reversed.effort(420, 420));
+        // Large errors saturate the other way.
+        assert_eq!(reversed.effort(1023, 0), -512);
+        assert_eq!(reversed.effort(0, 1023), 512);
+        // The Q16 gains rebuild the same law.
+        let again =
+            PBiasLaw::with_polarity(reversed.gains(), 512, MotorPolarity::Reversed).unwrap();
+        assert_eq!(again, reversed);
+        assert_eq!(reversed.gains().kp, 1200);
+    }
+
+    proptest! {
+        /// On a reversed motor the law is the mirror image of the direct one about its bias.
+        #[test]
+        fn reversed_is_the_direct_law_with_the_error_negated_in_the_p_term(
+            reference in 0i16..=1023,
+            measured in 0i16..=1023,
+            link in 0usize..2,
+        ) {
+            let g = thesis()[link];
+            let reversed = PBiasLaw::with_polarity(g, 512, MotorPolarity::Reversed).unwrap();
+            let e = f64::from(reference) - f64::from(measured);
+            let line = reversed.bias_line(e as i32).line();
+            let bias = line.slope * f64::from(measured) + line.offset;
+            let expect = (-f64::from(g.kp) / 256.0 * e + bias).clamp(-512.0, 512.0);
+            let u = f64::from(reversed.effort(reference, measured));
+            prop_assert!((u - expect).abs() <= 0.51, "{} vs {}", u, expect);
         }
     }
 

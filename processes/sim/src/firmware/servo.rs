@@ -3,7 +3,7 @@
 use momac_types::config::{JointsConfig, PBiasGains, PiGains};
 use momac_types::msg::JointLaw;
 
-use super::{GainError, PBiasLaw, PiLaw, ServoLaw};
+use super::{GainError, MotorPolarity, PBiasLaw, PiLaw, ServoLaw};
 
 /// One arm link's servo node (SPEC §1, §6). It holds both laws the thesis ran on the links —
 /// the PI of eq 6.9 and the P + bias of eq 7.47–7.48 — with their gains, and runs the one the
@@ -12,9 +12,14 @@ use super::{GainError, PBiasLaw, PiLaw, ServoLaw};
 ///
 /// Switching to another law resets it: the PI's integrator starts from zero rather than from a
 /// sum accumulated under a different loop.
+///
+/// The node knows its motor's [`MotorPolarity`]: the PI's output and the P + bias law's
+/// proportional term are multiplied by its sign, the raw bias lines are not. The constructors
+/// without a polarity build direct nodes (the laws as printed).
 #[derive(Debug, Clone, PartialEq)]
 pub struct JointServo {
     law: JointLaw,
+    polarity: MotorPolarity,
     pi: PiLaw,
     p_bias: PBiasLaw,
 }
@@ -43,6 +48,7 @@ impl JointServo {
     ) -> Result<Self, GainError> {
         Ok(Self {
             law,
+            polarity: MotorPolarity::Direct,
             pi: PiLaw::new(pi, pwm_limit_counts)?,
             p_bias: PBiasLaw::new(p_bias, pwm_limit_counts)?,
         })
@@ -52,6 +58,16 @@ impl JointServo {
     /// saturating at ±`pwm_limit_counts` (`RobotConfig::pwm_limit`). The error names the link
     /// and the table.
     pub fn links(joints: &JointsConfig, pwm_limit_counts: i16) -> Result<[Self; 2], LinkGainError> {
+        Self::links_wired(joints, pwm_limit_counts, [MotorPolarity::Direct; 2])
+    }
+
+    /// The two link nodes of `joints` as [`links`](Self::links) builds them, for motors wired
+    /// with `polarity` (link 1 first).
+    pub fn links_wired(
+        joints: &JointsConfig,
+        pwm_limit_counts: i16,
+        polarity: [MotorPolarity; 2],
+    ) -> Result<[Self; 2], LinkGainError> {
         let node = |i: usize| -> Result<Self, LinkGainError> {
             let link = i as u8 + 1;
             let pi =
@@ -60,15 +76,15 @@ impl JointServo {
                     key: "joints.pi",
                     source,
                 })?;
-            let p_bias = PBiasLaw::new(joints.p_bias[i], pwm_limit_counts).map_err(|source| {
-                LinkGainError {
-                    link,
-                    key: "joints.p_bias",
-                    source,
-                }
+            let p_bias = PBiasLaw::with_polarity(joints.p_bias[i], pwm_limit_counts, polarity[i])
+                .map_err(|source| LinkGainError {
+                link,
+                key: "joints.p_bias",
+                source,
             })?;
             Ok(Self {
                 law: joints.law,
+                polarity: polarity[i],
                 pi,
                 p_bias,
             })
@@ -90,6 +106,23 @@ impl JointServo {
         }
     }
 
+    /// The motor wiring the node's feedback is signed for.
+    pub fn polarity(&self) -> MotorPolarity {
+        self.polarity
+    }
+
+    /// The same node for a motor wired with `polarity` (the PI's state is kept).
+    pub fn with_polarity(mut self, polarity: MotorPolarity) -> Self {
+        self.polarity = polarity;
+        self.p_bias = PBiasLaw::with_polarity(
+            self.p_bias.gains(),
+            self.p_bias.pwm_limit_counts(),
+            polarity,
+        )
+        .expect("the law's own Q16 gains are valid");
+        self
+    }
+
     /// The PI law.
     pub fn pi(&self) -> &PiLaw {
         &self.pi
@@ -105,9 +138,10 @@ impl JointServo {
         self.pi.set_gains(gains)
     }
 
-    /// New P + bias gains, same limit. On an error nothing changes.
+    /// New P + bias gains, same limit and polarity. On an error nothing changes.
     pub fn set_p_bias_gains(&mut self, gains: PBiasGains) -> Result<(), GainError> {
-        self.p_bias = PBiasLaw::new(gains, self.p_bias.pwm_limit_counts())?;
+        self.p_bias =
+            PBiasLaw::with_polarity(gains, self.p_bias.pwm_limit_counts(), self.polarity)?;
         Ok(())
     }
 }
@@ -115,7 +149,12 @@ impl JointServo {
 impl ServoLaw for JointServo {
     fn step(&mut self, reference_counts: i16, measured_counts: i16) -> i16 {
         match self.law {
-            JointLaw::Pi => self.pi.step(reference_counts, measured_counts),
+            // The PI is odd-symmetric with a symmetric limit: negating its output is the PI of
+            // the negated error, anti-windup included.
+            JointLaw::Pi => {
+                let u = self.pi.step(reference_counts, measured_counts);
+                (self.polarity.sign() * i32::from(u)) as i16
+            }
             JointLaw::PBias => self.p_bias.step(reference_counts, measured_counts),
         }
     }
@@ -206,6 +245,35 @@ mod tests {
         };
         assert!(node.set_p_bias_gains(bad).is_err());
         assert_eq!(node.p_bias(), &before);
+    }
+
+    #[test]
+    fn reversed_nodes_negate_the_feedback_but_not_the_bias() {
+        let cfg = JointsConfig {
+            law: JointLaw::Pi,
+            ..JointsConfig::default()
+        };
+        let wiring = [MotorPolarity::Reversed, MotorPolarity::Direct];
+        let [mut rev, mut dir] = JointServo::links_wired(&cfg, 512, wiring).unwrap();
+        assert_eq!(rev.polarity(), MotorPolarity::Reversed);
+        assert_eq!(dir.polarity(), MotorPolarity::Direct);
+        // PI: −(1200·80 + 4·80)/256 = −376; the integrator still counts the error as positive.
+        assert_eq!(rev.step(500, 420), -376);
+        assert_eq!(rev.pi().integrator_counts(), 80);
+        // (1400·80 + 6·80)/256 = 439.4.
+        assert_eq!(dir.step(500, 420), 439);
+        // P + bias: the proportional term flips, the raw line does not (−375 − 162.76).
+        rev.select(JointLaw::PBias);
+        assert_eq!(rev.step(500, 420), -512);
+        assert_eq!(rev.step(430, 420), -210);
+        assert_eq!(rev.p_bias().polarity(), MotorPolarity::Reversed);
+        // New gains keep the wiring; re-wiring a node rebuilds its P + bias law.
+        rev.set_p_bias_gains(JointsConfig::default().p_bias[0])
+            .unwrap();
+        assert_eq!(rev.step(430, 420), -210);
+        let back = rev.clone().with_polarity(MotorPolarity::Direct);
+        assert_eq!(back.p_bias().effort(430, 420), -116);
+        assert_eq!(back.p_bias().gains(), rev.p_bias().gains());
     }
 
     #[test]
