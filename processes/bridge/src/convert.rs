@@ -165,10 +165,10 @@ mod tests {
     #[test]
     fn rim_speed_to_counts_and_back() {
         let u = Units::new(&RobotConfig::default());
-        // 100 mm/s on a 50 mm wheel is 2 rad/s: 2 · 61.38 = 122.76 counts.
+        // 100 mm/s on a 50 mm wheel is 2 rad/s: 2 · 61.44 = 122.88 counts.
         assert_eq!(u.wheel_counts(100.0), 123);
         assert_eq!(u.wheel_counts(-100.0), -123);
-        assert!((u.rim_mm_s(123) - 100.19).abs() < 0.01);
+        assert!((u.rim_mm_s(123) - 100.10).abs() < 0.01);
         assert_eq!(u.wheel_counts(1e6), WHEEL_REF_LIMIT_COUNTS);
         assert_eq!(u.wheel_counts(f64::NAN), 0);
     }

@@ -207,7 +207,7 @@ fn the_wire_command_carries_counts_not_millimetres() {
     let ToRobot::Command(c) = sent[0].0.msg else {
         panic!("{sent:?}")
     };
-    assert_eq!(c.wheel_ref_counts, [123, 123]); // 100 mm/s / 50 mm · 61.38
+    assert_eq!(c.wheel_ref_counts, [123, 123]); // 100 mm/s / 50 mm · 61.44
     assert_eq!(c.joint_ref_counts, [500, 600]);
     assert_eq!(c.flags, momac_protocol::command_flags::ARM_ACTIVE);
 }

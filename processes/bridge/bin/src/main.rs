@@ -206,11 +206,15 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 warn!("bridge: robot refused frame {seq}: {reason:?}");
                 stats.count_error();
             }
-            LinkEvent::WatchdogStop { silent_ns } => warn!(
+            LinkEvent::WatchdogStop { silent_ns } => {
+                // Control missed its deadline: counted as such in the stats message.
+                stats.count_deadline_miss();
+                warn!(
                 "bridge: no fresh command for {} ms (timeout {:?}): sent Stop (wheels 0, arm holds)",
                 silent_ns / 1_000_000,
                 s.timing.command_timeout
-            ),
+            );
+            }
             LinkEvent::WatchdogCleared => info!("bridge: commands are back; watchdog cleared"),
             LinkEvent::BadFrame(e) => {
                 debug!("bridge: skipped a bad frame from the robot: {e}");
@@ -312,15 +316,38 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let c = link.counters();
     let d = link.decode_counts();
     info!(
-        "bridge: stopping ({exit:?}): {} commands sent, {} dropped while down, {} acked, {} watchdog stops, {} bad frames; ack round trip {:?}",
+        "bridge: stopping ({exit:?}): {} commands sent, {} dropped while down, {} acked, {} watchdog stops, {} bad frames",
         c.commands_sent,
         c.commands_dropped,
         c.acked,
         c.watchdog_stops,
         d.bad_frames(),
-        ack_rtt.whole_run()
     );
+    for (what, h) in [
+        ("command → ack round trip", &ack_rtt),
+        ("command frame on the wire", &wire_time),
+        ("port write", &write_time),
+        ("capture → on the wire (e2e)", &e2e),
+    ] {
+        info!("bridge: {what}: {}", summary_ms(&h.whole_run()));
+    }
     drop(lp);
     process.shutdown();
     Ok(())
+}
+
+/// `n, p50 …, p99 …, max … ms` of a whole-run histogram.
+fn summary_ms(s: &momac_types::msg::LatencySummary) -> String {
+    if s.count == 0 {
+        return "no samples".into();
+    }
+    let ms = |ns: u64| ns as f64 / 1e6;
+    format!(
+        "n {}, p50 {:.2} ms, p99 {:.2} ms, p99.9 {:.2} ms, max {:.2} ms",
+        s.count,
+        ms(s.p50_ns),
+        ms(s.p99_ns),
+        ms(s.p999_ns),
+        ms(s.max_ns)
+    )
 }

@@ -1,0 +1,229 @@
+//! What the end-to-end tests share: an isolated run (iceoryx2 prefix, root path, a folder for
+//! the pty symlink and the logs), the real process binaries, and children that are killed when
+//! the test ends, however it ends.
+
+#![allow(dead_code)] // each test binary uses a different part
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use momac_harness::{Process, ProcessOptions};
+
+/// The workspace root.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The process binaries, built once per test binary with the same cargo and profile as the
+/// tests (`cargo test` builds a package's own binaries only for its own tests; these live in
+/// other packages).
+pub fn binary(name: &str) -> PathBuf {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    let dir = BUILT.get_or_init(|| {
+        // target/<profile>/deps/<test-binary> → target/<profile>
+        let exe = std::env::current_exe().expect("test binary path");
+        let profile_dir = exe
+            .parent()
+            .and_then(Path::parent)
+            .expect("target/<profile>")
+            .to_owned();
+        let release = profile_dir.file_name().is_some_and(|n| n == "release");
+        let target_dir = profile_dir.parent().expect("target dir").to_owned();
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.current_dir(workspace())
+            .args(["build", "--quiet", "-p", "bridge", "-p", "sim"])
+            .env("CARGO_TARGET_DIR", &target_dir);
+        if release {
+            cmd.arg("--release");
+        }
+        let status = cmd
+            .status()
+            .expect("running cargo build for the process binaries");
+        assert!(status.success(), "cargo build -p bridge -p sim failed");
+        profile_dir
+    });
+    let path = dir.join(name);
+    assert!(path.exists(), "{} was not built", path.display());
+    path
+}
+
+/// One isolated run: its own iceoryx2 prefix and root, and a folder for the pty and the logs.
+/// Dropping it removes them all, `/dev/shm` included.
+pub struct Run {
+    pub prefix: String,
+    pub dir: PathBuf,
+    pub iox_root: PathBuf,
+}
+
+impl Run {
+    pub fn new(tag: &str) -> Self {
+        let prefix = format!("t{}_{tag}_", std::process::id());
+        let dir = std::env::temp_dir().join(format!("momac-e2e-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let iox_root = dir.join("iox");
+        std::fs::create_dir_all(&iox_root).unwrap();
+        Self {
+            prefix,
+            dir,
+            iox_root,
+        }
+    }
+
+    /// The pty symlink the sim creates and the bridge opens.
+    pub fn port(&self) -> PathBuf {
+        self.dir.join("robot.tty")
+    }
+
+    /// A harness process of the test itself (it plays control, or watches).
+    pub fn process(&self, name: &str) -> Process {
+        Process::start(
+            ProcessOptions::new(name)
+                .prefix(&self.prefix)
+                .root(&self.iox_root)
+                .stats_period(Duration::from_millis(200)),
+        )
+        .expect("test process")
+    }
+
+    /// Starts a process binary in this run; its stderr goes to `<dir>/<log>.log`.
+    pub fn spawn(&self, bin: &str, log: &str, args: &[&str]) -> Proc {
+        let log_path = self.dir.join(format!("{log}.log"));
+        let log_file = std::fs::File::create(&log_path).unwrap();
+        let child = Command::new(binary(bin))
+            .current_dir(workspace())
+            .args(args)
+            .args(["--iox-prefix", &self.prefix])
+            .arg("--iox-root")
+            .arg(&self.iox_root)
+            .args(["--stats-period-ms", "200"])
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log_file)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {bin}: {e}"));
+        Proc {
+            child: Some(child),
+            log: log_path,
+        }
+    }
+
+    /// The simulator with the run's pty path and `extra` arguments.
+    pub fn sim(&self, extra: &[&str]) -> Proc {
+        let port = self.port();
+        let mut args = vec!["--port", port.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let p = self.spawn("sim", "sim", &args);
+        p.wait_for_log("sim: ready", Duration::from_secs(20));
+        p
+    }
+
+    /// The bridge on the run's pty path.
+    pub fn bridge(&self, log: &str, extra: &[&str]) -> Proc {
+        let port = self.port();
+        let mut args = vec!["--port", port.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let p = self.spawn("bridge", log, &args);
+        p.wait_for_log("bridge: ready", Duration::from_secs(20));
+        p
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        momac_harness::remove_prefix_files(&self.prefix);
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A child process, killed (SIGKILL) on drop if still running.
+pub struct Proc {
+    child: Option<Child>,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().expect("running").id()
+    }
+
+    /// The log so far.
+    pub fn log_text(&self) -> String {
+        let mut s = String::new();
+        if let Ok(mut f) = std::fs::File::open(&self.log) {
+            let _ = f.read_to_string(&mut s);
+        }
+        s
+    }
+
+    /// Waits until the log contains `needle`; panics with the log after `timeout`.
+    pub fn wait_for_log(&self, needle: &str, timeout: Duration) {
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if self.log_text().contains(needle) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!(
+            "no {needle:?} in {} within {timeout:?}:\n{}",
+            self.log.display(),
+            self.log_text()
+        );
+    }
+
+    pub fn is_running(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_some_and(|c| c.try_wait().ok().flatten().is_none())
+    }
+
+    /// SIGKILL, as a crash would.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// SIGTERM and the exit code.
+    pub fn terminate(&mut self) -> Option<i32> {
+        let mut c = self.child.take()?;
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        let end = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < end {
+            if let Ok(Some(status)) = c.try_wait() {
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+        None
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Polls `f` every 5 ms until it returns `Some`, or panics with `what` after `timeout`.
+pub fn wait_until<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(
+            Instant::now() < end,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
