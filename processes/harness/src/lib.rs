@@ -52,6 +52,7 @@
 #![warn(missing_docs)]
 
 mod event_loop;
+mod exit;
 mod iox;
 mod options;
 mod ports;
@@ -61,6 +62,7 @@ mod signals;
 mod stats;
 
 pub use event_loop::{EventLoop, ExitReason, Interest, Token, Wake};
+pub use exit::{EXIT_CONFIG, EXIT_FAILURE, exit_code};
 pub use iox::{
     count_nodes, iox_config, prefix_files, remove_dead_nodes, remove_prefix_files, shm_bytes,
 };

@@ -58,6 +58,34 @@ fn event_service(
         .map_err(|e| anyhow!("{}: opening event service: {e:?}", ch.event))
 }
 
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// The channel's event service and a notifier on it: how a publisher wakes its subscribers.
+fn wake_notifier(
+    node: &Node<ipc::Service>,
+    ch: &Channel,
+) -> Result<(EventFactory, Notifier<ipc::Service>)> {
+    let event = event_service(node, ch)?;
+    let notifier = event
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow!("{}: creating notifier: {e:?}", ch.event))?;
+    Ok((event, notifier))
+}
+
+/// The channel's event service and a listener on it: what a subscriber's event loop waits on.
+fn wake_listener(
+    node: &Node<ipc::Service>,
+    ch: &Channel,
+) -> Result<(EventFactory, Listener<ipc::Service>)> {
+    let event = event_service(node, ch)?;
+    let listener = event
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow!("{}: creating listener: {e:?}", ch.event))?;
+    Ok((event, listener))
+}
+
 /// Something an event loop can wait on: a subscription's wake-up listener. Implemented by
 /// [`Sub`] and [`FrameSub`]; not meant to be implemented elsewhere.
 pub trait Watchable {
@@ -113,11 +141,7 @@ impl<M: Message + 'static> Pub<M> {
             .max_loaned_samples(ch.qos.publisher_max_loaned_samples)
             .create()
             .map_err(|e| anyhow!("{}: creating publisher: {e:?}", ch.service))?;
-        let event = event_service(node, &ch)?;
-        let notifier = event
-            .notifier_builder()
-            .create()
-            .map_err(|e| anyhow!("{}: creating notifier: {e:?}", ch.event))?;
+        let (event, notifier) = wake_notifier(node, &ch)?;
         Ok(Self {
             publisher,
             notifier,
@@ -184,11 +208,7 @@ impl<M: Message + 'static> Sub<M> {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("{}: creating subscriber: {e:?}", ch.service))?;
-        let event = event_service(node, &ch)?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| anyhow!("{}: creating listener: {e:?}", ch.event))?;
+        let (event, listener) = wake_listener(node, &ch)?;
         Ok(Self {
             subscriber,
             listener,
@@ -314,11 +334,7 @@ impl FramePub {
             .max_loaned_samples(ch.qos.publisher_max_loaned_samples)
             .create()
             .map_err(|e| anyhow!("{}: creating publisher: {e:?}", ch.service))?;
-        let event = event_service(node, &ch)?;
-        let notifier = event
-            .notifier_builder()
-            .create()
-            .map_err(|e| anyhow!("{}: creating notifier: {e:?}", ch.event))?;
+        let (event, notifier) = wake_notifier(node, &ch)?;
         Ok(Self {
             publisher,
             notifier,
@@ -458,11 +474,7 @@ impl FrameSub {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("{}: creating subscriber: {e:?}", ch.service))?;
-        let event = event_service(node, &ch)?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| anyhow!("{}: creating listener: {e:?}", ch.event))?;
+        let (event, listener) = wake_listener(node, &ch)?;
         Ok(Self {
             subscriber,
             listener,

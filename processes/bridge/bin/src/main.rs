@@ -65,20 +65,8 @@ fn load(args: &Args) -> Result<Settings, ConfigError> {
 fn main() -> ExitCode {
     momac_harness::init_logging();
     let args = Args::parse();
-    let settings = match load(&args) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("bridge: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(args.process.named("bridge"), settings) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("bridge: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    let opts = args.process.clone().named("bridge");
+    momac_harness::exit_code("bridge", load(&args), |s| run(opts, s))
 }
 
 /// The open port and its registration in the event loop.

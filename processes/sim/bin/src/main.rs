@@ -87,20 +87,8 @@ fn load(args: &Args) -> Result<Settings, ConfigError> {
 fn main() -> ExitCode {
     momac_harness::init_logging();
     let args = Args::parse();
-    let settings = match load(&args) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("sim: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(args.process.named("sim"), settings) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("sim: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    let opts = args.process.clone().named("sim");
+    momac_harness::exit_code("sim", load(&args), |s| run(opts, s))
 }
 
 /// How often the physics and the firmware are advanced (the nodes' own periods are inside
