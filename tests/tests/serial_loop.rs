@@ -249,16 +249,27 @@ fn joint_references_converge_under_pi_and_p_bias_and_p_bias_settles_faster() {
             }
         }
         for (i, s) in samples.iter().enumerate() {
-            let last = s.last().expect("telemetry during the step");
-            let err = (last.1 - last.2).abs();
+            // Steady state: every telemetry frame of the last second of the window.
+            let end_s = s.last().expect("telemetry during the step").0;
+            let tail: Vec<i16> = s
+                .iter()
+                .filter(|x| x.0 > end_s - 1.0)
+                .map(|x| x.1 - x.2)
+                .collect();
+            let err = tail
+                .iter()
+                .map(|e| e.abs())
+                .max()
+                .expect("frames in the last second");
             let t = settle_time(s, 2);
             println!(
-                "{law:?} link {}: steady error {err} counts, settled (±2 counts) after {t:?} s",
-                i + 1
+                "{law:?} link {}: largest error over the last second {err} counts ({} frames), settled (±2 counts) after {t:?} s",
+                i + 1,
+                tail.len()
             );
             assert!(
                 err <= 2,
-                "{law:?} link {}: steady error {err} counts",
+                "{law:?} link {}: steady error up to {err} counts",
                 i + 1
             );
             settle.push((law, i, t.expect("settles within the window")));

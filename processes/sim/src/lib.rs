@@ -18,7 +18,7 @@
 //! - [`scenario`]: the world around the robot — scenario files, target motion, grasp;
 //! - [`main_controller`]: the main controller's firmware speaking `docs/protocol.md`: handshake,
 //!   acks, relaying references, telemetry every cycle, the 250 ms watchdog;
-//! - [`line`]: the serial line's speed (a pty is instant, 38400 baud is 260 µs a byte);
+//! - [`line`](mod@line): the serial line's speed (a pty is instant, 38400 baud is 260 µs a byte);
 //! - [`pty`]: the pseudo-terminal and its symlink at the configured port path;
 //! - [`settings`]: the simulator's own file, `sim.toml`.
 //!
