@@ -191,3 +191,76 @@ fn the_sim_counts_and_skips_garbage_and_answers_the_hello_after_it() {
     let log = std::fs::read_to_string(&sim.log).unwrap();
     assert!(log.contains("3 bad frames from the PC"), "{log}");
 }
+
+/// The line's speed is real: a burst of Pings keeps the robot → PC direction busy, so the
+/// Pongs arrive one wire time apart — 15 bytes at 38400 baud 8N1 = 3.906 ms (SPEC §9) — though
+/// a pty itself would deliver them all at once.
+#[test]
+fn the_sim_carries_bytes_at_the_baud_rate() {
+    let run = Run::new("baud");
+    let _sim = run.sim(&[]);
+    let mut port = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(run.port())
+        .unwrap();
+    let mut burst = Vec::new();
+    for i in 0..25u16 {
+        burst.extend_from_slice(&frame(
+            100 + i,
+            ToRobot::Ping {
+                pc_time_us: u32::from(i),
+            },
+        ));
+    }
+    let pong_bytes = frame(
+        1,
+        FromRobot::Pong {
+            pc_time_us: 0,
+            firmware_time_us: 0,
+        },
+    )
+    .len();
+    port.write_all(&burst).unwrap();
+    let mut dec = Decoder::<FromRobot>::new();
+    let mut arrivals = Vec::new();
+    let mut buf = [0u8; 64];
+    let start = Instant::now();
+    while arrivals.len() < 25 && start.elapsed() < Duration::from_secs(5) {
+        let n = port.read(&mut buf).unwrap();
+        let now = Instant::now();
+        for &b in &buf[..n] {
+            if let Some(Ok(Packet {
+                msg: FromRobot::Pong { .. },
+                ..
+            })) = dec.push(b)
+            {
+                arrivals.push(now);
+            }
+        }
+    }
+    assert_eq!(arrivals.len(), 25, "every ping answered");
+    // Skip the first few: until the robot→PC direction is saturated the pongs follow the
+    // pings (11 bytes, 2.86 ms apart).
+    let mut gaps_ms: Vec<f64> = arrivals[5..]
+        .windows(2)
+        .map(|w| (w[1] - w[0]).as_secs_f64() * 1e3)
+        .collect();
+    gaps_ms.sort_by(f64::total_cmp);
+    let median = gaps_ms[gaps_ms.len() / 2];
+    let expected = pong_bytes as f64 * 10.0 / 38_400.0 * 1e3;
+    println!(
+        "pong ({pong_bytes} B) every {median:.3} ms (median of {}), line model {expected:.3} ms",
+        gaps_ms.len()
+    );
+    assert!(
+        (median - expected).abs() < 0.05 * expected,
+        "{median:.3} ms vs {expected:.3} ms"
+    );
+    // And the whole burst took at least its wire time: 25 pongs cannot cross faster.
+    let total = (arrivals[24] - start).as_secs_f64() * 1e3;
+    assert!(
+        total >= 25.0 * expected * 0.95,
+        "{total:.1} ms for 25 pongs"
+    );
+}

@@ -15,6 +15,8 @@ use std::time::Duration;
 pub struct Direction {
     byte_ns: u64,
     queue: VecDeque<(u8, u64)>,
+    /// When each offered chunk (a frame, as senders offer whole frames) finishes arriving.
+    chunk_ends: VecDeque<u64>,
     last_done_ns: u64,
     capacity: usize,
     overflowed: u64,
@@ -27,6 +29,7 @@ impl Direction {
         Self {
             byte_ns: byte_time.as_nanos() as u64,
             queue: VecDeque::with_capacity(capacity),
+            chunk_ends: VecDeque::with_capacity(64),
             last_done_ns: 0,
             capacity,
             overflowed: 0,
@@ -44,6 +47,9 @@ impl Direction {
             self.last_done_ns = done;
             self.queue.push_back((b, done));
         }
+        if !bytes.is_empty() && self.chunk_ends.back() != Some(&self.last_done_ns) {
+            self.chunk_ends.push_back(self.last_done_ns);
+        }
     }
 
     /// Moves every byte that has finished arriving by `now_ns` into `out`; returns how many.
@@ -57,7 +63,16 @@ impl Direction {
             self.queue.pop_front();
             n += 1;
         }
+        while self.chunk_ends.front().is_some_and(|&t| t <= now_ns) {
+            self.chunk_ends.pop_front();
+        }
         n
+    }
+
+    /// When the next offered chunk (the next frame) has finished arriving: the instant to
+    /// wake its receiver.
+    pub fn next_chunk_end_ns(&self) -> Option<u64> {
+        self.chunk_ends.front().copied()
     }
 
     /// Puts bytes back at the front (the receiver could not take them); they keep their times.
@@ -107,6 +122,17 @@ impl Line {
         }
     }
 
+    /// The earliest instant either direction finishes a chunk (a frame).
+    pub fn next_chunk_end_ns(&self) -> Option<u64> {
+        match (
+            self.to_robot.next_chunk_end_ns(),
+            self.to_pc.next_chunk_end_ns(),
+        ) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
     /// The earliest instant either direction has a byte due.
     pub fn next_due_ns(&self) -> Option<u64> {
         match (self.to_robot.next_due_ns(), self.to_pc.next_due_ns()) {
@@ -148,6 +174,19 @@ mod tests {
         assert_eq!(d.last_due_ns(), Some(300_000));
         d.offer(&[4], 1_000_000); // the line was idle: starts now
         assert_eq!(d.last_due_ns(), Some(1_100_000));
+    }
+
+    #[test]
+    fn each_offered_chunk_has_its_end() {
+        let mut d = Direction::new(Duration::from_micros(100), 64);
+        d.offer(&[1, 2, 3], 0); // ends at 300 µs
+        d.offer(&[4, 5], 0); // queued behind it: ends at 500 µs
+        assert_eq!(d.next_chunk_end_ns(), Some(300_000));
+        let mut out = Vec::new();
+        d.deliver(300_000, &mut out);
+        assert_eq!((out.len(), d.next_chunk_end_ns()), (3, Some(500_000)));
+        d.deliver(500_000, &mut out);
+        assert_eq!(d.next_chunk_end_ns(), None);
     }
 
     #[test]

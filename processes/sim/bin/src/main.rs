@@ -215,13 +215,10 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 lp.stats().count_dropped((tx.len() - written) as u64);
             }
         }
-        // Wake exactly when what is on the line has finished crossing it (a frame's last
-        // byte); bytes in between go at the 1 ms tick. Without this the tick would add up to
-        // a millisecond to every frame.
-        let due = [line.to_robot.last_due_ns(), line.to_pc.last_due_ns()]
-            .into_iter()
-            .flatten()
-            .min();
+        // Wake exactly when the next frame on the line has finished crossing it; bytes in
+        // between go at the 1 ms tick. Without this the tick would add up to a millisecond to
+        // every frame.
+        let due = line.next_chunk_end_ns();
         if let Some(due) = due
             && line_timer.is_none_or(|(_, d)| due < d)
         {
