@@ -73,7 +73,10 @@ impl HistogramPair {
     /// Ends the interval: returns its summary and starts a new one.
     pub fn take_interval(&mut self) -> LatencySummary {
         let s = summarize(&self.interval);
-        self.interval.reset();
+        // An idle process has nothing to reset: skip walking the ≈ 27k buckets.
+        if !self.interval.is_empty() {
+            self.interval.reset();
+        }
         s
     }
 }

@@ -143,7 +143,11 @@ fn sigterm_exits_cleanly_an_idle_process_uses_no_cpu_and_no_node_is_left() {
     let stats = observer.subscriber::<ProcessStats>().unwrap();
     let mut lp = observer.event_loop();
     let token = lp.watch(&stats, None);
-    let end = lp.after(Duration::from_millis(2000));
+    // Idle means the steady state: let the child finish starting up (its first stats report),
+    // then measure over 4 s — /proc/<pid>/stat counts in 10 ms clock ticks, so a short window
+    // would make one tick look like a percent.
+    std::thread::sleep(Duration::from_millis(600));
+    let end = lp.after(Duration::from_millis(4000));
     let cpu_before = cpu_seconds(c.pid);
     let t0 = Instant::now();
     let mut child_stats = Vec::new();
