@@ -166,9 +166,15 @@ fn commanded_wheel_speeds_move_the_robot_as_dead_reckoning_predicts() {
     let log = std::fs::read_to_string(&bridge.log).unwrap();
     let summary = log
         .lines()
-        .filter(|l| l.contains("ack round trip"))
+        .filter(|l| l.contains("round trip") || l.contains("on the wire"))
         .collect::<Vec<_>>();
     println!("{}", summary.join("\n"));
+    assert!(
+        summary
+            .iter()
+            .any(|l| l.contains("command → ack round trip: n ")),
+        "the bridge measured the ack round trip:\n{log}"
+    );
 }
 
 fn settle_time(samples: &[(f64, i16, i16)], tolerance: i16) -> Option<f64> {
