@@ -66,7 +66,9 @@ pub use exit::{EXIT_CONFIG, EXIT_FAILURE, exit_code};
 pub use iox::{
     count_nodes, iox_config, prefix_files, remove_dead_nodes, remove_prefix_files, shm_bytes,
 };
-pub use options::{DEFAULT_PREFIX, MAX_NAME_BYTES, ProcessOptions, init_logging};
+pub use options::{
+    ConfigArgs, DEFAULT_PREFIX, MAX_NAME_BYTES, ProcessOptions, SerialArgs, init_logging,
+};
 pub use ports::{FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSample, FrameSub, Pub, Sub, Watchable};
 pub use process::Process;
 pub use sched::{current_policy, monotonic_ns};

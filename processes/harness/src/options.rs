@@ -196,3 +196,59 @@ mod tests {
         );
     }
 }
+
+/// Where a process finds its configuration: the same two flags on every binary, so `launch`
+/// passes them uniformly (`--config DIR`, `--timing FILE` for the thesis's 180/60 ms).
+#[derive(clap::Args, Debug, Clone, PartialEq, Eq)]
+pub struct ConfigArgs {
+    /// Folder holding the configuration files (robot.toml, rig.toml, controller.toml,
+    /// timing.toml, serial.toml, …).
+    #[arg(long = "config", default_value = "config", value_name = "DIR")]
+    pub dir: PathBuf,
+    /// Timing file instead of DIR/timing.toml (e.g. config/timing-thesis.toml).
+    #[arg(long = "timing", value_name = "FILE")]
+    pub timing: Option<PathBuf>,
+}
+
+impl ConfigArgs {
+    /// The four pipeline files, the timing file overridden when asked.
+    pub fn paths(&self) -> momac_types::config::ConfigPaths {
+        let mut paths = momac_types::config::ConfigPaths::in_dir(&self.dir);
+        if let Some(t) = &self.timing {
+            paths.timing = t.clone();
+        }
+        paths
+    }
+
+    /// Another file of the folder (`serial.toml`, `sim.toml`, …).
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// `serial.toml` with the command line's overrides applied.
+    pub fn serial(
+        &self,
+        overrides: &SerialArgs,
+    ) -> Result<momac_types::config::SerialConfig, momac_types::config::ConfigError> {
+        let mut serial = momac_types::config::load_serial(self.file("serial.toml"))?;
+        if let Some(port) = &overrides.port {
+            serial.port = port.clone();
+        }
+        if let Some(baud) = overrides.baud {
+            serial.baud = baud;
+        }
+        Ok(serial)
+    }
+}
+
+/// Overrides of `serial.toml` on the command line: the two ends of the line (`bridge`, `sim`)
+/// take the same flags.
+#[derive(clap::Args, Debug, Clone, PartialEq, Eq)]
+pub struct SerialArgs {
+    /// Serial device instead of serial.toml's `port` (`sim` creates its pty symlink there).
+    #[arg(long, value_name = "PATH")]
+    pub port: Option<PathBuf>,
+    /// Line rate instead of serial.toml's `baud`.
+    #[arg(long, value_name = "BAUD")]
+    pub baud: Option<u32>,
+}

@@ -4,7 +4,6 @@
 //!
 //! Exit codes: 0 clean stop (SIGINT/SIGTERM), 2 bad configuration or arguments, 1 runtime failure.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -13,8 +12,8 @@ use clap::Parser;
 use momac_bridge::backoff::Backoff;
 use momac_bridge::link::{FrameKind, Link, LinkConfig, LinkEvent};
 use momac_bridge::port::Port;
-use momac_harness::{Interest, Process, ProcessOptions, Token, Wake};
-use momac_types::config::{self, ConfigError, ConfigPaths};
+use momac_harness::{ConfigArgs, Interest, Process, ProcessOptions, SerialArgs, Token, Wake};
+use momac_types::config::{self, ConfigError};
 use momac_types::msg::{ActuatorCommand, RobotTelemetry, Stage};
 use tracing::{debug, info, warn};
 
@@ -24,18 +23,11 @@ use tracing::{debug, info, warn};
 struct Args {
     #[command(flatten)]
     process: ProcessOptions,
-    /// Folder holding robot.toml, controller.toml, timing.toml and serial.toml.
-    #[arg(long, default_value = "config", value_name = "DIR")]
-    config: PathBuf,
-    /// Timing file instead of DIR/timing.toml (e.g. config/timing-thesis.toml).
-    #[arg(long, value_name = "FILE")]
-    timing: Option<PathBuf>,
-    /// Serial device instead of serial.toml's `port` (in simulation: the sim's pty symlink).
-    #[arg(long, value_name = "PATH")]
-    port: Option<PathBuf>,
-    /// Baud rate instead of serial.toml's `baud`.
-    #[arg(long, value_name = "BAUD")]
-    baud: Option<u32>,
+    /// Reads robot.toml, controller.toml, timing.toml and serial.toml.
+    #[command(flatten)]
+    config: ConfigArgs,
+    #[command(flatten)]
+    serial: SerialArgs,
 }
 
 struct Settings {
@@ -46,19 +38,12 @@ struct Settings {
 }
 
 fn load(args: &Args) -> Result<Settings, ConfigError> {
-    let paths = ConfigPaths::in_dir(&args.config);
-    let mut serial = config::load_serial(args.config.join("serial.toml"))?;
-    if let Some(port) = &args.port {
-        serial.port = port.clone();
-    }
-    if let Some(baud) = args.baud {
-        serial.baud = baud;
-    }
+    let paths = args.config.paths();
     Ok(Settings {
         robot: config::load_robot(&paths.robot)?,
         controller: config::load_controller(&paths.controller)?,
-        timing: config::load_timing(args.timing.as_ref().unwrap_or(&paths.timing))?,
-        serial,
+        timing: config::load_timing(&paths.timing)?,
+        serial: args.config.serial(&args.serial)?,
     })
 }
 

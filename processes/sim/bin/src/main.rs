@@ -11,14 +11,14 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use momac_harness::{Interest, Process, ProcessOptions, Wake};
+use momac_harness::{ConfigArgs, Interest, Process, ProcessOptions, SerialArgs, Wake};
 use momac_sim::body::{self, Body, BodyParams, BodyStart};
 use momac_sim::line::Line;
 use momac_sim::main_controller::{FirmwareConfig, MainController};
 use momac_sim::pty::Pty;
 use momac_sim::scenario::{self, GraspEvent, RobotTruth, Scenario, World};
 use momac_sim::settings::{self, SimSettings};
-use momac_types::config::{self, ConfigError, ConfigPaths};
+use momac_types::config::{self, ConfigError};
 use momac_types::msg::WorldTruth;
 use tracing::{info, warn};
 
@@ -28,25 +28,18 @@ use tracing::{info, warn};
 struct Args {
     #[command(flatten)]
     process: ProcessOptions,
-    /// Folder holding robot.toml, controller.toml, timing.toml, serial.toml, sim.toml and
-    /// physics.toml.
-    #[arg(long, default_value = "config", value_name = "DIR")]
-    config: PathBuf,
+    /// Reads robot.toml, controller.toml, timing.toml (its firmware watchdog), serial.toml,
+    /// sim.toml and physics.toml.
+    #[command(flatten)]
+    config: ConfigArgs,
+    #[command(flatten)]
+    serial: SerialArgs,
     /// The scenario: robot start, target, its motion, grasp rule.
     #[arg(long, default_value = scenario::DEFAULT_SCENARIO_PATH, value_name = "FILE")]
     scenario: PathBuf,
-    /// Timing file instead of DIR/timing.toml (its firmware watchdog is used).
-    #[arg(long, value_name = "FILE")]
-    timing: Option<PathBuf>,
     /// Physics file instead of DIR/physics.toml.
     #[arg(long, value_name = "FILE")]
     physics: Option<PathBuf>,
-    /// Where to put the pty symlink instead of serial.toml's `port`.
-    #[arg(long, value_name = "PATH")]
-    port: Option<PathBuf>,
-    /// Line rate instead of serial.toml's `baud`.
-    #[arg(long, value_name = "BAUD")]
-    baud: Option<u32>,
 }
 
 struct Settings {
@@ -60,25 +53,18 @@ struct Settings {
 }
 
 fn load(args: &Args) -> Result<Settings, ConfigError> {
-    let paths = ConfigPaths::in_dir(&args.config);
-    let mut serial = config::load_serial(args.config.join("serial.toml"))?;
-    if let Some(port) = &args.port {
-        serial.port = port.clone();
-    }
-    if let Some(baud) = args.baud {
-        serial.baud = baud;
-    }
+    let paths = args.config.paths();
     let robot = config::load_robot(&paths.robot)?;
-    let physics_path = args
+    let physics = args
         .physics
         .clone()
-        .unwrap_or_else(|| args.config.join("physics.toml"));
+        .unwrap_or_else(|| args.config.file("physics.toml"));
     Ok(Settings {
         controller: config::load_controller(&paths.controller)?,
-        timing: config::load_timing(args.timing.as_ref().unwrap_or(&paths.timing))?,
-        serial,
-        sim: settings::load_sim_settings(args.config.join("sim.toml"))?,
-        physics: body::load_physics(physics_path)?,
+        timing: config::load_timing(&paths.timing)?,
+        serial: args.config.serial(&args.serial)?,
+        sim: settings::load_sim_settings(args.config.file("sim.toml"))?,
+        physics: body::load_physics(physics)?,
         scenario: scenario::load_scenario_for(&args.scenario, &robot)?,
         robot,
     })
