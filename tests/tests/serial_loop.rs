@@ -454,3 +454,45 @@ fn the_bridge_survives_the_sim_being_killed_and_restarted() {
     });
     assert!(stats.errors >= 1, "the loss is counted: {stats:?}");
 }
+
+/// World truth (for the camera renderer and the recorder) comes at `sim.toml`'s 200 Hz — at
+/// least the 100 Hz — with the scenario's target and a finite robot state.
+#[test]
+fn world_truth_is_published_at_200_hz() {
+    let run = Run::new("truth");
+    let _sim = run.sim(&[]);
+    let watcher = run.process("test-truth");
+    let world = watcher.subscriber::<WorldTruth>().unwrap();
+    // Connect, then count over two seconds (the queue holds 8: drain every 2 ms).
+    wait_until(Duration::from_secs(5), "first world truth", || {
+        world.latest()
+    });
+    let start = Instant::now();
+    let mut stamps = Vec::new();
+    while start.elapsed() < Duration::from_secs(2) {
+        world.drain(|w| stamps.push((w.stamp_ns, *w)));
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let span_s = (stamps.last().unwrap().0 - stamps[0].0) as f64 * 1e-9;
+    let rate = (stamps.len() - 1) as f64 / span_s;
+    println!(
+        "world truth at {rate:.1} Hz ({} messages over {span_s:.2} s)",
+        stamps.len()
+    );
+    assert!(rate > 150.0, "{rate:.1} Hz");
+    let w = stamps.last().unwrap().1;
+    // static-1500-ahead: the LED on its stand 150 mm above the floor, not held.
+    assert!(
+        (w.target_world_mm[2] - 150.0).abs() < 1e-9,
+        "{:?}",
+        w.target_world_mm
+    );
+    assert!(!w.is_grasped());
+    assert!(
+        w.robot_pose
+            .iter()
+            .chain(&w.joint_rad)
+            .chain(&w.gripper_world_mm)
+            .all(|v| v.is_finite())
+    );
+}
