@@ -395,6 +395,20 @@ fn the_firmware_watchdog_stops_the_wheels_when_the_bridge_dies() {
         "stopped before the watchdog could fire"
     );
     sim.wait_for_log("firmware watchdog", Duration::from_secs(1));
+    // A new bridge (launch would restart it) finds a robot that forgot the old session and
+    // left no stale telemetry in the port: it handshakes and drives again.
+    std::thread::sleep(Duration::from_millis(300));
+    let _bridge2 = run.bridge("bridge2", &[]);
+    c.last_telemetry = None;
+    c.hold(Duration::from_millis(100), [0.0, 0.0], None);
+    c.wait_link_up();
+    c.hold(Duration::from_secs(1), [100.0, 100.0], None);
+    let w = c.world_now();
+    assert!(
+        w.wheel_rad_s[0] > 1.0,
+        "driving again after the new bridge: {:?}",
+        w.wheel_rad_s
+    );
 }
 
 /// The sim is killed and restarted (a robot reset, an unplugged cable): the bridge logs once,
