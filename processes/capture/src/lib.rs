@@ -10,6 +10,8 @@
 //! - [`camera`]: the [`CameraSource`](camera::CameraSource): two cameras by V4L2 index or
 //!   path, or two video files, or two image sequences, through OpenCV's `VideoCapture`
 //!   (feature `opencv`; without it the source reports that it was built without OpenCV).
+//! - [`camera_file`]: `config/cameras.toml`, which cameras at what size and rate, checked
+//!   against the rig file's calibrated image size.
 //!
 //! This crate does not depend on iceoryx2 (docs/ARCHITECTURE.md): the capture process owns the
 //! ports and hands the loaned payload to [`StereoSource::next_into_payload`].
@@ -30,4 +32,5 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod camera_file;
 pub mod source;
