@@ -14,7 +14,9 @@ use momac_types::config::{RobotConfig, TimingConfig};
 use momac_types::geometry::{DriveGeometry, Pose2};
 use momac_types::msg::command::flags;
 use momac_types::msg::telemetry::{node, watchdog};
-use momac_types::msg::{ActuatorCommand, JointLaw, ProcessStats, RobotTelemetry, WorldTruth};
+use momac_types::msg::{
+    ActuatorCommand, JointLaw, ProcessStats, RobotTelemetry, Stage, Trace, WorldTruth,
+};
 
 /// Control's period in these tests (timing.toml's default).
 const PERIOD: Duration = Duration::from_millis(20);
@@ -50,7 +52,13 @@ impl Control {
             Some((j, law)) => (j, law, flags::ARM_ACTIVE),
             None => ([0, 0], JointLaw::PBias, 0),
         };
+        // A trace as the pipeline would carry it: a frame "captured" 50 ms ago, the command
+        // computed now; the bridge adds its stamp when the bytes are handed to the port.
+        let now = monotonic_ns();
+        let mut trace = Trace::for_frame(u64::from(self.sequence), now - 50_000_000);
+        trace.stamp(Stage::Control, now);
         let cmd = ActuatorCommand {
+            trace,
             sequence: self.sequence,
             flags: arm,
             wheel_rim_mm_s: wheels_mm_s,
@@ -162,6 +170,17 @@ fn commanded_wheel_speeds_move_the_robot_as_dead_reckoning_predicts() {
         );
     }
     c.hold(Duration::from_millis(100), [0.0, 0.0], None);
+    // Telemetry carries the trace of the last command the robot acknowledged, stamped by the
+    // bridge after control: the end-to-end chain reaches the wire.
+    let t = c.last_telemetry.expect("telemetry");
+    let control = t.trace.at(Stage::Control).expect("control stamp");
+    let on_wire = t.trace.at(Stage::Bridge).expect("bridge stamp");
+    assert!(t.trace.frame_seq > 0 && on_wire >= control, "{:?}", t.trace);
+    let e2e = t.trace.end_to_end_ns().unwrap();
+    assert!(
+        (50_000_000..100_000_000).contains(&e2e),
+        "capture → wire {e2e} ns"
+    );
     assert_eq!(bridge.terminate(), Some(0), "bridge exits 0 on SIGTERM");
     let log = std::fs::read_to_string(&bridge.log).unwrap();
     let summary = log
@@ -174,6 +193,12 @@ fn commanded_wheel_speeds_move_the_robot_as_dead_reckoning_predicts() {
             .iter()
             .any(|l| l.contains("command → ack round trip: n ")),
         "the bridge measured the ack round trip:\n{log}"
+    );
+    assert!(
+        summary
+            .iter()
+            .any(|l| l.contains("capture → on the wire (e2e): n ")),
+        "the bridge measured capture → wire:\n{log}"
     );
 }
 
