@@ -73,17 +73,60 @@ fn wake_notifier(
     Ok((event, notifier))
 }
 
-/// The channel's event service and a listener on it: what a subscriber's event loop waits on.
-fn wake_listener(
-    node: &Node<ipc::Service>,
-    ch: &Channel,
-) -> Result<(EventFactory, Listener<ipc::Service>)> {
-    let event = event_service(node, ch)?;
-    let listener = event
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow!("{}: creating listener: {e:?}", ch.event))?;
-    Ok((event, listener))
+/// The subscriber side of a channel's wake-up: the listener its event loop waits on, and the
+/// subscription's counters. Shared by [`Sub`] and [`FrameSub`], which implement [`Watchable`]
+/// through it.
+struct SubWake {
+    listener: Listener<ipc::Service>,
+    service: &'static str,
+    stats: Stats,
+    dropped: Cell<u64>,
+    deadline_misses: Cell<u64>,
+    _event: EventFactory,
+}
+
+impl SubWake {
+    fn open(node: &Node<ipc::Service>, ch: &Channel, stats: Stats) -> Result<Self> {
+        let event = event_service(node, ch)?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow!("{}: creating listener: {e:?}", ch.event))?;
+        Ok(Self {
+            listener,
+            service: ch.service,
+            stats,
+            dropped: Cell::new(0),
+            deadline_misses: Cell::new(0),
+            _event: event,
+        })
+    }
+
+    /// Counts messages skipped as stale.
+    fn skipped(&self, n: u64) {
+        if n > 0 {
+            self.dropped.set(self.dropped.get() + n);
+            self.stats.count_dropped(n);
+        }
+    }
+}
+
+/// Implemented by the two subscription types, which hold a [`SubWake`].
+trait HasWake {
+    fn wake(&self) -> &SubWake;
+}
+
+impl<T: HasWake> Watchable for T {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.wake().listener
+    }
+    fn note_deadline_miss(&self) {
+        let d = &self.wake().deadline_misses;
+        d.set(d.get() + 1);
+    }
+    fn service(&self) -> &'static str {
+        self.wake().service
+    }
 }
 
 /// Something an event loop can wait on: a subscription's wake-up listener. Implemented by
@@ -179,17 +222,19 @@ fn notify(notifier: &Notifier<ipc::Service>, event: &str, stats: &Stats) {
 /// A subscription to one message type, with the listener its event loop waits on.
 pub struct Sub<M: Message + 'static> {
     subscriber: Subscriber<ipc::Service, M, ()>,
-    listener: Listener<ipc::Service>,
-    stats: Stats,
-    dropped: Cell<u64>,
-    deadline_misses: Cell<u64>,
+    wake: SubWake,
     _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
-    _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
 }
 
 impl<M: Message + 'static> Debug for Sub<M> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "Sub({})", M::CHANNEL.service)
+    }
+}
+
+impl<M: Message + 'static> HasWake for Sub<M> {
+    fn wake(&self) -> &SubWake {
+        &self.wake
     }
 }
 
@@ -208,27 +253,22 @@ impl<M: Message + 'static> Sub<M> {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("{}: creating subscriber: {e:?}", ch.service))?;
-        let (event, listener) = wake_listener(node, &ch)?;
         Ok(Self {
             subscriber,
-            listener,
-            stats,
-            dropped: Cell::new(0),
-            deadline_misses: Cell::new(0),
+            wake: SubWake::open(node, &ch, stats)?,
             _service: service,
-            _event: event,
         })
     }
 
     fn receive(&self) -> Option<M> {
         match self.subscriber.receive() {
             Ok(Some(sample)) => {
-                self.stats.count_in(1);
+                self.wake.stats.count_in(1);
                 Some(*sample.payload())
             }
             Ok(None) => None,
             Err(e) => {
-                self.stats.count_error();
+                self.wake.stats.count_error();
                 tracing::warn!("{}: receive: {e:?}", M::CHANNEL.service);
                 None
             }
@@ -245,10 +285,7 @@ impl<M: Message + 'static> Sub<M> {
                 skipped += 1;
             }
         }
-        if skipped > 0 {
-            self.dropped.set(self.dropped.get() + skipped);
-            self.stats.count_dropped(skipped);
-        }
+        self.wake.skipped(skipped);
         newest
     }
 
@@ -264,24 +301,12 @@ impl<M: Message + 'static> Sub<M> {
 
     /// Messages this subscription skipped as stale in [`Sub::latest`].
     pub fn dropped(&self) -> u64 {
-        self.dropped.get()
+        self.wake.dropped.get()
     }
 
     /// Deadlines this subscription missed.
     pub fn deadline_misses(&self) -> u64 {
-        self.deadline_misses.get()
-    }
-}
-
-impl<M: Message + 'static> Watchable for Sub<M> {
-    fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
-    }
-    fn note_deadline_miss(&self) {
-        self.deadline_misses.set(self.deadline_misses.get() + 1);
-    }
-    fn service(&self) -> &'static str {
-        M::CHANNEL.service
+        self.wake.deadline_misses.get()
     }
 }
 
@@ -452,17 +477,19 @@ impl FrameSample {
 /// The stereo frame subscription.
 pub struct FrameSub {
     subscriber: Subscriber<ipc::Service, [u8], StereoFrameHeader>,
-    listener: Listener<ipc::Service>,
-    stats: Stats,
-    dropped: Cell<u64>,
-    deadline_misses: Cell<u64>,
+    wake: SubWake,
     _service: FrameService,
-    _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
 }
 
 impl Debug for FrameSub {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "FrameSub")
+    }
+}
+
+impl HasWake for FrameSub {
+    fn wake(&self) -> &SubWake {
+        &self.wake
     }
 }
 
@@ -474,15 +501,10 @@ impl FrameSub {
             .subscriber_builder()
             .create()
             .map_err(|e| anyhow!("{}: creating subscriber: {e:?}", ch.service))?;
-        let (event, listener) = wake_listener(node, &ch)?;
         Ok(Self {
             subscriber,
-            listener,
-            stats,
-            dropped: Cell::new(0),
-            deadline_misses: Cell::new(0),
+            wake: SubWake::open(node, &ch, stats)?,
             _service: service,
-            _event: event,
         })
     }
 
@@ -494,7 +516,7 @@ impl FrameSub {
                 Ok(Some(s)) => s,
                 Ok(None) => return None,
                 Err(e) => {
-                    self.stats.count_error();
+                    self.wake.stats.count_error();
                     tracing::warn!(
                         "{}: receive: {e:?} (is an earlier FrameSample still held?)",
                         msg::frame::CHANNEL.service
@@ -502,10 +524,10 @@ impl FrameSub {
                     return None;
                 }
             };
-            self.stats.count_in(1);
+            self.wake.stats.count_in(1);
             let h = *sample.user_header();
             if h.split(sample.payload()).is_none() {
-                self.stats.count_error();
+                self.wake.stats.count_error();
                 tracing::warn!(
                     "{}: frame {} announces {}x{} stride {} ({} B) but carries {} B; skipped",
                     msg::frame::CHANNEL.service,
@@ -538,32 +560,17 @@ impl FrameSub {
                 _ => break Some(frame),
             }
         };
-        if skipped > 0 {
-            self.dropped.set(self.dropped.get() + skipped);
-            self.stats.count_dropped(skipped);
-        }
+        self.wake.skipped(skipped);
         newest
     }
 
     /// Frames skipped as stale in [`FrameSub::latest`].
     pub fn dropped(&self) -> u64 {
-        self.dropped.get()
+        self.wake.dropped.get()
     }
 
     /// Deadlines this subscription missed.
     pub fn deadline_misses(&self) -> u64 {
-        self.deadline_misses.get()
-    }
-}
-
-impl Watchable for FrameSub {
-    fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
-    }
-    fn note_deadline_miss(&self) {
-        self.deadline_misses.set(self.deadline_misses.get() + 1);
-    }
-    fn service(&self) -> &'static str {
-        msg::frame::CHANNEL.service
+        self.wake.deadline_misses.get()
     }
 }
