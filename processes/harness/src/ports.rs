@@ -142,6 +142,25 @@ pub trait Watchable {
     fn service(&self) -> &'static str;
 }
 
+type MessageService<M> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>;
+
+/// Opens (or creates) `M`'s publish-subscribe service with its channel's QoS: both ends use
+/// this, so the settings always match and start order does not matter.
+fn open_message_service<M: Message + 'static>(
+    node: &Node<ipc::Service>,
+) -> Result<MessageService<M>> {
+    let ch = M::CHANNEL;
+    reject_frame_channel(&ch)?;
+    apply_qos(
+        node.service_builder(&service_name(ch.service)?)
+            .publish_subscribe::<M>(),
+        &ch.qos,
+    )
+    .open_or_create()
+    .map_err(|e| anyhow!("{}: opening publish-subscribe service: {e:?}", ch.service))
+}
+
 /// A publisher of one message type on its channel.
 pub struct Pub<M: Message + 'static> {
     publisher: Publisher<ipc::Service, M, ()>,
@@ -171,14 +190,7 @@ fn reject_frame_channel(ch: &Channel) -> Result<()> {
 impl<M: Message + 'static> Pub<M> {
     pub(crate) fn open(node: &Node<ipc::Service>, stats: Stats, counted: bool) -> Result<Self> {
         let ch = M::CHANNEL;
-        reject_frame_channel(&ch)?;
-        let service = apply_qos(
-            node.service_builder(&service_name(ch.service)?)
-                .publish_subscribe::<M>(),
-            &ch.qos,
-        )
-        .open_or_create()
-        .map_err(|e| anyhow!("{}: opening publish-subscribe service: {e:?}", ch.service))?;
+        let service = open_message_service::<M>(node)?;
         let publisher = service
             .publisher_builder()
             .max_loaned_samples(ch.qos.publisher_max_loaned_samples)
@@ -241,14 +253,7 @@ impl<M: Message + 'static> HasWake for Sub<M> {
 impl<M: Message + 'static> Sub<M> {
     pub(crate) fn open(node: &Node<ipc::Service>, stats: Stats) -> Result<Self> {
         let ch = M::CHANNEL;
-        reject_frame_channel(&ch)?;
-        let service = apply_qos(
-            node.service_builder(&service_name(ch.service)?)
-                .publish_subscribe::<M>(),
-            &ch.qos,
-        )
-        .open_or_create()
-        .map_err(|e| anyhow!("{}: opening publish-subscribe service: {e:?}", ch.service))?;
+        let service = open_message_service::<M>(node)?;
         let subscriber = service
             .subscriber_builder()
             .create()
