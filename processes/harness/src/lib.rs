@@ -9,7 +9,8 @@
 //! (a silent upstream), periodic and one-shot timers, raw fds (serial port, pty), and
 //! SIGINT/SIGTERM, sleeping in `ppoll(2)` in between. Every stats period the loop publishes a
 //! `Heartbeat` and a `ProcessStats` (HDR percentiles of the stage latency and loop period,
-//! counters, CPU).
+//! counters, CPU); with a session folder (`--session`, set by launch) it also appends the
+//! interval histograms to an HDR interval log, `SESSION/hlog/<name>.<pid>.hlog` ([`HlogWriter`]).
 //!
 //! ```no_run
 //! use std::time::Duration;
@@ -53,6 +54,7 @@
 
 mod event_loop;
 mod exit;
+mod hlog;
 mod iox;
 mod options;
 mod ports;
@@ -63,6 +65,10 @@ mod stats;
 
 pub use event_loop::{EventLoop, ExitReason, Interest, Token, Wake};
 pub use exit::{EXIT_CONFIG, EXIT_FAILURE, exit_code};
+pub use hlog::{
+    HLOG_DIR, HistogramKind, HlogBadLine, HlogContents, HlogInterval, HlogReader, HlogWriter,
+    PERIOD_SUFFIX, hlog_tag, read_hlog, sanitize_tag,
+};
 pub use iox::{
     count_nodes, iox_config, prefix_files, remove_dead_nodes, remove_prefix_files, shm_bytes,
 };
@@ -72,7 +78,9 @@ pub use options::{
 pub use ports::{FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSample, FrameSub, Pub, Sub, Watchable};
 pub use process::Process;
 pub use sched::{current_policy, monotonic_ns};
-pub use signals::termination_signal;
+pub use signals::{
+    drain_termination_fd, install_supervisor, termination_count, termination_fd, termination_signal,
+};
 pub use stats::{
     Counters, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG, HistogramPair, NamedHistogram, Stats, summarize,
 };

@@ -49,8 +49,12 @@ pub struct ProcessOptions {
     #[arg(long = "priority", value_name = "P", value_parser = clap::value_parser!(i32).range(1..=99))]
     pub priority: Option<i32>,
     /// Period of the heartbeat and stats messages, ms.
-    #[arg(long = "stats-period-ms", default_value_t = 1000, value_name = "MS", value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long = "stats-period-ms", env = "MOMAC_STATS_PERIOD_MS", default_value_t = 1000, value_name = "MS", value_parser = clap::value_parser!(u64).range(1..))]
     pub stats_period_ms: u64,
+    /// Session folder of the run (launch sets it): the process appends its latency histograms
+    /// to `DIR/hlog/<name>.<pid>.hlog` every stats period. Absent: nothing is written.
+    #[arg(long = "session", env = "MOMAC_SESSION", value_name = "DIR")]
+    pub session: Option<PathBuf>,
 }
 
 impl ProcessOptions {
@@ -64,6 +68,7 @@ impl ProcessOptions {
             cpu: None,
             priority: None,
             stats_period_ms: 1000,
+            session: std::env::var_os("MOMAC_SESSION").map(PathBuf::from),
         }
     }
 
@@ -96,6 +101,12 @@ impl ProcessOptions {
     /// Requests SCHED_FIFO at `priority`.
     pub fn priority(mut self, priority: i32) -> Self {
         self.priority = Some(priority);
+        self
+    }
+
+    /// Sets the session folder (latency histograms go to `DIR/hlog/`).
+    pub fn session(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.session = Some(dir.into());
         self
     }
 

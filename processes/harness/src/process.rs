@@ -9,6 +9,7 @@ use iceoryx2::prelude::*;
 use momac_types::msg::{Heartbeat, Message, ProcessName, ProcessStats};
 
 use crate::event_loop::EventLoop;
+use crate::hlog::{HlogWriter, hlog_tag};
 use crate::iox::{iox_config, remove_dead_nodes};
 use crate::options::ProcessOptions;
 use crate::ports::{FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSub, Pub, Sub};
@@ -37,9 +38,14 @@ pub struct Process {
     start_ns: u64,
     stats: Stats,
     ready: Cell<bool>,
+    run_done: Cell<bool>,
     heartbeat_seq: Cell<u64>,
     cpu: RefCell<CpuMeter>,
     last_stats: Cell<Option<ProcessStats>>,
+    /// The interval log in the session folder (`None`: no session, or it could not be written).
+    hlog: RefCell<Option<HlogWriter>>,
+    /// Start of the current stats interval, monotonic ns.
+    interval_start_ns: Cell<u64>,
 }
 
 impl std::fmt::Debug for Process {
@@ -88,6 +94,10 @@ impl Process {
         let stats_pub =
             Pub::open(&node, stats.clone(), false).map_err(|e| anyhow!("{name}: {e:#}"))?;
         let start_ns = monotonic_ns();
+        let hlog = opts
+            .session
+            .as_deref()
+            .and_then(|dir| open_hlog(&name, dir, start_ns, &stats));
         let process = Process {
             heartbeat,
             stats_pub,
@@ -102,9 +112,12 @@ impl Process {
             start_ns,
             stats,
             ready: Cell::new(false),
+            run_done: Cell::new(false),
             heartbeat_seq: Cell::new(0),
             cpu: RefCell::new(CpuMeter::new(start_ns)),
             last_stats: Cell::new(None),
+            hlog: RefCell::new(hlog),
+            interval_start_ns: Cell::new(start_ns),
             name,
         };
         process.send_heartbeat(start_ns)?;
@@ -128,6 +141,17 @@ impl Process {
     pub fn ready(&self) -> Result<()> {
         if !self.ready.replace(true) {
             tracing::info!("{}: ready", self.name);
+        }
+        self.send_heartbeat(monotonic_ns())
+    }
+
+    /// Announces that the run is done (the grasp succeeded, a replay reached its end): every
+    /// heartbeat from now on carries `run_done = 1`, starting with one sent at once. Under
+    /// launch this ends the run for every process and produces the latency report; the process
+    /// itself keeps running until it is told to stop.
+    pub fn announce_done(&self) -> Result<()> {
+        if !self.run_done.replace(true) {
+            tracing::info!("{}: announces the run is done", self.name);
         }
         self.send_heartbeat(monotonic_ns())
     }
@@ -218,8 +242,18 @@ impl Process {
         &self.node
     }
 
-    /// Drops the process (its ports, then the node) and returns how long that took.
+    /// Writes the last, partial stats interval to the interval log (nothing recorded is lost
+    /// on a clean stop), drops the process (its ports, then the node) and returns how long
+    /// the drop took.
     pub fn shutdown(self) -> Duration {
+        let now_ns = monotonic_ns();
+        self.stats.take_interval_with(&mut |kind, h| {
+            self.log_interval(&hlog_tag(&self.name, kind), h, now_ns)
+        });
+        self.flush_hlog();
+        if let Some(w) = self.hlog.borrow_mut().take() {
+            tracing::info!("{}: interval log {} closed", self.name, w.path().display());
+        }
         let Process {
             heartbeat,
             stats_pub,
@@ -246,6 +280,7 @@ impl Process {
             process: self.process_name,
             pid: self.pid,
             ready: self.ready.get() as u8,
+            run_done: self.run_done.get() as u8,
             sequence: seq,
             stamp_ns: now_ns,
             ..Heartbeat::default()
@@ -257,8 +292,15 @@ impl Process {
     /// One stats period is over: publishes `ProcessStats` (interval percentiles, counters since
     /// start, CPU over the interval) and a heartbeat. Failures are logged and counted, never
     /// fatal: a process whose stats cannot go out still does its job.
+    ///
+    /// Before the reset, every non-empty interval histogram goes to the interval log (one line
+    /// each, tagged per [`hlog_tag`]), flushed at once: a SIGKILL loses at most this period.
     pub(crate) fn report(&self, now_ns: u64) {
-        let (stage_latency, loop_period) = self.stats.take_interval();
+        let (stage_latency, loop_period) = self.stats.take_interval_with(&mut |kind, h| {
+            self.log_interval(&hlog_tag(&self.name, kind), h, now_ns)
+        });
+        self.flush_hlog();
+        self.interval_start_ns.set(now_ns);
         let c = self.stats.counters();
         let s = ProcessStats {
             process: self.process_name,
@@ -284,6 +326,53 @@ impl Process {
         if let Err(e) = self.send_heartbeat(now_ns) {
             self.stats.count_error();
             tracing::warn!("{}: heartbeat: {e:#}", self.name);
+        }
+    }
+
+    /// Appends one interval histogram (from the interval's start to `now_ns`) to the log; on a
+    /// failure warns, counts an error and stops logging (a full disk would fail every period).
+    fn log_interval(&self, tag: &str, h: &hdrhistogram::Histogram<u64>, now_ns: u64) {
+        let mut slot = self.hlog.borrow_mut();
+        let Some(w) = slot.as_mut() else { return };
+        if let Err(e) = w.write_interval(tag, h, self.interval_start_ns.get(), now_ns) {
+            self.stats.count_error();
+            tracing::warn!("{}: interval log: {e}; no more interval logging", self.name);
+            *slot = None;
+        }
+    }
+
+    fn flush_hlog(&self) {
+        let mut slot = self.hlog.borrow_mut();
+        let Some(w) = slot.as_mut() else { return };
+        if let Err(e) = w.flush() {
+            self.stats.count_error();
+            tracing::warn!(
+                "{}: interval log {}: {e}; no more interval logging",
+                self.name,
+                w.path().display()
+            );
+            *slot = None;
+        }
+    }
+}
+
+/// Opens the process's interval log in the session folder `dir`; a failure is warned about and
+/// counted, and the process runs without it (it still does its job).
+fn open_hlog(
+    name: &str,
+    dir: &std::path::Path,
+    start_ns: u64,
+    stats: &Stats,
+) -> Option<HlogWriter> {
+    match HlogWriter::for_process(dir, name, std::process::id(), start_ns) {
+        Ok(w) => {
+            tracing::info!("{name}: interval log {}", w.path().display());
+            Some(w)
+        }
+        Err(e) => {
+            stats.count_error();
+            tracing::warn!("{name}: no interval log in session {}: {e}", dir.display());
+            None
         }
     }
 }

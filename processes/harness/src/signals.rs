@@ -26,11 +26,18 @@
 //!    loop started later exits at once — termination is sticky. `SA_RESETHAND` restores the
 //!    default action, so a second Ctrl-C kills a process that hangs on its way out.
 //!
+//! **Supervisor mode** ([`install_supervisor`], for `launch`): the same, but without
+//! `SA_RESETHAND`, and every signal is counted ([`termination_count`]). A supervisor's second
+//! Ctrl-C must not kill it with the default action (its children, in their own process groups,
+//! would be orphaned with their shared memory): it kills its children at once and cleans up.
+//! Its stop phase drains the pipe ([`drain_termination_fd`]) and polls it
+//! ([`termination_fd`]) to see the next signal.
+//!
 //! Nodes are created with `SignalHandlingMode::Disabled`, so nothing in iceoryx2 consumes the
 //! termination request behind the harness's back.
 
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicI32, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicU32, Ordering};
 
 use anyhow::{Context, Result, bail};
 
@@ -40,6 +47,8 @@ static PIPE_READ: AtomicI32 = AtomicI32::new(-1);
 static PIPE_WRITE: AtomicI32 = AtomicI32::new(-1);
 /// The first termination signal received (0 = none).
 static RECEIVED: AtomicI32 = AtomicI32::new(0);
+/// Termination signals received so far.
+static COUNT: AtomicU32 = AtomicU32::new(0);
 static INSTALLED: OnceLock<Result<(), String>> = OnceLock::new();
 
 /// The signals iceoryx2's `SignalHandler` captures on creation (`NonFatalFetchableSignal`).
@@ -64,6 +73,7 @@ extern "C" fn on_termination(signo: libc::c_int) {
     // SAFETY: __errno_location returns the calling thread's errno slot, valid for the thread.
     let errno = unsafe { *libc::__errno_location() };
     let _ = RECEIVED.compare_exchange(0, signo, Ordering::SeqCst, Ordering::SeqCst);
+    COUNT.fetch_add(1, Ordering::SeqCst);
     let fd = PIPE_WRITE.load(Ordering::SeqCst);
     if fd >= 0 {
         let byte = 1u8;
@@ -75,15 +85,37 @@ extern "C" fn on_termination(signo: libc::c_int) {
     unsafe { *libc::__errno_location() = errno };
 }
 
-/// Installs the harness's SIGINT/SIGTERM handling once per process (idempotent).
+/// Installs the harness's SIGINT/SIGTERM handling once per process (idempotent; a process
+/// that installed [`install_supervisor`] first keeps supervisor mode).
 pub fn install() -> Result<()> {
+    install_mode(libc::SA_RESETHAND)
+}
+
+/// Installs supervisor-mode handling (see the module docs): call it before
+/// [`Process::start`](crate::Process::start). Idempotent; fails if ordinary handling was
+/// installed first.
+pub fn install_supervisor() -> Result<()> {
+    install_mode(0)?;
+    if SUPERVISOR.load(Ordering::SeqCst) {
+        Ok(())
+    } else {
+        bail!("signal handling was installed in process mode before install_supervisor")
+    }
+}
+
+static SUPERVISOR: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+fn install_mode(reset_flag: libc::c_int) -> Result<()> {
     INSTALLED
-        .get_or_init(|| install_once().map_err(|e| format!("{e:#}")))
+        .get_or_init(|| {
+            SUPERVISOR.store(reset_flag == 0, Ordering::SeqCst);
+            install_once(reset_flag).map_err(|e| format!("{e:#}"))
+        })
         .clone()
         .map_err(|e| anyhow::anyhow!(e))
 }
 
-fn install_once() -> Result<()> {
+fn install_once(reset_flag: libc::c_int) -> Result<()> {
     let mut fds = [-1; 2];
     // SAFETY: `fds` is a valid two-element array for pipe2 to fill.
     if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_NONBLOCK | libc::O_CLOEXEC) } != 0 {
@@ -123,7 +155,7 @@ fn install_once() -> Result<()> {
         unsafe {
             let mut act: libc::sigaction = std::mem::zeroed();
             act.sa_sigaction = on_termination as *const () as libc::sighandler_t;
-            act.sa_flags = libc::SA_RESTART | libc::SA_RESETHAND;
+            act.sa_flags = libc::SA_RESTART | reset_flag;
             libc::sigemptyset(&mut act.sa_mask);
             if libc::sigaction(sig, &act, std::ptr::null_mut()) != 0 {
                 bail!(
@@ -140,6 +172,30 @@ fn install_once() -> Result<()> {
 /// [`install`]).
 pub(crate) fn wake_fd() -> libc::c_int {
     PIPE_READ.load(Ordering::SeqCst)
+}
+
+/// How many SIGINT/SIGTERM this process received (in process mode the second one kills it).
+pub fn termination_count() -> u32 {
+    COUNT.load(Ordering::SeqCst)
+}
+
+/// The read end of the termination self-pipe (−1 before installation): readable while a
+/// signal's byte is unread. For a supervisor's own `poll` in its stop phase.
+pub fn termination_fd() -> libc::c_int {
+    wake_fd()
+}
+
+/// Reads every pending byte from the termination pipe, so that polling
+/// [`termination_fd`] waits for the *next* signal. Only supervisors do this: in process mode
+/// the unread byte is what makes termination sticky for every event loop.
+pub fn drain_termination_fd() {
+    let fd = wake_fd();
+    if fd < 0 {
+        return;
+    }
+    let mut buf = [0u8; 64];
+    // SAFETY: `fd` is the pipe's non-blocking read end; `buf` is a valid writable buffer.
+    while unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) } > 0 {}
 }
 
 /// The first SIGINT/SIGTERM this process received, if any.

@@ -7,6 +7,8 @@ use std::rc::Rc;
 use hdrhistogram::Histogram;
 use momac_types::msg::LatencySummary;
 
+use crate::hlog::HistogramKind;
+
 /// Largest value a histogram tracks, ns (60 s); larger values are clamped to it.
 pub const HISTOGRAM_MAX_NS: u64 = 60_000_000_000;
 /// Significant decimal digits the histograms keep (0.1 % relative error).
@@ -243,9 +245,29 @@ impl Stats {
 
     /// Ends a stats interval: `(stage latency, loop period)` of the interval, then resets the
     /// interval histograms (named ones too); whole-run histograms keep everything.
+    #[cfg(test)]
     pub(crate) fn take_interval(&self) -> (LatencySummary, LatencySummary) {
+        self.take_interval_with(&mut |_, _| {})
+    }
+
+    /// Ends a stats interval like `take_interval`, first showing `visit` every non-empty interval histogram
+    /// (stage latency, loop period, then the named ones in creation order) — the interval log
+    /// writes them there, before the reset.
+    pub(crate) fn take_interval_with(
+        &self,
+        visit: &mut dyn FnMut(HistogramKind<'_>, &Histogram<u64>),
+    ) -> (LatencySummary, LatencySummary) {
+        let mut take = |kind: HistogramKind<'_>, pair: &RefCell<HistogramPair>| {
+            let mut pair = pair.borrow_mut();
+            if !pair.interval.is_empty() {
+                visit(kind, &pair.interval);
+            }
+            pair.take_interval()
+        };
+        let stage = take(HistogramKind::StageLatency, &self.inner.stage_latency);
+        let period = take(HistogramKind::LoopPeriod, &self.inner.loop_period);
         for h in self.inner.named.borrow().iter() {
-            let s = h.pair.borrow_mut().take_interval();
+            let s = take(HistogramKind::Named(&h.name), &h.pair);
             if s.count > 0 {
                 tracing::debug!(
                     "{}: count {} p50 {} ns p99 {} ns max {} ns",
@@ -257,10 +279,7 @@ impl Stats {
                 );
             }
         }
-        (
-            self.inner.stage_latency.borrow_mut().take_interval(),
-            self.inner.loop_period.borrow_mut().take_interval(),
-        )
+        (stage, period)
     }
 }
 
@@ -346,6 +365,27 @@ mod tests {
         let all = s.named_whole_run();
         assert_eq!(all.len(), 2);
         assert_eq!((all[0].0.as_str(), all[0].1.count), ("ack_rtt", 2));
+    }
+
+    #[test]
+    fn take_interval_with_shows_each_non_empty_histogram_before_the_reset() {
+        let s = Stats::default();
+        s.record_stage_latency_ns(1_000);
+        s.histogram("idle");
+        s.histogram("ack_rtt").record(5_000);
+        s.histogram("ack_rtt").record(6_000);
+        let mut seen = Vec::new();
+        s.take_interval_with(&mut |kind, h| seen.push((format!("{kind:?}"), h.len())));
+        assert_eq!(
+            seen,
+            [
+                ("StageLatency".to_string(), 1),
+                ("Named(\"ack_rtt\")".to_string(), 2)
+            ]
+        );
+        let mut again = 0;
+        s.take_interval_with(&mut |_, _| again += 1);
+        assert_eq!(again, 0, "the intervals were reset");
     }
 
     #[test]

@@ -65,8 +65,11 @@ pub struct Heartbeat {
     pub pid: u32,
     /// Non-zero once the process has finished `start` and is processing.
     pub ready: u8,
+    /// Non-zero when the process announces that the run is done (control after the grasp, a
+    /// replay at the end of its file): launch then stops everything and reports.
+    pub run_done: u8,
     /// Reserved, zero.
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 2],
     /// Heartbeat counter since start, from 0.
     pub sequence: u64,
     /// Monotonic time of sending, ns.
