@@ -1,0 +1,273 @@
+//! One child process: spawned in its own process group, watched through a pidfd (readable the
+//! moment it dies, so launch reaps it at once and never leaves a zombie), signalled as a group.
+
+use std::fs::File;
+use std::io::{self, Write};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use crate::policy::Death;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct SpawnSpec {
+    /// The binary.
+    pub binary: PathBuf,
+    /// Its arguments.
+    pub args: Vec<String>,
+    /// Environment added to launch's own.
+    pub env: Vec<(String, String)>,
+    /// stdout and stderr are appended here.
+    pub log: PathBuf,
+    /// Pin before exec (for programs that are not momac processes; momac processes pin
+    /// themselves from `--cpu` and report it).
+    pub pin_core: Option<usize>,
+}
+
+/// A running (or just ended, not yet reaped) child.
+#[derive(Debug)]
+pub struct Child {
+    child: std::process::Child,
+    pidfd: OwnedFd,
+}
+
+fn pidfd_open(pid: u32) -> io::Result<OwnedFd> {
+    // SAFETY: pidfd_open takes a pid and flags and returns a new fd or −1.
+    let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+    if fd < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    // SAFETY: the syscall returned a fresh fd that nothing else owns.
+    Ok(unsafe { OwnedFd::from_raw_fd(fd as RawFd) })
+}
+
+impl Child {
+    /// Spawns `spec`: its own process group (Ctrl-C on the terminal reaches launch only,
+    /// which stops the children in order), `PR_SET_PDEATHSIG = SIGTERM` (if launch itself is
+    /// killed, its children stop instead of running on unsupervised), stdin from /dev/null,
+    /// stdout and stderr appended to the log file.
+    pub fn spawn(spec: &SpawnSpec) -> io::Result<Child> {
+        let log = File::options().create(true).append(true).open(&spec.log)?;
+        let log_err = log.try_clone()?;
+        let mut cmd = Command::new(&spec.binary);
+        cmd.args(&spec.args)
+            .envs(spec.env.iter().map(|(k, v)| (k, v)))
+            .stdin(Stdio::null())
+            .stdout(log)
+            .stderr(log_err)
+            .process_group(0);
+        // SAFETY: getpid is async-signal-safe; read in the parent before fork.
+        let parent = unsafe { libc::getpid() };
+        let core = spec.pin_core;
+        // SAFETY: the closure runs between fork and exec and only makes async-signal-safe
+        // system calls (prctl, getppid, sched_setaffinity, sigprocmask) on stack data.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    libc::SIGTERM as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                ) != 0
+                {
+                    return Err(io::Error::last_os_error());
+                }
+                // Launch died between fork and prctl: the signal will never come; stop now.
+                if libc::getppid() != parent {
+                    return Err(io::Error::other("launch exited during spawn"));
+                }
+                let mut empty: libc::sigset_t = std::mem::zeroed();
+                libc::sigemptyset(&mut empty);
+                libc::sigprocmask(libc::SIG_SETMASK, &empty, std::ptr::null_mut());
+                if let Some(c) = core {
+                    let mut set: libc::cpu_set_t = std::mem::zeroed();
+                    libc::CPU_SET(c, &mut set);
+                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                }
+                Ok(())
+            });
+        }
+        let child = cmd.spawn()?;
+        let pidfd = match pidfd_open(child.id()) {
+            Ok(fd) => fd,
+            Err(e) => {
+                let mut child = child;
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(e);
+            }
+        };
+        Ok(Child { child, pidfd })
+    }
+
+    /// Its pid (also its process group id).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// The pidfd: readable once the child has ended.
+    pub fn pidfd(&self) -> RawFd {
+        self.pidfd.as_raw_fd()
+    }
+
+    /// Reaps the child if it ended: how it ended, or `None` while it runs.
+    pub fn try_reap(&mut self) -> io::Result<Option<Death>> {
+        Ok(self
+            .child
+            .try_wait()?
+            .map(|status| match (status.code(), status.signal()) {
+                (Some(code), _) => Death::Exited(code),
+                (None, Some(sig)) => Death::Signaled(sig),
+                (None, None) => Death::Exited(-1),
+            }))
+    }
+
+    /// Sends `sig` to the child's whole process group (helpers it started go too). A group
+    /// already gone is not an error.
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill with a negative pid signals that process group; no memory involved.
+        unsafe { libc::kill(-(self.pid() as libc::pid_t), sig) };
+    }
+}
+
+/// Appends a marker line to a child's log before each start, so one file tells every
+/// incarnation apart.
+pub fn mark_log(log: &Path, line: &str) -> io::Result<()> {
+    let mut f = File::options().create(true).append(true).open(log)?;
+    writeln!(f, "===== {line} =====")
+}
+
+/// The last non-empty line of a log (the reason a process gave when it died), at most 300
+/// bytes of it.
+pub fn last_line(log: &Path) -> Option<String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = File::open(log).ok()?;
+    let len = f.metadata().ok()?.len();
+    let start = len.saturating_sub(4096);
+    f.seek(SeekFrom::Start(start)).ok()?;
+    let mut buf = Vec::new();
+    f.read_to_end(&mut buf).ok()?;
+    let text = String::from_utf8_lossy(&buf);
+    let line = text
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with("====="))?;
+    let mut end = line.len().min(300);
+    while !line.is_char_boundary(end) {
+        end -= 1;
+    }
+    Some(line[..end].to_string())
+}
+
+/// Waits up to `timeout` for any of `fds` to become readable; the indices of those that are.
+pub fn wait_readable(fds: &[RawFd], timeout: std::time::Duration) -> io::Result<Vec<usize>> {
+    let mut pfds: Vec<libc::pollfd> = fds
+        .iter()
+        .map(|&fd| libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: `pfds` is a valid array of its length; `ts` is a valid timespec; no sigmask.
+    let n = unsafe {
+        libc::ppoll(
+            pfds.as_mut_ptr(),
+            pfds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
+        )
+    };
+    if n < 0 {
+        let e = io::Error::last_os_error();
+        if e.kind() == io::ErrorKind::Interrupted {
+            return Ok(Vec::new());
+        }
+        return Err(e);
+    }
+    Ok(pfds
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.revents != 0)
+        .map(|(i, _)| i)
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    fn spec(dir: &Path, script: &str) -> SpawnSpec {
+        SpawnSpec {
+            binary: "/bin/sh".into(),
+            args: vec!["-c".into(), script.into()],
+            env: vec![("MOMAC_TEST_X".into(), "42".into())],
+            log: dir.join("child.log"),
+            pin_core: Some(0),
+        }
+    }
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("momac-child-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn exit_codes_reach_us_through_the_pidfd_and_the_log_keeps_output() {
+        let d = dir("exit");
+        let s = spec(&d, "echo hello $MOMAC_TEST_X; echo 'it broke' >&2; exit 3");
+        mark_log(&s.log, "start 1").unwrap();
+        let mut c = Child::spawn(&s).unwrap();
+        let t = Instant::now();
+        let ready = wait_readable(&[c.pidfd()], Duration::from_secs(5)).unwrap();
+        assert_eq!(ready, vec![0]);
+        assert!(t.elapsed() < Duration::from_secs(5));
+        assert_eq!(c.try_reap().unwrap(), Some(Death::Exited(3)));
+        let log = std::fs::read_to_string(&s.log).unwrap();
+        assert!(log.contains("hello 42"), "{log}");
+        assert_eq!(last_line(&s.log).as_deref(), Some("it broke"));
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn group_signals_kill_the_child_and_its_own_children() {
+        let d = dir("group");
+        let s = spec(&d, "sleep 30 & sleep 30; wait");
+        let mut c = Child::spawn(&s).unwrap();
+        assert_eq!(c.try_reap().unwrap(), None);
+        std::thread::sleep(Duration::from_millis(50));
+        c.signal(libc::SIGKILL);
+        wait_readable(&[c.pidfd()], Duration::from_secs(5)).unwrap();
+        assert_eq!(c.try_reap().unwrap(), Some(Death::Signaled(libc::SIGKILL)));
+        // The grandchildren were in the group: none runs on (zombies waiting for init to
+        // reap them are dead).
+        std::thread::sleep(Duration::from_millis(50));
+        let running: Vec<String> = std::fs::read_dir("/proc")
+            .unwrap()
+            .flatten()
+            .filter_map(|e| std::fs::read_to_string(e.path().join("stat")).ok())
+            .filter(|stat| {
+                let Some((_, rest)) = stat.rsplit_once(')') else {
+                    return false;
+                };
+                let f: Vec<&str> = rest.split_whitespace().collect();
+                f.len() > 2 && f[0] != "Z" && f[2] == c.pid().to_string()
+            })
+            .collect();
+        assert!(
+            running.is_empty(),
+            "the process group survived: {running:?}"
+        );
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

@@ -1,0 +1,19 @@
+//! # momac-launch
+//!
+//! The supervisor of a momac run, as a library the thin `launch` binary wires up:
+//!
+//! - [`launch_file`]: the launch file (TOML) — processes, their binaries, arguments, cores,
+//!   priorities, restart policies and health checks — validated with errors that name the line;
+//! - [`policy`]: restart decisions (backoff doubling, at most `max_restarts` per window), pure;
+//! - [`child`]: one child process (own process group, pidfd, group signals, its log);
+//! - [`supervisor`]: the run itself — start order, heartbeats, health checks, restarts, stop;
+//! - [`status`]: the live status table (in place on a TTY, plain lines otherwise);
+//! - [`report`]: the latency report at the end, from the processes' HDR interval logs.
+#![warn(missing_docs)]
+
+pub mod child;
+pub mod launch_file;
+pub mod policy;
+pub mod report;
+pub mod status;
+pub mod supervisor;

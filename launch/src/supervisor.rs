@@ -1,0 +1,850 @@
+//! The supervisor: starts the processes in order, watches their heartbeats and exits, restarts
+//! the one that died (and only it), shows the live status, and stops everything in reverse
+//! order at the end.
+//!
+//! It runs on the same harness as the processes it supervises (an iceoryx2 node named `launch`
+//! in the run's domain, the harness [`EventLoop`] sleeping in `ppoll`): children's pidfds,
+//! heartbeats, stats and timers all wake the one thread. Nothing polls.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, bail};
+use momac_harness::{EventLoop, ExitReason, Interest, Process, ProcessOptions, Token, Wake};
+use momac_types::msg::{Heartbeat, ProcessStats};
+use tracing::{error, info, warn};
+
+use crate::child::{Child, SpawnSpec, last_line, mark_log, wait_readable};
+use crate::launch_file::{LaunchFile, ProcessSpec};
+use crate::policy::{Death, Decision, RestartHistory, signal_name};
+use crate::report::{ProcessSummary, RunInfo};
+use crate::status::{Console, Header, Row};
+
+/// What [`run`] needs beyond the launch file.
+#[derive(Debug)]
+pub struct Options {
+    /// The validated launch file (cores already checked).
+    pub file: LaunchFile,
+    /// Binary of each process, in file order.
+    pub binaries: Vec<PathBuf>,
+    /// This run's session folder (exists).
+    pub session: PathBuf,
+    /// iceoryx2 root directory, when not iceoryx2's default.
+    pub iox_root: Option<PathBuf>,
+    /// Show the live status.
+    pub status: bool,
+}
+
+/// Where a process is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum State {
+    /// Not started yet (waits for the one before it).
+    Waiting,
+    /// Spawned, not ready yet.
+    Starting,
+    /// Ready (or spawned, for a program without heartbeats).
+    Up,
+    /// Dead, to be restarted when the timer fires.
+    Backoff,
+    /// Ended and left ended (policy, exit 0, bad configuration).
+    Ended,
+    /// Given up after too many restarts.
+    GaveUp,
+    /// Stopped by launch at the end of the run.
+    Stopped,
+}
+
+struct Slot {
+    spec: ProcessSpec,
+    binary: PathBuf,
+    log: PathBuf,
+    state: State,
+    child: Option<Child>,
+    pid_token: Option<Token>,
+    health_timer: Option<Token>,
+    ready_timer: Option<Token>,
+    restart_timer: Option<Token>,
+    killed_for: Option<Death>,
+    history: RestartHistory,
+    started_ns: u64,
+    died_ns: Option<u64>,
+    first_heartbeat: bool,
+    starts: u32,
+    restarts: u32,
+    exits: Vec<String>,
+    last_stats: Option<ProcessStats>,
+    msgs_per_s: Option<f64>,
+    note: String,
+}
+
+impl Slot {
+    fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(Child::pid)
+    }
+
+    /// The next process may start: this one is up, or will not come up.
+    fn settled(&self) -> bool {
+        !self.spec.wait_ready
+            || matches!(
+                self.state,
+                State::Up | State::Ended | State::GaveUp | State::Stopped
+            )
+    }
+}
+
+fn ms(d: Duration) -> String {
+    if d < Duration::from_secs(10) {
+        format!("{} ms", d.as_millis())
+    } else {
+        format!("{:.1} s", d.as_secs_f64())
+    }
+}
+
+fn ns_ms(ns: u64) -> String {
+    ms(Duration::from_nanos(ns))
+}
+
+/// How a run ended.
+#[derive(Debug)]
+pub struct Outcome {
+    /// Why it ended ("SIGINT", "duration 10 s reached", "control announced the run is done").
+    pub end_reason: String,
+    /// What happened to each process.
+    pub processes: Vec<ProcessSummary>,
+    /// Run information for the report.
+    pub run: RunInfo,
+}
+
+struct Supervisor<'a> {
+    opts: &'a Options,
+    slots: Vec<Slot>,
+    next_start: usize,
+    end_reason: Option<String>,
+    console: &'a Console,
+    run_start_ns: u64,
+}
+
+/// Runs the launch file until Ctrl-C/SIGTERM, its duration, or a process announcing the run is
+/// done; then stops every process (reverse start order, SIGTERM then SIGKILL after the grace),
+/// removes the run's shared memory and returns what happened. A second Ctrl-C while stopping
+/// kills every child at once.
+pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
+    let run = &opts.file.run;
+    momac_harness::install_supervisor()?;
+    let mut popts = ProcessOptions::new("launch")
+        .prefix(&run.iox_prefix)
+        .stats_period(run.heartbeat_period);
+    popts.iox_root = opts.iox_root.clone();
+    popts.session = None;
+    let config = momac_harness::iox_config(&run.iox_prefix, opts.iox_root.as_deref())?;
+    momac_harness::remove_dead_nodes(&config)?;
+    if let Some(pid) = live_launch(&config)? {
+        bail!(
+            "another launch (pid {pid}) is running in iceoryx2 prefix {:?}: stop it, or give this run its own `iox_prefix` / --iox-prefix",
+            run.iox_prefix
+        );
+    }
+    let started_unix_s = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let process = Process::start(popts)?;
+    let heartbeats = process.subscriber::<Heartbeat>()?;
+    let stats = process.subscriber::<ProcessStats>()?;
+    let logs = opts.session.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let slots = opts
+        .file
+        .processes
+        .iter()
+        .zip(&opts.binaries)
+        .map(|(spec, binary)| Slot {
+            log: logs.join(format!("{}.log", spec.name)),
+            spec: spec.clone(),
+            binary: binary.clone(),
+            state: State::Waiting,
+            child: None,
+            pid_token: None,
+            health_timer: None,
+            ready_timer: None,
+            restart_timer: None,
+            killed_for: None,
+            history: RestartHistory::default(),
+            started_ns: 0,
+            died_ns: None,
+            first_heartbeat: false,
+            starts: 0,
+            restarts: 0,
+            exits: Vec::new(),
+            last_stats: None,
+            msgs_per_s: None,
+            note: String::new(),
+        })
+        .collect();
+    let mut sup = Supervisor {
+        opts: &opts,
+        slots,
+        next_start: 0,
+        end_reason: None,
+        console,
+        run_start_ns: momac_harness::monotonic_ns(),
+    };
+
+    let mut lp = process.event_loop();
+    let hb_token = lp.watch(&heartbeats, None);
+    let stats_token = lp.watch(&stats, None);
+    let status_period = if console.is_tty() {
+        run.status_period
+    } else {
+        run.status_period.max(Duration::from_secs(5))
+    };
+    let status_token = opts.status.then(|| lp.every(status_period));
+    let duration_token = run.duration.map(|d| lp.after(d));
+    process.ready()?;
+    info!(
+        "launch: {} process(es) from {}, session {}, iceoryx2 prefix {:?}{}",
+        sup.slots.len(),
+        opts.file.path.display(),
+        opts.session.display(),
+        run.iox_prefix,
+        run.duration
+            .map_or(String::new(), |d| format!(", for {}", ms(d)))
+    );
+    sup.advance(&mut lp);
+
+    let exit = lp.run(|lp, wake| {
+        match wake {
+            Wake::Message(t) if t == hb_token => {
+                heartbeats.drain(|hb| sup.on_heartbeat(lp, hb));
+            }
+            Wake::Message(t) if t == stats_token => {
+                stats.drain(|s| sup.on_stats(s));
+            }
+            Wake::Timer(t) if Some(t) == status_token => sup.show_status(lp.now_ns()),
+            Wake::Timer(t) if Some(t) == duration_token => {
+                sup.end(
+                    lp,
+                    format!("duration {} reached", ms(run.duration.unwrap_or_default())),
+                );
+            }
+            Wake::Readable(t) | Wake::Hangup(t) => sup.on_pidfd(lp, t),
+            Wake::Timer(t) => sup.on_timer(lp, t),
+            _ => {}
+        }
+        // Log lines erase the status block on a terminal; put it back now, not a second later.
+        if sup.opts.status {
+            console.redraw();
+        }
+        Ok(())
+    })?;
+    let end_reason = match exit {
+        ExitReason::Signal => {
+            let sig = momac_harness::termination_signal().unwrap_or(libc::SIGINT);
+            format!("{} received", signal_name(sig))
+        }
+        ExitReason::Stopped => sup.end_reason.clone().unwrap_or_else(|| "stopped".into()),
+    };
+    drop(lp);
+    info!("launch: stopping ({end_reason})");
+    sup.stop_all();
+    // On a terminal the block ends showing how each process ended; plain lines already said
+    // everything the last time they were printed.
+    if opts.status && console.is_tty() {
+        sup.show_status(momac_harness::monotonic_ns());
+    }
+    let duration = Duration::from_nanos(momac_harness::monotonic_ns() - sup.run_start_ns);
+    drop((heartbeats, stats));
+    process.shutdown();
+    let removed = momac_harness::remove_dead_nodes(&config).unwrap_or(0);
+    if removed > 0 {
+        info!("launch: removed the resources of {removed} dead node(s)");
+    }
+    match momac_harness::count_nodes(&config) {
+        Ok((0, _)) => {
+            let n = momac_harness::remove_prefix_files(&run.iox_prefix);
+            info!(
+                "launch: removed {n} shared-memory object(s) of prefix {:?}",
+                run.iox_prefix
+            );
+        }
+        Ok((alive, _)) => warn!(
+            "launch: {alive} node(s) outside launch are still live in prefix {:?}: leaving its shared memory",
+            run.iox_prefix
+        ),
+        Err(e) => warn!("launch: {e:#}"),
+    }
+    let processes: Vec<ProcessSummary> = sup
+        .slots
+        .iter()
+        .map(|s| ProcessSummary {
+            name: s.spec.name.clone(),
+            starts: s.starts,
+            restarts: s.restarts,
+            exits: s.exits.clone(),
+            final_state: format!("{:?}", s.state).to_lowercase(),
+            gave_up: s.state == State::GaveUp,
+        })
+        .collect();
+    Ok(Outcome {
+        run: RunInfo {
+            launch_file: opts.file.path.clone(),
+            started_unix_s,
+            duration,
+            end_reason: end_reason.clone(),
+            processes: processes.clone(),
+        },
+        end_reason,
+        processes,
+    })
+}
+
+impl Supervisor<'_> {
+    fn end(&mut self, lp: &mut EventLoop<'_>, reason: String) {
+        if self.end_reason.is_none() {
+            self.end_reason = Some(reason);
+        }
+        lp.stop();
+    }
+
+    /// Starts processes in file order, each once the one before it is up.
+    fn advance(&mut self, lp: &mut EventLoop<'_>) {
+        while self.next_start < self.slots.len() {
+            if self.next_start > 0 && !self.slots[self.next_start - 1].settled() {
+                return;
+            }
+            let i = self.next_start;
+            self.next_start += 1;
+            self.start(lp, i);
+        }
+    }
+
+    fn start(&mut self, lp: &mut EventLoop<'_>, i: usize) {
+        let run = &self.opts.file.run;
+        let slot = &mut self.slots[i];
+        let spec = &slot.spec;
+        let mut args = Vec::new();
+        if spec.heartbeat {
+            args.extend(["--name".to_string(), spec.name.clone()]);
+            if let Some(c) = spec.cpu {
+                args.extend(["--cpu".to_string(), c.to_string()]);
+            }
+            if let Some(p) = spec.priority {
+                args.extend(["--priority".to_string(), p.to_string()]);
+            }
+            if let Some(d) = &spec.config {
+                args.extend(["--config".to_string(), d.display().to_string()]);
+            }
+            if let Some(f) = &spec.timing {
+                args.extend(["--timing".to_string(), f.display().to_string()]);
+            }
+        }
+        args.extend(spec.args.iter().cloned());
+        let mut env = vec![
+            ("MOMAC_IOX_PREFIX".to_string(), run.iox_prefix.clone()),
+            (
+                "MOMAC_STATS_PERIOD_MS".to_string(),
+                run.heartbeat_period.as_millis().to_string(),
+            ),
+            (
+                "MOMAC_SESSION".to_string(),
+                self.opts.session.display().to_string(),
+            ),
+        ];
+        if let Some(root) = &self.opts.iox_root {
+            env.push(("MOMAC_IOX_ROOT".to_string(), root.display().to_string()));
+        }
+        env.extend(spec.env.iter().map(|(k, v)| (k.clone(), v.clone())));
+        let spawn = SpawnSpec {
+            binary: slot.binary.clone(),
+            args,
+            env,
+            log: slot.log.clone(),
+            pin_core: if spec.heartbeat { None } else { spec.cpu },
+        };
+        slot.starts += 1;
+        let now = lp.now_ns();
+        let _ = mark_log(
+            &slot.log,
+            &format!(
+                "launch: start {} of {} at {:.3} s: {} {}",
+                slot.starts,
+                spec.name,
+                (now - self.run_start_ns) as f64 / 1e9,
+                spawn.binary.display(),
+                spawn.args.join(" ")
+            ),
+        );
+        slot.started_ns = now;
+        slot.first_heartbeat = false;
+        match Child::spawn(&spawn) {
+            Ok(child) => {
+                let since_death = slot.died_ns.take().map_or(String::new(), |d| {
+                    format!(", {} after the death", ns_ms(now - d))
+                });
+                info!(
+                    "{}: started (pid {}{}{since_death}), log {}",
+                    spec.name,
+                    child.pid(),
+                    if slot.starts > 1 {
+                        format!(", restart {}", slot.restarts)
+                    } else {
+                        String::new()
+                    },
+                    slot.log.display()
+                );
+                slot.pid_token = Some(lp.watch_fd(child.pidfd(), Interest::Readable));
+                slot.child = Some(child);
+                if spec.heartbeat {
+                    slot.state = State::Starting;
+                    slot.ready_timer = Some(lp.after(spec.ready_timeout));
+                } else {
+                    slot.state = State::Up;
+                }
+            }
+            Err(e) => {
+                error!(
+                    "{}: cannot start {}: {e}",
+                    spec.name,
+                    spawn.binary.display()
+                );
+                self.after_death(lp, i, Death::Exited(127));
+            }
+        }
+        self.advance(lp);
+    }
+
+    fn slot_of_pid(&mut self, pid: u32) -> Option<usize> {
+        self.slots.iter().position(|s| s.pid() == Some(pid))
+    }
+
+    fn on_heartbeat(&mut self, lp: &mut EventLoop<'_>, hb: &Heartbeat) {
+        let Some(i) = self.slot_of_pid(hb.pid) else {
+            return; // launch's own, a previous incarnation's, or a tool's
+        };
+        let now = lp.now_ns();
+        let slot = &mut self.slots[i];
+        if slot.spec.name != hb.process.as_str() {
+            warn!(
+                "{}: heartbeat from pid {} names itself {:?}",
+                slot.spec.name,
+                hb.pid,
+                hb.process.as_str()
+            );
+        }
+        if !slot.first_heartbeat {
+            slot.first_heartbeat = true;
+            tracing::debug!(
+                "{}: first heartbeat {} after the start",
+                slot.spec.name,
+                ns_ms(now - slot.started_ns)
+            );
+        }
+        if let Some(t) = slot.health_timer.take() {
+            lp.unwatch(t);
+        }
+        slot.health_timer = Some(lp.after(slot.spec.health_timeout));
+        if hb.ready != 0 && slot.state == State::Starting {
+            slot.state = State::Up;
+            if let Some(t) = slot.ready_timer.take() {
+                lp.unwatch(t);
+            }
+            info!(
+                "{}: up (pid {}, ready {} after the start)",
+                slot.spec.name,
+                hb.pid,
+                ns_ms(now - slot.started_ns)
+            );
+            self.advance(lp);
+        }
+        if hb.run_done != 0 && self.opts.file.run.end_on_done {
+            let name = self.slots[i].spec.name.clone();
+            self.end(lp, format!("{name} announced the run is done"));
+        }
+    }
+
+    fn on_stats(&mut self, s: &ProcessStats) {
+        let Some(i) = self.slot_of_pid(s.pid) else {
+            return;
+        };
+        let slot = &mut self.slots[i];
+        if let Some(prev) = slot.last_stats
+            && s.stamp_ns > prev.stamp_ns
+        {
+            let msgs = (s.messages_in + s.messages_out)
+                .saturating_sub(prev.messages_in + prev.messages_out);
+            slot.msgs_per_s = Some(msgs as f64 / ((s.stamp_ns - prev.stamp_ns) as f64 / 1e9));
+        }
+        slot.last_stats = Some(*s);
+    }
+
+    fn on_pidfd(&mut self, lp: &mut EventLoop<'_>, t: Token) {
+        let Some(i) = self.slots.iter().position(|s| s.pid_token == Some(t)) else {
+            return;
+        };
+        let slot = &mut self.slots[i];
+        let death = match slot.child.as_mut().map(Child::try_reap) {
+            Some(Ok(Some(death))) => death,
+            Some(Ok(None)) => return, // spurious
+            Some(Err(e)) => {
+                error!("{}: waiting for pid {:?}: {e}", slot.spec.name, slot.pid());
+                Death::Exited(-1)
+            }
+            None => return,
+        };
+        lp.unwatch(t);
+        slot.pid_token = None;
+        let pid = slot.pid().unwrap_or(0);
+        slot.child = None; // closes the pidfd
+        let death = slot.killed_for.take().unwrap_or(death);
+        let ran = Duration::from_nanos(lp.now_ns() - slot.started_ns);
+        // What a process said last explains an exit it chose (a config error, a failure);
+        // after a signal it is only whatever it happened to log before.
+        let why = if matches!(death, Death::Exited(c) if c != 0) {
+            last_line(&slot.log).map_or(String::new(), |l| format!("; its last words: {l:?}"))
+        } else {
+            String::new()
+        };
+        slot.exits.push(format!("{death} after {}", ms(ran)));
+        let msg = format!(
+            "{} (pid {pid}) {death} after {}{why}",
+            slot.spec.name,
+            ms(ran)
+        );
+        if death.is_failure() {
+            warn!("{msg}");
+        } else {
+            info!("{msg}");
+        }
+        self.after_death(lp, i, death);
+    }
+
+    fn after_death(&mut self, lp: &mut EventLoop<'_>, i: usize, death: Death) {
+        let now = lp.now_ns();
+        let slot = &mut self.slots[i];
+        for t in [slot.health_timer.take(), slot.ready_timer.take()]
+            .into_iter()
+            .flatten()
+        {
+            lp.unwatch(t);
+        }
+        slot.died_ns = Some(now);
+        let p = slot.spec.policy;
+        match p.decide(&mut slot.history, death, now) {
+            Decision::Restart { delay, attempt } => {
+                slot.state = State::Backoff;
+                slot.note = format!("restart in {}", ms(delay));
+                info!(
+                    "{}: restart {attempt} of at most {} within {} in {}",
+                    slot.spec.name,
+                    p.max_restarts,
+                    ms(p.window),
+                    ms(delay)
+                );
+                slot.restart_timer = Some(lp.after(delay));
+            }
+            Decision::Done => {
+                slot.state = State::Ended;
+                slot.note = death.to_string();
+                info!(
+                    "{}: not restarted (restart = {:?})",
+                    slot.spec.name, p.restart
+                );
+            }
+            Decision::BadConfig => {
+                slot.state = State::GaveUp;
+                slot.note = "bad configuration".into();
+                error!(
+                    "{}: GIVING UP: its configuration or arguments are unusable (exit 2; the reason is in {}); fix them and start the run again — the others keep running",
+                    slot.spec.name,
+                    slot.log.display()
+                );
+            }
+            Decision::GiveUp { restarts } => {
+                slot.state = State::GaveUp;
+                slot.note = format!("{restarts} restarts in {}", ms(p.window));
+                error!(
+                    "{}: GIVING UP after {restarts} restarts within {} (max_restarts = {}); last: {death}; log {} — the others keep running",
+                    slot.spec.name,
+                    ms(p.window),
+                    p.max_restarts,
+                    slot.log.display()
+                );
+            }
+        }
+        self.advance(lp);
+    }
+
+    fn on_timer(&mut self, lp: &mut EventLoop<'_>, t: Token) {
+        let Some(i) = self
+            .slots
+            .iter()
+            .position(|s| [s.restart_timer, s.health_timer, s.ready_timer].contains(&Some(t)))
+        else {
+            return;
+        };
+        let slot = &mut self.slots[i];
+        if slot.restart_timer == Some(t) {
+            slot.restart_timer = None;
+            slot.restarts += 1;
+            self.start(lp, i);
+        } else if slot.health_timer == Some(t) {
+            slot.health_timer = None;
+            if let Some(c) = &slot.child {
+                warn!(
+                    "{} (pid {}): no heartbeat for {}: killing it (a hang is a crash)",
+                    slot.spec.name,
+                    c.pid(),
+                    ms(slot.spec.health_timeout)
+                );
+                slot.killed_for = Some(Death::Hung);
+                c.signal(libc::SIGKILL);
+            }
+        } else if slot.ready_timer == Some(t) {
+            slot.ready_timer = None;
+            if let Some(c) = &slot.child {
+                warn!(
+                    "{} (pid {}): not ready after {}: killing it",
+                    slot.spec.name,
+                    c.pid(),
+                    ms(slot.spec.ready_timeout)
+                );
+                slot.killed_for = Some(Death::NotReady);
+                c.signal(libc::SIGKILL);
+            }
+        }
+    }
+
+    fn rows(&self, now_ns: u64) -> Vec<Row> {
+        self.slots
+            .iter()
+            .map(|s| {
+                let stats = s.last_stats.filter(|_| s.child.is_some());
+                let opt = |v: u64| (v > 0).then_some(v);
+                Row {
+                    name: s.spec.name.clone(),
+                    state: match s.state {
+                        State::Waiting => "waiting".into(),
+                        State::Starting => "starting".into(),
+                        State::Up => "up".into(),
+                        State::Backoff => format!("backoff ({})", s.note),
+                        State::Ended => format!("ended ({})", s.note),
+                        State::GaveUp => format!("GAVE UP ({})", s.note),
+                        State::Stopped => "stopped".into(),
+                    },
+                    pid: s.pid(),
+                    uptime: s
+                        .child
+                        .as_ref()
+                        .map(|_| Duration::from_nanos(now_ns.saturating_sub(s.started_ns))),
+                    restarts: s.restarts,
+                    msgs_per_s: s.msgs_per_s.filter(|_| stats.is_some()),
+                    stage_p50_ns: stats.and_then(|x| opt(x.stage_latency.p50_ns)),
+                    stage_p99_ns: stats.and_then(|x| opt(x.stage_latency.p99_ns)),
+                    loop_p50_ns: stats.and_then(|x| opt(x.loop_period.p50_ns)),
+                    loop_p99_ns: stats.and_then(|x| opt(x.loop_period.p99_ns)),
+                    cpu_percent: stats.map(|x| x.cpu_permille as f64 / 10.0),
+                    core: stats
+                        .and_then(|x| usize::try_from(x.cpu_core).ok())
+                        .or(s.spec.cpu),
+                }
+            })
+            .collect()
+    }
+
+    fn show_status(&self, now_ns: u64) {
+        let run = &self.opts.file.run;
+        let header = Header {
+            run_name: run.name.clone(),
+            elapsed: Duration::from_nanos(now_ns.saturating_sub(self.run_start_ns)),
+            duration: run.duration,
+            session_dir: self.opts.session.clone(),
+        };
+        self.console.show(&header, &self.rows(now_ns));
+    }
+
+    /// Stops every running child in reverse start order: SIGTERM to its group, SIGKILL after
+    /// the grace period. A second Ctrl-C/SIGTERM meanwhile SIGKILLs all of them at once.
+    fn stop_all(&mut self) {
+        let grace = self.opts.file.run.stop_grace;
+        momac_harness::drain_termination_fd();
+        let signals_before = momac_harness::termination_count();
+        let mut kill_all = false;
+        for i in (0..self.slots.len()).rev() {
+            let slot = &mut self.slots[i];
+            if slot.state == State::Backoff {
+                slot.state = State::Stopped;
+            }
+            let Some(child) = slot.child.as_mut() else {
+                continue;
+            };
+            let pid = child.pid();
+            let t = std::time::Instant::now();
+            if !kill_all {
+                child.signal(libc::SIGTERM);
+            }
+            let mut sent_kill = kill_all;
+            if kill_all {
+                child.signal(libc::SIGKILL);
+            }
+            let death = loop {
+                match child.try_reap() {
+                    Ok(Some(d)) => break Some(d),
+                    Ok(None) => {}
+                    Err(e) => {
+                        error!("{}: waiting for pid {pid}: {e}", slot.spec.name);
+                        break None;
+                    }
+                }
+                let budget = if sent_kill {
+                    Duration::from_secs(5)
+                } else {
+                    grace
+                };
+                let left = budget.saturating_sub(t.elapsed());
+                if left.is_zero() {
+                    if sent_kill {
+                        error!(
+                            "{} (pid {pid}): still alive 5 s after SIGKILL",
+                            slot.spec.name
+                        );
+                        break None;
+                    }
+                    warn!(
+                        "{} (pid {pid}): still running {} after SIGTERM: SIGKILL",
+                        slot.spec.name,
+                        ms(grace)
+                    );
+                    child.signal(libc::SIGKILL);
+                    sent_kill = true;
+                    continue;
+                }
+                let fds = [child.pidfd(), momac_harness::termination_fd()];
+                match wait_readable(&fds, left) {
+                    Ok(ready) if ready.contains(&1) => {
+                        momac_harness::drain_termination_fd();
+                        if momac_harness::termination_count() > signals_before && !kill_all {
+                            warn!("launch: second termination signal: killing every process now");
+                            kill_all = true;
+                            child.signal(libc::SIGKILL);
+                            sent_kill = true;
+                        }
+                    }
+                    Ok(_) => {}
+                    Err(e) => {
+                        error!("launch: poll: {e}");
+                        break None;
+                    }
+                }
+            };
+            if let Some(d) = death {
+                info!(
+                    "{} (pid {pid}) stopped: {d}, {} after {}",
+                    slot.spec.name,
+                    ms(t.elapsed()),
+                    if kill_all { "SIGKILL" } else { "SIGTERM" }
+                );
+                slot.exits.push(format!("stopped by launch: {d}"));
+            }
+            slot.child = None;
+            slot.pid_token = None;
+            slot.state = State::Stopped;
+        }
+    }
+}
+
+/// The pid of a live node named `launch` in the domain: another run owns it. (Other live nodes
+/// — a tool watching, a recorder started by hand — may stay.)
+fn live_launch(config: &iceoryx2::config::Config) -> Result<Option<u32>> {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let mut found = None;
+    Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Alive(view) = state
+            && let Some(d) = view.details()
+            && d.name().as_str() == "launch"
+        {
+            found = Some(
+                view.id()
+                    .pid::<ipc::Service>()
+                    .map_or(0, |p| p.value() as u32),
+            );
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("listing iceoryx2 nodes: {e:?}"))?;
+    Ok(found)
+}
+
+/// Creates `<parent>/<YYYYmmdd-HHMMSS>-<name>` (with `-2`, `-3` … if taken) and returns it.
+pub fn create_session_dir(parent: &Path, name: &str) -> Result<PathBuf> {
+    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    let stamp = local_stamp();
+    for n in 1..1000 {
+        let leaf = if n == 1 {
+            format!("{stamp}-{name}")
+        } else {
+            format!("{stamp}-{name}-{n}")
+        };
+        let dir = parent.join(leaf);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e).with_context(|| format!("creating {}", dir.display())),
+        }
+    }
+    bail!(
+        "{}: no free session folder name for {stamp}-{name}",
+        parent.display()
+    )
+}
+
+/// Local time as `YYYYmmdd-HHMMSS`.
+fn local_stamp() -> String {
+    // SAFETY: time(NULL) and localtime_r on a valid, zeroed tm are safe.
+    unsafe {
+        let t = libc::time(std::ptr::null_mut());
+        let mut tm: libc::tm = std::mem::zeroed();
+        libc::localtime_r(&t, &mut tm);
+        format!(
+            "{:04}{:02}{:02}-{:02}{:02}{:02}",
+            tm.tm_year + 1900,
+            tm.tm_mon + 1,
+            tm.tm_mday,
+            tm.tm_hour,
+            tm.tm_min,
+            tm.tm_sec
+        )
+    }
+}
+
+/// Copies what a run was started with into the session folder: the launch file and every
+/// configuration file the processes read (`config/` folders' top-level `.toml`, `timing`
+/// files), so a session can be studied, and repeated, later.
+pub fn snapshot_inputs(file: &LaunchFile, session: &Path) -> Result<()> {
+    std::fs::write(session.join("launch.toml"), &file.text)
+        .with_context(|| format!("writing {}", session.join("launch.toml").display()))?;
+    let dest = session.join("config");
+    let mut copied = std::collections::BTreeSet::new();
+    for p in &file.processes {
+        let mut files = Vec::new();
+        if let Some(dir) = &p.config
+            && let Ok(entries) = std::fs::read_dir(dir)
+        {
+            files.extend(
+                entries
+                    .flatten()
+                    .map(|e| e.path())
+                    .filter(|f| f.extension().is_some_and(|x| x == "toml")),
+            );
+        }
+        files.extend(p.timing.iter().cloned());
+        for f in files {
+            let Some(name) = f.file_name() else { continue };
+            if copied.insert(name.to_owned()) {
+                std::fs::create_dir_all(&dest)?;
+                std::fs::copy(&f, dest.join(name))
+                    .with_context(|| format!("copying {} into the session", f.display()))?;
+            }
+        }
+    }
+    Ok(())
+}
