@@ -34,7 +34,22 @@ pub fn binary(name: &str) -> PathBuf {
         let target_dir = profile_dir.parent().expect("target dir").to_owned();
         let mut cmd = Command::new(env!("CARGO"));
         cmd.current_dir(workspace())
-            .args(["build", "--quiet", "-p", "bridge", "-p", "sim"])
+            .args([
+                "build",
+                "--quiet",
+                "-p",
+                "bridge",
+                "-p",
+                "sim",
+                "-p",
+                "momac-launch",
+                "--bin",
+                "bridge",
+                "--bin",
+                "sim",
+                "--bin",
+                "launch",
+            ])
             .env("CARGO_TARGET_DIR", &target_dir);
         if release {
             cmd.arg("--release");
@@ -42,7 +57,10 @@ pub fn binary(name: &str) -> PathBuf {
         let status = cmd
             .status()
             .expect("running cargo build for the process binaries");
-        assert!(status.success(), "cargo build -p bridge -p sim failed");
+        assert!(
+            status.success(),
+            "cargo build of bridge, sim and launch failed"
+        );
         profile_dir
     });
     let path = dir.join(name);

@@ -1,0 +1,542 @@
+//! `launch` end to end: the real supervisor running the real `sim` and `bridge` on a pty, each
+//! test in its own iceoryx2 prefix, root, pty and session folder.
+//!
+//! Timing figures are measured from stamps, not from the test's polling: a heartbeat carries the
+//! monotonic time it was sent (CLOCK_MONOTONIC is system-wide), so "first heartbeat of the new
+//! process after the death" is `heartbeat.stamp_ns − kill time`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{Run, binary, workspace};
+use momac_harness::{Process, Sub, monotonic_ns};
+use momac_types::msg::Heartbeat;
+
+/// A launch file for `run`: sim + bridge on the run's pty, plus `extra` process tables.
+fn launch_file(run: &Run, run_keys: &str, defaults: &str, extra: &str) -> PathBuf {
+    let port = run.port();
+    let text = format!(
+        r#"[run]
+name = "test"
+session_dir = "{sessions}"
+iox_prefix = "{prefix}"
+heartbeat_period_ms = 100
+status_period_ms = 200
+stop_grace_ms = 3000
+{run_keys}
+
+[defaults]
+config = "config"
+{defaults}
+
+[[process]]
+name = "sim"
+binary = "sim"
+args = ["--port", "{port}"]
+
+[[process]]
+name = "bridge"
+binary = "bridge"
+args = ["--port", "{port}"]
+{extra}
+"#,
+        sessions = run.dir.join("sessions").display(),
+        prefix = run.prefix,
+        port = port.display(),
+    );
+    let path = run.dir.join("test-launch.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A running `launch`, its stdout and stderr in files; SIGKILLed (with its children, through
+/// their parent-death signal) if the test fails.
+struct Launch {
+    child: Option<Child>,
+    stdout: PathBuf,
+    stderr: PathBuf,
+}
+
+impl Launch {
+    fn start(run: &Run, file: &Path, extra: &[&str]) -> Launch {
+        let stdout = run.dir.join("launch.stdout");
+        let stderr = run.dir.join("launch.stderr");
+        let mut cmd = Command::new(binary("launch"));
+        // Not "started by cargo": the tests built the binaries already.
+        for (k, _) in std::env::vars_os() {
+            if k.to_string_lossy().starts_with("CARGO") {
+                cmd.env_remove(k);
+            }
+        }
+        let child = cmd
+            .current_dir(workspace())
+            .arg(file)
+            .arg("--iox-root")
+            .arg(&run.iox_root)
+            .args(extra)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(&stdout).unwrap())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .expect("starting launch");
+        Launch {
+            child: Some(child),
+            stdout,
+            stderr,
+        }
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.as_ref().unwrap().id()
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    fn out(&self) -> String {
+        std::fs::read_to_string(&self.stdout).unwrap_or_default()
+    }
+
+    fn wait_for_log(&self, needle: &str, timeout: Duration) {
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if self.log().contains(needle) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        panic!(
+            "no {needle:?} from launch within {timeout:?}:\n{}",
+            self.log()
+        );
+    }
+
+    /// Waits for launch to exit; its exit code.
+    fn wait(&mut self, timeout: Duration) -> Option<i32> {
+        let c = self.child.as_mut()?;
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if let Ok(Some(status)) = c.try_wait() {
+                self.child = None;
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        panic!("launch still running after {timeout:?}:\n{}", self.log());
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.pid() as i32, sig) };
+    }
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The test's own view of the run's heartbeats.
+struct Watcher {
+    heartbeats: Sub<Heartbeat>,
+    process: Process,
+    launch_log: PathBuf,
+}
+
+impl Watcher {
+    fn new(run: &Run, launch: &Launch) -> Watcher {
+        let process = run.process("test-watch");
+        Watcher {
+            heartbeats: process.subscriber().unwrap(),
+            process,
+            launch_log: launch.stderr.clone(),
+        }
+    }
+
+    /// The next heartbeat of `name` matching `pred`; panics with launch's log after `timeout`.
+    fn wait(&self, name: &str, timeout: Duration, pred: impl Fn(&Heartbeat) -> bool) -> Heartbeat {
+        let end = Instant::now() + timeout;
+        loop {
+            let mut found = None;
+            self.heartbeats.drain(|hb| {
+                if found.is_none() && hb.process.as_str() == name && pred(hb) {
+                    found = Some(*hb);
+                }
+            });
+            if let Some(hb) = found {
+                return hb;
+            }
+            if Instant::now() > end {
+                panic!(
+                    "no heartbeat of {name} within {timeout:?}; launch said:\n{}",
+                    std::fs::read_to_string(&self.launch_log).unwrap_or_default()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// The pid of `name` once it is ready.
+    fn ready_pid(&self, name: &str) -> u32 {
+        self.wait(name, Duration::from_secs(30), |hb| hb.ready != 0)
+            .pid
+    }
+
+    fn close(self) {
+        drop(self.heartbeats);
+        self.process.shutdown();
+    }
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie still "exists" for kill(0): read its state instead.
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat_state(&stat).is_none_or(|s| s != 'Z'),
+        Err(_) => false,
+    }
+}
+
+fn stat_state(stat: &str) -> Option<char> {
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.trim_start().chars().next())
+}
+
+/// Children of `parent` that are zombies (exited, not reaped).
+fn zombies_of(parent: u32) -> Vec<u32> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+                return false;
+            };
+            let Some((_, rest)) = stat.rsplit_once(')') else {
+                return false;
+            };
+            let mut f = rest.split_whitespace();
+            let state = f.next();
+            let ppid = f.next().and_then(|p| p.parse::<u32>().ok());
+            state == Some("Z") && ppid == Some(parent)
+        })
+        .collect()
+}
+
+fn kill(pid: u32, sig: i32) {
+    // SAFETY: kill(2) on a pid of this test's run.
+    assert_eq!(unsafe { libc::kill(pid as i32, sig) }, 0, "kill {pid}");
+}
+
+/// The one session folder of the run.
+fn session(run: &Run) -> PathBuf {
+    let dirs: Vec<PathBuf> = std::fs::read_dir(run.dir.join("sessions"))
+        .expect("a sessions folder")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    dirs[0].clone()
+}
+
+/// kill -9 of one process: only it restarts, its new incarnation's first heartbeat within
+/// 200 ms of the death, the other's pid unchanged, no zombie. Then Ctrl-C: every child gone,
+/// nothing of the run left in /dev/shm, exit 0.
+#[test]
+fn kill_9_restarts_only_the_dead_process_and_ctrl_c_cleans_up() {
+    let run = Run::new("launch-kill");
+    let file = launch_file(&run, "", "", "");
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let watch = Watcher::new(&run, &launch);
+    let mut worst_ms: f64 = 0.0;
+    for (victim, other) in [("sim", "bridge"), ("bridge", "sim")] {
+        let old = watch.ready_pid(victim);
+        let other_pid = watch.ready_pid(other);
+        let t_kill = monotonic_ns();
+        kill(old, libc::SIGKILL);
+        let first = watch.wait(victim, Duration::from_secs(10), |hb| hb.pid != old);
+        let ms = (first.stamp_ns - t_kill) as f64 / 1e6;
+        eprintln!(
+            "{victim}: killed pid {old}; new pid {} first heartbeat {ms:.1} ms after the death",
+            first.pid
+        );
+        worst_ms = worst_ms.max(ms);
+        assert!(
+            ms <= 200.0,
+            "{victim}: first heartbeat {ms:.1} ms after the death (limit 200 ms)"
+        );
+        // The peer kept running as the same process.
+        let hb = watch.wait(other, Duration::from_secs(5), |_| true);
+        assert_eq!(hb.pid, other_pid, "{other} was restarted too");
+        assert!(alive(other_pid));
+        assert!(
+            zombies_of(launch.pid()).is_empty(),
+            "zombies: {:?}",
+            zombies_of(launch.pid())
+        );
+        assert!(!alive(old), "the killed {victim} is still there");
+        // And the new one becomes ready.
+        watch.wait(victim, Duration::from_secs(10), |hb| {
+            hb.pid == first.pid && hb.ready != 0
+        });
+    }
+    eprintln!("worst restart: {worst_ms:.1} ms");
+    launch.wait_for_log("sim: restart 1", Duration::from_secs(1));
+    let sim_now = watch.ready_pid("sim");
+    let bridge_now = watch.ready_pid("bridge");
+    watch.close();
+
+    launch.signal(libc::SIGINT);
+    assert_eq!(
+        launch.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+    assert!(
+        !alive(sim_now) && !alive(bridge_now),
+        "children outlived launch"
+    );
+    let left = momac_harness::prefix_files(&run.prefix);
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    let log = launch.log();
+    // Reverse start order: bridge (started second) stops first.
+    let b = log
+        .find("bridge (pid")
+        .and_then(|_| log.rfind("bridge (pid"))
+        .unwrap();
+    let s = log.rfind("sim (pid").unwrap();
+    assert!(b < s, "bridge must stop before sim:\n{log}");
+    let session = session(&run);
+    for f in [
+        "report.txt",
+        "report.json",
+        "launch.log",
+        "launch.toml",
+        "logs/sim.log",
+        "logs/bridge.log",
+    ] {
+        assert!(
+            session.join(f).exists(),
+            "{f} missing in {}",
+            session.display()
+        );
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(session.join("report.json")).unwrap())
+            .unwrap();
+    let text = report.to_string();
+    assert!(text.contains("SIGINT"), "{text}");
+}
+
+/// A process that stops heartbeating (SIGSTOP: alive, silent) is killed and restarted within
+/// health_timeout + 100 ms.
+#[test]
+fn a_hung_process_is_killed_and_restarted_within_the_health_timeout() {
+    let run = Run::new("launch-hang");
+    let file = launch_file(
+        &run,
+        "",
+        "health_timeout_ms = 600\nrestart_delay_ms = 10",
+        "",
+    );
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let watch = Watcher::new(&run, &launch);
+    let sim = watch.ready_pid("sim");
+    let old = watch.ready_pid("bridge");
+    // Stop it right after a heartbeat, the worst case is then the full timeout.
+    watch.wait("bridge", Duration::from_secs(5), |hb| hb.pid == old);
+    let t_stop = monotonic_ns();
+    kill(old, libc::SIGSTOP);
+    let first = watch.wait("bridge", Duration::from_secs(10), |hb| hb.pid != old);
+    let ms = (first.stamp_ns - t_stop) as f64 / 1e6;
+    eprintln!(
+        "bridge hung at pid {old}; new pid {} first heartbeat {ms:.1} ms later (timeout 600 ms)",
+        first.pid
+    );
+    assert!(
+        ms <= 700.0,
+        "restarted {ms:.1} ms after the hang (limit 600 + 100 ms)"
+    );
+    assert!(
+        ms >= 400.0,
+        "restarted {ms:.1} ms after the hang: before the health timeout?"
+    );
+    assert!(!alive(old), "the hung bridge was not killed");
+    assert_eq!(watch.wait("sim", Duration::from_secs(5), |_| true).pid, sim);
+    launch.wait_for_log("no heartbeat for 600 ms", Duration::from_secs(1));
+    watch.close();
+    launch.signal(libc::SIGTERM);
+    assert_eq!(
+        launch.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+}
+
+/// A process that crashes at once, over and over: restarted after doubling delays, given up
+/// after max_restarts within the window, loudly; the others keep running; launch goes on.
+#[test]
+fn a_crash_loop_backs_off_then_is_given_up_while_the_others_run() {
+    let run = Run::new("launch-crash");
+    let crasher = r#"
+[[process]]
+name = "crasher"
+binary = "sh"
+heartbeat = false
+args = ["-c", "echo 'crasher: cannot go on' >&2; exit 1"]
+restart = "always"
+restart_delay_ms = 40
+max_restart_delay_ms = 1000
+max_restarts = 3
+restart_window_s = 30
+"#;
+    let file = launch_file(&run, "", "", crasher);
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let watch = Watcher::new(&run, &launch);
+    let sim = watch.ready_pid("sim");
+    let bridge = watch.ready_pid("bridge");
+    let t0 = Instant::now();
+    launch.wait_for_log("crasher: GIVING UP", Duration::from_secs(10));
+    let gave_up_after = t0.elapsed();
+    let log = launch.log();
+    for (n, delay) in [(1, "40 ms"), (2, "80 ms"), (3, "160 ms")] {
+        let line = format!("crasher: restart {n} of at most 3 within 30.0 s in {delay}");
+        assert!(log.contains(&line), "no {line:?} in:\n{log}");
+    }
+    assert!(!log.contains("crasher: restart 4"), "{log}");
+    assert!(log.contains("after 3 restarts within 30.0 s"), "{log}");
+    assert!(
+        log.contains("cannot go on"),
+        "the crash reason is not shown:\n{log}"
+    );
+    // 40 + 80 + 160 ms of backoff happened before the give-up (measured from the first ready
+    // heartbeat of bridge, so the real span is larger still).
+    assert!(gave_up_after < Duration::from_secs(10));
+    // The others run on, as the same processes.
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(watch.wait("sim", Duration::from_secs(5), |_| true).pid, sim);
+    assert_eq!(
+        watch.wait("bridge", Duration::from_secs(5), |_| true).pid,
+        bridge
+    );
+    assert!(zombies_of(launch.pid()).is_empty());
+    watch.close();
+    launch.signal(libc::SIGINT);
+    assert_eq!(
+        launch.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+    let report = std::fs::read_to_string(session(&run).join("report.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&report).unwrap();
+    let crasher = json["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "crasher")
+        .expect("crasher in the report");
+    assert_eq!(crasher["gave_up"], true, "{crasher}");
+    assert_eq!(crasher["starts"], 4, "{crasher}");
+}
+
+/// A malformed launch file: the error names the file and line; nothing is started or created.
+#[test]
+fn a_malformed_launch_file_names_the_line_and_starts_nothing() {
+    let run = Run::new("launch-bad");
+    let file = launch_file(&run, "", "restart = \"sometimes\"", "");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let line = 1 + text.lines().position(|l| l.contains("sometimes")).unwrap();
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    assert_eq!(launch.wait(Duration::from_secs(20)), Some(2));
+    let err = launch.log();
+    let want = format!("{}:{line}", file.display());
+    assert!(err.contains(&want), "{want} not in: {err}");
+    assert!(err.contains("sometimes"), "{err}");
+    assert!(
+        !run.dir.join("sessions").exists(),
+        "a session folder was created"
+    );
+    assert!(!run.port().exists(), "sim was started");
+    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+}
+
+/// The shipped launch files are valid: values, binaries, config paths.
+#[test]
+fn the_shipped_launch_files_validate() {
+    let run = Run::new("launch-files");
+    for f in ["launch/sim.toml", "launch/thesis.toml", "launch/robot.toml"] {
+        let mut launch = Launch::start(&run, Path::new(f), &["--check"]);
+        let code = launch.wait(Duration::from_secs(20));
+        assert_eq!(code, Some(0), "{f}: {}\n{}", launch.log(), launch.out());
+        assert!(
+            launch.out().contains(&format!("{f}: ok")),
+            "{}",
+            launch.out()
+        );
+    }
+}
+
+/// A run of fixed duration ends on its own with exit 0 and writes the report; the HDR logs it
+/// leaves read in Python's hdrh with the report's p99 (±1 %).
+#[test]
+fn a_timed_run_ends_by_itself_and_python_reads_its_latency_logs() {
+    let run = Run::new("launch-timed");
+    let file = launch_file(&run, "duration_s = 3", "", "");
+    let mut launch = Launch::start(&run, &file, &[]);
+    assert_eq!(
+        launch.wait(Duration::from_secs(60)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+    let out = launch.out();
+    assert!(out.contains("status:"), "no status lines off a TTY:\n{out}");
+    assert!(
+        launch.log().contains("duration 3.0 s reached")
+            || launch.log().contains("duration 3000 ms reached"),
+        "{}",
+        launch.log()
+    );
+    let session = session(&run);
+    let hlog = session.join("latency.hlog");
+    assert!(hlog.exists());
+    let json = std::fs::read_to_string(session.join("report.json")).unwrap();
+    assert!(json.contains("sim.period"), "{json}");
+    let script = workspace().join("tests/python/check_hlog.py");
+    let python = Command::new("python3")
+        .arg("-c")
+        .arg("import hdrh")
+        .status()
+        .is_ok_and(|s| s.success());
+    if !python {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "python3 with hdrh is required in CI (.ci/run: pip install hdrhistogram)"
+        );
+        eprintln!(
+            "SKIP python check: python3 with the hdrh module is not installed (pip install hdrhistogram)"
+        );
+        return;
+    }
+    let check = Command::new("python3")
+        .arg(&script)
+        .arg(&hlog)
+        .arg(session.join("report.json"))
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout).to_string()
+        + &String::from_utf8_lossy(&check.stderr);
+    eprintln!("{said}");
+    assert!(check.status.success(), "{said}");
+}
