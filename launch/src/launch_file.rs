@@ -42,6 +42,7 @@ struct RawRun {
     iox_prefix: Option<String>,
     heartbeat_period_ms: Option<u64>,
     status_period_ms: Option<u64>,
+    status_lines_period_ms: Option<u64>,
     stop_grace_ms: Option<u64>,
     end_on_done: Option<bool>,
 }
@@ -125,8 +126,10 @@ pub struct RunSettings {
     pub iox_prefix: String,
     /// Heartbeat and stats period of every process.
     pub heartbeat_period: Duration,
-    /// Live status refresh period.
+    /// Live status refresh period on a terminal.
     pub status_period: Duration,
+    /// Period of the plain status lines when stdout is not a terminal (a log file).
+    pub status_lines_period: Duration,
     /// SIGTERM → SIGKILL grace when stopping a process.
     pub stop_grace: Duration,
     /// End the run when a process announces it is done.
@@ -223,6 +226,7 @@ impl LaunchFile {
             iox_prefix: None,
             heartbeat_period_ms: None,
             status_period_ms: None,
+            status_lines_period_ms: None,
             stop_grace_ms: None,
             end_on_done: None,
         });
@@ -264,6 +268,12 @@ impl LaunchFile {
             "run.status_period_ms",
             || format!("must be 100..=600000 ms (got {status_ms})"),
         );
+        let lines_ms = run.status_lines_period_ms.unwrap_or(5000);
+        c.require(
+            (100..=600_000).contains(&lines_ms),
+            "run.status_lines_period_ms",
+            || format!("must be 100..=600000 ms (got {lines_ms})"),
+        );
         let grace_ms = run.stop_grace_ms.unwrap_or(2000);
         c.require(
             (1..=60_000).contains(&grace_ms),
@@ -278,6 +288,7 @@ impl LaunchFile {
             iox_prefix,
             heartbeat_period: ms(heartbeat_ms),
             status_period: ms(status_ms),
+            status_lines_period: ms(lines_ms),
             stop_grace: ms(grace_ms),
             end_on_done: run.end_on_done.unwrap_or(true),
         };

@@ -117,6 +117,7 @@ pub struct Outcome {
 
 struct Supervisor<'a> {
     opts: &'a Options,
+    config: iceoryx2::config::Config,
     slots: Vec<Slot>,
     next_start: usize,
     end_reason: Option<String>,
@@ -182,6 +183,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         .collect();
     let mut sup = Supervisor {
         opts: &opts,
+        config: config.clone(),
         slots,
         next_start: 0,
         end_reason: None,
@@ -195,7 +197,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
     let status_period = if console.is_tty() {
         run.status_period
     } else {
-        run.status_period.max(Duration::from_secs(5))
+        run.status_lines_period
     };
     let status_token = opts.status.then(|| lp.every(status_period));
     let duration_token = run.duration.map(|d| lp.after(d));
@@ -495,6 +497,20 @@ impl Supervisor<'_> {
         let pid = slot.pid().unwrap_or(0);
         slot.child = None; // closes the pidfd
         let death = slot.killed_for.take().unwrap_or(death);
+        let name = slot.spec.name.clone();
+        // Its node died with it: remove the node's iceoryx2 resources now (its peers' ports
+        // stop counting a dead subscriber, the restarted process starts clean), during the
+        // restart delay rather than on the new process's start.
+        let t = std::time::Instant::now();
+        match momac_harness::remove_dead_nodes(&self.config) {
+            Ok(0) => {}
+            Ok(n) => info!(
+                "{name}: removed the resources of {n} dead iceoryx2 node(s) in {:?}",
+                t.elapsed()
+            ),
+            Err(e) => warn!("{name}: removing dead iceoryx2 nodes: {e:#}"),
+        }
+        let slot = &mut self.slots[i];
         let ran = Duration::from_nanos(lp.now_ns() - slot.started_ns);
         // What a process said last explains an exit it chose (a config error, a failure);
         // after a signal it is only whatever it happened to log before.

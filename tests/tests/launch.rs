@@ -25,6 +25,7 @@ session_dir = "{sessions}"
 iox_prefix = "{prefix}"
 heartbeat_period_ms = 100
 status_period_ms = 200
+status_lines_period_ms = 500
 stop_grace_ms = 3000
 {run_keys}
 
@@ -419,9 +420,36 @@ restart_window_s = 30
         log.contains("cannot go on"),
         "the crash reason is not shown:\n{log}"
     );
-    // 40 + 80 + 160 ms of backoff happened before the give-up (measured from the first ready
-    // heartbeat of bridge, so the real span is larger still).
     assert!(gave_up_after < Duration::from_secs(10));
+    // The backoff really happened: launch marks each start in the process's log with its time
+    // since the run began; consecutive starts are one delay (plus a ~ms-long life) apart.
+    let crasher_log = std::fs::read_to_string(session(&run).join("logs/crasher.log")).unwrap();
+    let starts: Vec<f64> = crasher_log
+        .lines()
+        .filter_map(|l| {
+            l.split(" of crasher at ")
+                .nth(1)?
+                .split(" s:")
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect();
+    assert_eq!(starts.len(), 4, "{crasher_log}");
+    for (k, want_ms) in [40.0, 80.0, 160.0].into_iter().enumerate() {
+        let gap_ms = (starts[k + 1] - starts[k]) * 1e3;
+        eprintln!(
+            "crasher: start {} → {}: {gap_ms:.1} ms (delay {want_ms} ms)",
+            k + 1,
+            k + 2
+        );
+        assert!(
+            gap_ms >= want_ms - 1.0 && gap_ms <= want_ms + 150.0,
+            "start {} → {}: {gap_ms:.1} ms apart, the delay is {want_ms} ms",
+            k + 1,
+            k + 2
+        );
+    }
     // The others run on, as the same processes.
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(watch.wait("sim", Duration::from_secs(5), |_| true).pid, sim);
@@ -539,4 +567,63 @@ fn a_timed_run_ends_by_itself_and_python_reads_its_latency_logs() {
         + &String::from_utf8_lossy(&check.stderr);
     eprintln!("{said}");
     assert!(check.status.success(), "{said}");
+}
+
+/// A second Ctrl-C while launch waits for a process that ignores SIGTERM kills it at once
+/// instead of waiting out the grace period; launch still exits 0 and leaves nothing behind.
+#[test]
+fn a_second_ctrl_c_kills_what_ignores_sigterm_at_once() {
+    let run = Run::new("launch-twice");
+    let text = format!(
+        r#"[run]
+session_dir = "{sessions}"
+iox_prefix = "{prefix}"
+stop_grace_ms = 30000
+
+[[process]]
+name = "stubborn"
+binary = "sh"
+heartbeat = false
+args = ["-c", "trap '' TERM; echo ignoring; sleep 60"]
+"#,
+        sessions = run.dir.join("sessions").display(),
+        prefix = run.prefix,
+    );
+    let file = run.dir.join("twice.toml");
+    std::fs::write(&file, text).unwrap();
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    launch.wait_for_log("stubborn: started (pid ", Duration::from_secs(20));
+    let log = launch.log();
+    let pid: u32 = log
+        .split("stubborn: started (pid ")
+        .nth(1)
+        .and_then(|r| r.split(')').next())
+        .and_then(|p| p.parse().ok())
+        .expect("stubborn's pid in the log");
+    std::thread::sleep(Duration::from_millis(300));
+    launch.signal(libc::SIGINT);
+    launch.wait_for_log("launch: stopping", Duration::from_secs(5));
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(alive(pid), "stubborn should ignore SIGTERM");
+    let t = Instant::now();
+    launch.signal(libc::SIGINT);
+    assert_eq!(
+        launch.wait(Duration::from_secs(10)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+    let took = t.elapsed();
+    eprintln!("second Ctrl-C → launch gone in {took:?}");
+    assert!(
+        took < Duration::from_secs(5),
+        "took {took:?}: the grace (30 s) was waited out?"
+    );
+    assert!(!alive(pid), "stubborn survived");
+    assert!(
+        launch.log().contains("second termination signal"),
+        "{}",
+        launch.log()
+    );
+    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
 }
