@@ -137,14 +137,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         .stats_period(run.heartbeat_period);
     popts.iox_root = opts.iox_root.clone();
     popts.session = None;
-    let config = momac_harness::iox_config(&run.iox_prefix, opts.iox_root.as_deref())?;
-    momac_harness::remove_dead_nodes(&config)?;
-    if let Some(pid) = live_launch(&config)? {
-        bail!(
-            "another launch (pid {pid}) is running in iceoryx2 prefix {:?}: stop it, or give this run its own `iox_prefix` / --iox-prefix",
-            run.iox_prefix
-        );
-    }
+    let config = check_domain(&run.iox_prefix, opts.iox_root.as_deref())?;
     let started_unix_s = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
@@ -765,6 +758,24 @@ impl Supervisor<'_> {
             slot.state = State::Stopped;
         }
     }
+}
+
+/// Checks that the run's iceoryx2 domain is free: removes what dead processes of an earlier run
+/// left, and refuses a domain another launch is running in. Returns the domain's config.
+pub fn check_domain(prefix: &str, root: Option<&Path>) -> Result<iceoryx2::config::Config> {
+    let config = momac_harness::iox_config(prefix, root)?;
+    let removed = momac_harness::remove_dead_nodes(&config)?;
+    if removed > 0 {
+        info!(
+            "launch: removed the resources of {removed} dead node(s) an earlier run left in prefix {prefix:?}"
+        );
+    }
+    if let Some(pid) = live_launch(&config)? {
+        bail!(
+            "another launch (pid {pid}) is running in iceoryx2 prefix {prefix:?}: stop it, or give this run its own `iox_prefix` / --iox-prefix"
+        );
+    }
+    Ok(config)
 }
 
 /// The pid of a live node named `launch` in the domain: another run owns it. (Other live nodes

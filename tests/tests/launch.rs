@@ -627,3 +627,56 @@ args = ["-c", "trap '' TERM; echo ignoring; sleep 60"]
     );
     assert!(momac_harness::prefix_files(&run.prefix).is_empty());
 }
+
+/// A second launch in the same iceoryx2 prefix refuses to start (exit 2), names the first, and
+/// creates nothing; the first runs on.
+#[test]
+fn a_second_launch_in_the_same_prefix_refuses_to_start() {
+    let run = Run::new("launch-busy");
+    let text = format!(
+        r#"[run]
+session_dir = "{sessions}"
+iox_prefix = "{prefix}"
+
+[[process]]
+name = "sleeper"
+binary = "sleep"
+heartbeat = false
+args = ["60"]
+"#,
+        sessions = run.dir.join("sessions").display(),
+        prefix = run.prefix,
+    );
+    let file = run.dir.join("busy.toml");
+    std::fs::write(&file, text).unwrap();
+    let mut first = Launch::start(&run, &file, &["--no-status"]);
+    first.wait_for_log("sleeper: started (pid ", Duration::from_secs(20));
+    let second_dir = run.dir.join("second");
+    std::fs::create_dir_all(&second_dir).unwrap();
+    let out = Command::new(binary("launch"))
+        .current_dir(workspace())
+        .arg(&file)
+        .arg("--iox-root")
+        .arg(&run.iox_root)
+        .arg("--no-build")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("another launch (pid {})", first.pid())),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_dir(run.dir.join("sessions")).unwrap().count(),
+        1
+    );
+    assert!(first.log().matches("sleeper: started").count() == 1);
+    first.signal(libc::SIGTERM);
+    assert_eq!(
+        first.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        first.log()
+    );
+}

@@ -2,8 +2,9 @@
 //! one that dies, shows the live status, and writes the latency report at the end.
 //!
 //! Exit codes: 0 after a normal end (Ctrl-C/SIGTERM, the duration, a process announcing the
-//! run is done); 2 when the launch file or the command line cannot be used (nothing was
-//! started); 1 when launch itself failed while running.
+//! run is done); 2 when the launch file or the command line cannot be used, or another launch
+//! runs in the same iceoryx2 prefix (nothing was started); 1 when launch itself failed while
+//! running.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -103,6 +104,9 @@ fn prepare(args: &Args) -> Result<(LaunchFile, Vec<PathBuf>)> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     for w in &resolved.warnings {
         warn!("launch: {w}");
+    }
+    if !args.check {
+        supervisor::check_domain(&file.run.iox_prefix, args.iox_root.as_deref())?;
     }
     Ok((file, resolved.binaries))
 }
