@@ -53,6 +53,18 @@ args = ["--port", "{port}"]
     path
 }
 
+/// A launch file of `processes` alone (no sim, no bridge) in the run's prefix and folder.
+fn bare_launch_file(run: &Run, name: &str, run_keys: &str, processes: &str) -> PathBuf {
+    let text = format!(
+        "[run]\nsession_dir = \"{}\"\niox_prefix = \"{}\"\n{run_keys}\n{processes}",
+        run.dir.join("sessions").display(),
+        run.prefix,
+    );
+    let path = run.dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 /// A running `launch`, its stdout and stderr in files; SIGKILLed (with its children, through
 /// their parent-death signal) if the test fails.
 struct Launch {
@@ -129,6 +141,13 @@ impl Launch {
             std::thread::sleep(Duration::from_millis(10));
         }
         panic!("launch still running after {timeout:?}:\n{}", self.log());
+    }
+
+    /// Sends `sig` and expects launch to end cleanly: exit 0 within 20 s.
+    fn stop(&mut self, sig: i32) {
+        self.signal(sig);
+        let code = self.wait(Duration::from_secs(20));
+        assert_eq!(code, Some(0), "{}", self.log());
     }
 
     fn signal(&self, sig: i32) {
@@ -295,13 +314,7 @@ fn kill_9_restarts_only_the_dead_process_and_ctrl_c_cleans_up() {
     let bridge_now = watch.ready_pid("bridge");
     watch.close();
 
-    launch.signal(libc::SIGINT);
-    assert_eq!(
-        launch.wait(Duration::from_secs(20)),
-        Some(0),
-        "{}",
-        launch.log()
-    );
+    launch.stop(libc::SIGINT);
     assert!(
         !alive(sim_now) && !alive(bridge_now),
         "children outlived launch"
@@ -375,13 +388,7 @@ fn a_hung_process_is_killed_and_restarted_within_the_health_timeout() {
     assert_eq!(watch.wait("sim", Duration::from_secs(5), |_| true).pid, sim);
     launch.wait_for_log("no heartbeat for 600 ms", Duration::from_secs(1));
     watch.close();
-    launch.signal(libc::SIGTERM);
-    assert_eq!(
-        launch.wait(Duration::from_secs(20)),
-        Some(0),
-        "{}",
-        launch.log()
-    );
+    launch.stop(libc::SIGTERM);
 }
 
 /// A process that crashes at once, over and over: restarted after doubling delays, given up
@@ -459,13 +466,7 @@ restart_window_s = 30
     );
     assert!(zombies_of(launch.pid()).is_empty());
     watch.close();
-    launch.signal(libc::SIGINT);
-    assert_eq!(
-        launch.wait(Duration::from_secs(20)),
-        Some(0),
-        "{}",
-        launch.log()
-    );
+    launch.stop(libc::SIGINT);
     let report = std::fs::read_to_string(session(&run).join("report.json")).unwrap();
     let json: serde_json::Value = serde_json::from_str(&report).unwrap();
     let crasher = json["processes"]
@@ -574,23 +575,17 @@ fn a_timed_run_ends_by_itself_and_python_reads_its_latency_logs() {
 #[test]
 fn a_second_ctrl_c_kills_what_ignores_sigterm_at_once() {
     let run = Run::new("launch-twice");
-    let text = format!(
-        r#"[run]
-session_dir = "{sessions}"
-iox_prefix = "{prefix}"
-stop_grace_ms = 30000
-
-[[process]]
+    let file = bare_launch_file(
+        &run,
+        "twice",
+        "stop_grace_ms = 30000",
+        r#"[[process]]
 name = "stubborn"
 binary = "sh"
 heartbeat = false
 args = ["-c", "trap '' TERM; echo ignoring; sleep 60"]
 "#,
-        sessions = run.dir.join("sessions").display(),
-        prefix = run.prefix,
     );
-    let file = run.dir.join("twice.toml");
-    std::fs::write(&file, text).unwrap();
     let mut launch = Launch::start(&run, &file, &["--no-status"]);
     launch.wait_for_log("stubborn: started (pid ", Duration::from_secs(20));
     let log = launch.log();
@@ -633,26 +628,19 @@ args = ["-c", "trap '' TERM; echo ignoring; sleep 60"]
 #[test]
 fn a_second_launch_in_the_same_prefix_refuses_to_start() {
     let run = Run::new("launch-busy");
-    let text = format!(
-        r#"[run]
-session_dir = "{sessions}"
-iox_prefix = "{prefix}"
-
-[[process]]
+    let file = bare_launch_file(
+        &run,
+        "busy",
+        "",
+        r#"[[process]]
 name = "sleeper"
 binary = "sleep"
 heartbeat = false
 args = ["60"]
 "#,
-        sessions = run.dir.join("sessions").display(),
-        prefix = run.prefix,
     );
-    let file = run.dir.join("busy.toml");
-    std::fs::write(&file, text).unwrap();
     let mut first = Launch::start(&run, &file, &["--no-status"]);
     first.wait_for_log("sleeper: started (pid ", Duration::from_secs(20));
-    let second_dir = run.dir.join("second");
-    std::fs::create_dir_all(&second_dir).unwrap();
     let out = Command::new(binary("launch"))
         .current_dir(workspace())
         .arg(&file)
@@ -672,11 +660,5 @@ args = ["60"]
         1
     );
     assert!(first.log().matches("sleeper: started").count() == 1);
-    first.signal(libc::SIGTERM);
-    assert_eq!(
-        first.wait(Duration::from_secs(20)),
-        Some(0),
-        "{}",
-        first.log()
-    );
+    first.stop(libc::SIGTERM);
 }
