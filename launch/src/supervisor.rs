@@ -580,6 +580,14 @@ impl Supervisor<'_> {
             }
         }
         self.advance(lp);
+        if self.next_start == self.slots.len()
+            && self
+                .slots
+                .iter()
+                .all(|s| matches!(s.state, State::Ended | State::GaveUp))
+        {
+            self.end(lp, "no process is left running".into());
+        }
     }
 
     fn on_timer(&mut self, lp: &mut EventLoop<'_>, t: Token) {

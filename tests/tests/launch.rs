@@ -662,3 +662,63 @@ args = ["60"]
     assert!(first.log().matches("sleeper: started").count() == 1);
     first.stop(libc::SIGTERM);
 }
+
+/// If launch itself dies (kill -9: no chance to stop anyone), its children stop too — through
+/// their parent-death signal — instead of driving on unsupervised: bridge exits, and the
+/// robot's firmware watchdog stops the wheels.
+#[test]
+fn the_children_stop_when_launch_is_killed() {
+    let run = Run::new("launch-orphans");
+    let file = launch_file(&run, "", "", "");
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let watch = Watcher::new(&run, &launch);
+    let sim = watch.ready_pid("sim");
+    let bridge = watch.ready_pid("bridge");
+    watch.close();
+    kill(launch.pid(), libc::SIGKILL);
+    assert_eq!(
+        launch.wait(Duration::from_secs(5)),
+        None,
+        "killed by a signal"
+    );
+    let end = Instant::now() + Duration::from_secs(5);
+    while (alive(sim) || alive(bridge)) && Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(!alive(sim), "sim outlived launch");
+    assert!(!alive(bridge), "bridge outlived launch");
+}
+
+/// A run whose processes all end by themselves (exit 0 under `on-failure`, or given up) ends
+/// too, with exit 0 and its report.
+#[test]
+fn a_run_ends_when_no_process_is_left() {
+    let run = Run::new("launch-empty");
+    let file = bare_launch_file(
+        &run,
+        "empty",
+        "",
+        r#"[[process]]
+name = "job"
+binary = "sh"
+heartbeat = false
+args = ["-c", "echo done"]
+"#,
+    );
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    assert_eq!(
+        launch.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+    assert!(
+        launch.log().contains("no process is left running"),
+        "{}",
+        launch.log()
+    );
+    assert!(launch.log().contains("job (pid"), "{}", launch.log());
+    let log = std::fs::read_to_string(session(&run).join("logs/job.log")).unwrap();
+    assert!(log.contains("done"), "{log}");
+    assert!(session(&run).join("report.json").exists());
+}
