@@ -125,12 +125,14 @@ fn build_under_cargo(file: &LaunchFile, beside: Option<&Path>) -> Result<()> {
     }
     let Some(dir) = beside else { return Ok(()) };
     let release = dir.file_name().is_some_and(|n| n == "release");
-    let bins: Vec<&str> = file
+    let workspace_bins = workspace_binaries(&cargo)?;
+    let mut bins: Vec<&str> = file
         .processes
         .iter()
         .map(|p| p.binary.as_str())
-        .filter(|b| !b.contains('/') && WORKSPACE_BINARIES.contains(b))
+        .filter(|b| !b.contains('/') && workspace_bins.iter().any(|w| w == b))
         .collect();
+    bins.dedup();
     if bins.is_empty() {
         return Ok(());
     }
@@ -159,8 +161,33 @@ fn build_under_cargo(file: &LaunchFile, beside: Option<&Path>) -> Result<()> {
     Ok(())
 }
 
-/// The process binaries this workspace builds.
-const WORKSPACE_BINARIES: &[&str] = &["bridge", "sim"];
+/// The names of the workspace's binaries, from `cargo metadata` (so a process added to the
+/// workspace is built without a list to keep here).
+fn workspace_binaries(cargo: &std::ffi::OsStr) -> Result<Vec<String>> {
+    let out = std::process::Command::new(cargo)
+        .args(["metadata", "--no-deps", "--format-version", "1"])
+        .output()
+        .context("running cargo metadata")?;
+    anyhow::ensure!(
+        out.status.success(),
+        "cargo metadata failed: {}",
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
+    let meta: serde_json::Value =
+        serde_json::from_slice(&out.stdout).context("reading cargo metadata's output")?;
+    let mut bins = Vec::new();
+    for package in meta["packages"].as_array().into_iter().flatten() {
+        for target in package["targets"].as_array().into_iter().flatten() {
+            let is_bin = target["kind"]
+                .as_array()
+                .is_some_and(|k| k.iter().any(|k| k == "bin"));
+            if is_bin && let Some(name) = target["name"].as_str() {
+                bins.push(name.to_string());
+            }
+        }
+    }
+    Ok(bins)
+}
 
 fn run(
     args: &Args,
