@@ -179,21 +179,23 @@ pub fn render_line(header: &Header, rows: &[Row]) -> String {
         elapsed_text(header)
     );
     for r in rows {
+        let [
+            name,
+            state,
+            pid,
+            up,
+            restarts,
+            rate,
+            sp50,
+            sp99,
+            lp50,
+            lp99,
+            cpu,
+            core,
+        ] = table_cells(r);
         let _ = writeln!(
             out,
-            "status: {} {} pid {} up {} s restarts {} {} msg/s stage p50/p99 {}/{} ms loop {}/{} ms cpu {} % core {}",
-            clean(&r.name),
-            clean(&r.state),
-            opt(r.pid),
-            r.uptime.map_or_else(|| ABSENT.to_string(), secs),
-            r.restarts,
-            r.msgs_per_s.map_or_else(|| ABSENT.to_string(), rate),
-            ms_opt(r.stage_p50_ns),
-            ms_opt(r.stage_p99_ns),
-            ms_opt(r.loop_p50_ns),
-            ms_opt(r.loop_p99_ns),
-            r.cpu_percent.map_or_else(|| ABSENT.to_string(), percent),
-            opt(r.core),
+            "status: {name} {state} pid {pid} up {up} s restarts {restarts} {rate} msg/s stage p50/p99 {sp50}/{sp99} ms loop {lp50}/{lp99} ms cpu {cpu} % core {core}",
         );
     }
     out

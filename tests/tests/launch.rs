@@ -8,10 +8,10 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Run, binary, workspace};
+use common::{Proc, Run, binary, workspace};
 use momac_harness::{Process, Sub, monotonic_ns};
 use momac_types::msg::Heartbeat;
 
@@ -68,9 +68,8 @@ fn bare_launch_file(run: &Run, name: &str, run_keys: &str, processes: &str) -> P
 /// A running `launch`, its stdout and stderr in files; SIGKILLed (with its children, through
 /// their parent-death signal) if the test fails.
 struct Launch {
-    child: Option<Child>,
+    proc: Proc,
     stdout: PathBuf,
-    stderr: PathBuf,
 }
 
 impl Launch {
@@ -97,18 +96,17 @@ impl Launch {
             .spawn()
             .expect("starting launch");
         Launch {
-            child: Some(child),
+            proc: Proc::new(child, stderr),
             stdout,
-            stderr,
         }
     }
 
     fn pid(&self) -> u32 {
-        self.child.as_ref().unwrap().id()
+        self.proc.pid()
     }
 
     fn log(&self) -> String {
-        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+        self.proc.log_text()
     }
 
     fn out(&self) -> String {
@@ -116,31 +114,12 @@ impl Launch {
     }
 
     fn wait_for_log(&self, needle: &str, timeout: Duration) {
-        let end = Instant::now() + timeout;
-        while Instant::now() < end {
-            if self.log().contains(needle) {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        panic!(
-            "no {needle:?} from launch within {timeout:?}:\n{}",
-            self.log()
-        );
+        self.proc.wait_for_log(needle, timeout);
     }
 
     /// Waits for launch to exit; its exit code.
     fn wait(&mut self, timeout: Duration) -> Option<i32> {
-        let c = self.child.as_mut()?;
-        let end = Instant::now() + timeout;
-        while Instant::now() < end {
-            if let Ok(Some(status)) = c.try_wait() {
-                self.child = None;
-                return status.code();
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        panic!("launch still running after {timeout:?}:\n{}", self.log());
+        self.proc.wait_exit(timeout)
     }
 
     /// Sends `sig` and expects launch to end cleanly: exit 0 within 20 s.
@@ -151,17 +130,7 @@ impl Launch {
     }
 
     fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child's pid.
-        unsafe { libc::kill(self.pid() as i32, sig) };
-    }
-}
-
-impl Drop for Launch {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+        kill(self.pid(), sig);
     }
 }
 
@@ -178,7 +147,7 @@ impl Watcher {
         Watcher {
             heartbeats: process.subscriber().unwrap(),
             process,
-            launch_log: launch.stderr.clone(),
+            launch_log: launch.proc.log.clone(),
         }
     }
 

@@ -164,6 +164,33 @@ pub struct Proc {
 }
 
 impl Proc {
+    /// A child started elsewhere, its output going to `log`.
+    pub fn new(child: Child, log: PathBuf) -> Proc {
+        Proc {
+            child: Some(child),
+            log,
+        }
+    }
+
+    /// Waits for the child to exit by itself: its exit code (`None` if a signal ended it);
+    /// panics with the log after `timeout`.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<i32> {
+        let c = self.child.as_mut().expect("running");
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if let Ok(Some(status)) = c.try_wait() {
+                self.child = None;
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        panic!(
+            "{} still running after {timeout:?}:\n{}",
+            self.log.display(),
+            self.log_text()
+        );
+    }
+
     pub fn pid(&self) -> u32 {
         self.child.as_ref().expect("running").id()
     }
