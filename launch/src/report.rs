@@ -82,6 +82,10 @@ pub struct RunInfo {
     pub duration: Duration,
     /// Why it ended (`"run done (bridge)"`, `"SIGINT"`, …).
     pub end_reason: String,
+    /// `"success"`/`"failure"` as announced by the process that ended the run; `None` when the
+    /// run ended otherwise (Ctrl-C, duration).
+    #[serde(default)]
+    pub outcome: Option<String>,
     /// Every process, in launch-file order.
     pub processes: Vec<ProcessSummary>,
 }
@@ -101,6 +105,8 @@ pub struct RunSection {
     pub duration_s: f64,
     /// Why it ended.
     pub end_reason: String,
+    /// `"success"`/`"failure"` when a process ended the run and said how.
+    pub outcome: Option<String>,
 }
 
 /// The row groups of the report.
@@ -509,6 +515,7 @@ pub fn build(session_dir: &Path, run: &RunInfo) -> Result<Report> {
             duration_ns,
             duration_s: run.duration.as_secs_f64(),
             end_reason: run.end_reason.clone(),
+            outcome: run.outcome.clone(),
         },
         stages: take(Group::Stage),
         end_to_end: take(Group::EndToEnd),
@@ -550,6 +557,9 @@ impl Report {
         );
         let _ = writeln!(t, "  duration     {:.3} s", r.duration_s);
         let _ = writeln!(t, "  ended        {}", r.end_reason);
+        if let Some(outcome) = &r.outcome {
+            let _ = writeln!(t, "  outcome      {outcome}");
+        }
         let _ = writeln!(t);
         let _ = writeln!(
             t,
@@ -733,6 +743,7 @@ mod tests {
             started_unix_s: 1_700_000_000.0,
             duration: Duration::from_millis(12_345),
             end_reason: "run done (bridge)".to_string(),
+            outcome: None,
             processes,
         }
     }

@@ -11,7 +11,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use momac_harness::{EventLoop, ExitReason, Interest, Process, ProcessOptions, Token, Wake};
-use momac_types::msg::{Heartbeat, ProcessStats};
+use momac_types::msg::{Heartbeat, ProcessStats, RunOutcome};
 use tracing::{error, info, warn};
 
 use crate::child::{Child, SpawnSpec, last_line, mark_log, wait_readable};
@@ -100,6 +100,15 @@ fn ms(d: Duration) -> String {
     }
 }
 
+/// `success` / `failure`, as the report spells a [`RunOutcome`].
+pub fn outcome_name(outcome: RunOutcome) -> String {
+    match outcome {
+        RunOutcome::Success => "success",
+        RunOutcome::Failure => "failure",
+    }
+    .to_string()
+}
+
 fn ns_ms(ns: u64) -> String {
     ms(Duration::from_nanos(ns))
 }
@@ -107,8 +116,10 @@ fn ns_ms(ns: u64) -> String {
 /// How a run ended.
 #[derive(Debug)]
 pub struct Outcome {
-    /// Why it ended ("SIGINT", "duration 10 s reached", "control announced the run is done").
+    /// Why it ended ("SIGINT", "duration 10 s reached", "sim announced the run is done").
     pub end_reason: String,
+    /// How the process that ended the run said it went (`None`: it was not ended that way).
+    pub run_outcome: Option<RunOutcome>,
     /// What happened to each process.
     pub processes: Vec<ProcessSummary>,
     /// Run information for the report.
@@ -121,6 +132,7 @@ struct Supervisor<'a> {
     slots: Vec<Slot>,
     next_start: usize,
     end_reason: Option<String>,
+    run_outcome: Option<RunOutcome>,
     console: &'a Console,
     run_start_ns: u64,
 }
@@ -180,6 +192,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         slots,
         next_start: 0,
         end_reason: None,
+        run_outcome: None,
         console,
         run_start_ns: momac_harness::monotonic_ns(),
     };
@@ -285,9 +298,11 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
             started_unix_s,
             duration,
             end_reason: end_reason.clone(),
+            outcome: sup.run_outcome.map(outcome_name),
             processes: processes.clone(),
         },
         end_reason,
+        run_outcome: sup.run_outcome,
         processes,
     })
 }
@@ -452,7 +467,16 @@ impl Supervisor<'_> {
         }
         if hb.run_done != 0 && self.opts.file.run.end_on_done {
             let name = self.slots[i].spec.name.clone();
-            self.end(lp, format!("{name} announced the run is done"));
+            let outcome = RunOutcome::from_code(hb.run_outcome);
+            let how = match outcome {
+                Some(RunOutcome::Success) => "success",
+                Some(RunOutcome::Failure) => "failure",
+                None => "no outcome given",
+            };
+            if self.end_reason.is_none() {
+                self.run_outcome = outcome;
+            }
+            self.end(lp, format!("{name} announced the run is done: {how}"));
         }
     }
 

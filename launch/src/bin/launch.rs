@@ -218,6 +218,13 @@ fn run(
         outcome.end_reason,
         session.display()
     );
+    if outcome.run_outcome == Some(momac_types::msg::RunOutcome::Failure) {
+        anyhow::bail!(
+            "the run failed ({}); session {}",
+            outcome.end_reason,
+            session.display()
+        );
+    }
     Ok(())
 }
 

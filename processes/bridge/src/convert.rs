@@ -144,6 +144,7 @@ pub fn telemetry(
         trace: acked_trace,
         firmware_time_us,
         received_ns,
+        command_latency_ns: 0, // the bridge process fills in what it measured
         last_acked_sequence: u32::from(t.last_acked_seq),
         telemetry_sequence: u32::from(telemetry_seq),
         nodes: t.nodes.map(|n| NodeTelemetry {

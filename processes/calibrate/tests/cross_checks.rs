@@ -383,6 +383,7 @@ fn fused_moments_equal_opencv_moments_of_the_thresholded_image() {
                 threshold,
                 min_area_px: 1,
                 elongation_ratio: 2.0,
+                ..SegmentConfig::default()
             };
             let seg = Segmenter::new(&config, width as u32, height as u32, width as u32).unwrap();
             let ours = seg.moments(&image).unwrap();

@@ -12,6 +12,9 @@
 //!   (feature `opencv`; without it the source reports that it was built without OpenCV).
 //! - [`camera_file`]: `config/cameras.toml`, which cameras at what size and rate, checked
 //!   against the rig file's calibrated image size.
+//! - [`sim_source`]: the simulated stereo camera — the [`SimRenderer`] drawing the
+//!   simulator's LED and distractors through the full rig model, and the [`SimSource`]
+//!   rendering the world truth at each frame's capture instant.
 //!
 //! This crate does not depend on iceoryx2 (docs/ARCHITECTURE.md): the capture process owns the
 //! ports and hands the loaned payload to [`StereoSource::next_into_payload`].
@@ -33,4 +36,7 @@
 
 pub mod camera;
 pub mod camera_file;
+pub mod sim_source;
 pub mod source;
+
+pub use sim_source::{SimOptions, SimRenderer, SimSource};

@@ -111,6 +111,7 @@ fn drive_through_segment(mut source: CameraSource, expected_frames: u32) -> (u32
         threshold: 200,
         min_area_px: 20,
         elongation_ratio: 2.0,
+        ..SegmentConfig::default()
     };
     let mut payload = vec![0u8; geometry.payload_len()];
     let mut segmenter = None;

@@ -387,6 +387,21 @@ impl FramePub {
         header: StereoFrameHeader,
         fill: impl FnOnce(&mut StereoFrameHeader, &mut [u8], &mut [u8]) -> R,
     ) -> Result<R> {
+        self.publish_if(header, |h, l, r| Some(fill(h, l, r)))
+            .map(|r| r.expect("fill always returns Some"))
+    }
+
+    /// [`FramePub::publish_with`] for a `fill` that may have nothing to send (the source ended
+    /// or failed): `None` from `fill` returns the loan unsent and gives `Ok(None)`.
+    ///
+    /// The images hold whatever the sample last carried (an older frame, or zeros): `fill`
+    /// must write every pixel it means to publish. Changing the header's size fields (width,
+    /// height, stride) in `fill` is an error (the sample is not sent).
+    pub fn publish_if<R>(
+        &self,
+        header: StereoFrameHeader,
+        fill: impl FnOnce(&mut StereoFrameHeader, &mut [u8], &mut [u8]) -> Option<R>,
+    ) -> Result<Option<R>> {
         let service = msg::frame::CHANNEL.service;
         let len = header.payload_len();
         if len > self.max_payload_bytes {
@@ -422,6 +437,10 @@ impl FramePub {
             let (left, right) = bytes.split_at_mut(header.image_len());
             fill(&mut h, left, right)
         };
+        let Some(result) = result else {
+            // Nothing to send: the loan goes back to the pool unsent.
+            return Ok(None);
+        };
         if (h.width_px, h.height_px, h.stride_bytes)
             != (header.width_px, header.height_px, header.stride_bytes)
         {
@@ -443,7 +462,7 @@ impl FramePub {
             .map_err(|e| anyhow!("{service}: send: {e:?}"))?;
         self.stats.count_out(1);
         notify(&self.notifier, msg::frame::CHANNEL.event, &self.stats);
-        Ok(result)
+        Ok(Some(result))
     }
 }
 
@@ -476,6 +495,11 @@ impl FrameSample {
     /// The right image, `stride × height` bytes.
     pub fn right(&self) -> &[u8] {
         &self.sample.payload()[self.image_len..]
+    }
+
+    /// Both images, left then right, as the header's `split` expects them.
+    pub fn payload(&self) -> &[u8] {
+        self.sample.payload()
     }
 }
 

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, anyhow};
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
-use momac_types::msg::{Heartbeat, Message, ProcessName, ProcessStats};
+use momac_types::msg::{Heartbeat, Message, ProcessName, ProcessStats, RunOutcome};
 
 use crate::event_loop::EventLoop;
 use crate::hlog::{HlogWriter, hlog_tag};
@@ -39,6 +39,7 @@ pub struct Process {
     stats: Stats,
     ready: Cell<bool>,
     run_done: Cell<bool>,
+    run_outcome: Cell<u8>,
     heartbeat_seq: Cell<u64>,
     cpu: RefCell<CpuMeter>,
     last_stats: Cell<Option<ProcessStats>>,
@@ -113,6 +114,7 @@ impl Process {
             stats,
             ready: Cell::new(false),
             run_done: Cell::new(false),
+            run_outcome: Cell::new(0),
             heartbeat_seq: Cell::new(0),
             cpu: RefCell::new(CpuMeter::new(start_ns)),
             last_stats: Cell::new(None),
@@ -145,13 +147,15 @@ impl Process {
         self.send_heartbeat(monotonic_ns())
     }
 
-    /// Announces that the run is done (the grasp succeeded, a replay reached its end): every
-    /// heartbeat from now on carries `run_done = 1`, starting with one sent at once. Under
-    /// launch this ends the run for every process and produces the latency report; the process
-    /// itself keeps running until it is told to stop.
-    pub fn announce_done(&self) -> Result<()> {
+    /// Announces that the run is done and how (the grasp succeeded, a time limit passed, a
+    /// replay reached its end): every heartbeat from now on carries `run_done = 1` and the
+    /// outcome, starting with one sent at once. Under launch this ends the run for every
+    /// process and produces the latency report (a failure makes launch exit 1); the process
+    /// itself keeps running until it is told to stop. The first announcement's outcome stays.
+    pub fn announce_done(&self, outcome: RunOutcome) -> Result<()> {
         if !self.run_done.replace(true) {
-            tracing::info!("{}: announces the run is done", self.name);
+            self.run_outcome.set(outcome.code());
+            tracing::info!("{}: announces the run is done ({outcome:?})", self.name);
         }
         self.send_heartbeat(monotonic_ns())
     }
@@ -281,6 +285,7 @@ impl Process {
             pid: self.pid,
             ready: self.ready.get() as u8,
             run_done: self.run_done.get() as u8,
+            run_outcome: self.run_outcome.get(),
             sequence: seq,
             stamp_ns: now_ns,
             ..Heartbeat::default()

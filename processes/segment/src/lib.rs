@@ -24,13 +24,17 @@
 //!
 //! The thesis computes global moments over all bright pixels; that is the default. An optional
 //! tracking window ([`Roi`], [`Segmenter::set_roi`]) restricts them to a region around the
-//! predicted target.
+//! predicted target. With other bright spots in view (reflections, lamps) global moments put the
+//! centroid between the spots; [`Selection::Largest`] ([`Segmenter::set_selection`]) takes the
+//! moments of the largest 8-connected bright region only — one pass with a union-find over
+//! runs, in tables allocated once, and exactly the global moments when only one region is
+//! bright (SPEC §4: the thesis's behaviour stays available and stays the default).
 //!
 //! The library knows nothing of IPC: the `segment` binary receives frames, calls
 //! [`StereoSegmenter::step`], stamps `Stage::Segment` and publishes.
 //!
 //! ```
-//! use momac_segment::{Roi, Segmenter};
+//! use momac_segment::{Roi, Segmenter, Selection};
 //! use momac_types::config::SegmentConfig;
 //!
 //! // A dark 64×48 image with a bright 4×2 patch: columns 20..24, rows 10..12.
@@ -41,7 +45,7 @@
 //!         image[v * width as usize + u] = 250;
 //!     }
 //! }
-//! let config = SegmentConfig { threshold: 200, min_area_px: 4, elongation_ratio: 2.0 };
+//! let config = SegmentConfig { threshold: 200, min_area_px: 4, ..SegmentConfig::default() };
 //! let mut segmenter = Segmenter::new(&config, width, height, width)?;
 //!
 //! let blob = segmenter.step(&image)?;
@@ -57,6 +61,20 @@
 //!
 //! // A buffer of the wrong size is an error.
 //! assert!(segmenter.step(&image[1..]).is_err());
+//!
+//! // A larger distractor, 3×3 at columns 40..43: global moments land between the two…
+//! segmenter.set_roi(None);
+//! for v in 30..33 {
+//!     for u in 40..43 {
+//!         image[v * width as usize + u] = 250;
+//!     }
+//! }
+//! assert_eq!(segmenter.step(&image)?.m00, 17.0);
+//! // …the largest region is the 3×3 one alone.
+//! segmenter.set_selection(Selection::Largest);
+//! let blob = segmenter.step(&image)?;
+//! assert_eq!((blob.m00, blob.centroid_u_px, blob.centroid_v_px), (9.0, 41.0, 31.0));
+//! assert_eq!(segmenter.last_region_count(), 2);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
@@ -78,6 +96,7 @@
 //! benchmarks; the fused pass must and does give exactly the same moments.
 #![warn(missing_docs)]
 
+mod components;
 mod error;
 mod kernel;
 mod moments;
@@ -85,6 +104,7 @@ pub mod naive;
 mod roi;
 mod segmenter;
 
+pub use components::{DEFAULT_RUN_CAPACITY, ParseSelectionError, Selection};
 pub use error::{CreateError, FrameError};
 pub use moments::{RawMoments, Shape};
 pub use roi::Roi;

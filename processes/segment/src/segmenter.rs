@@ -3,6 +3,7 @@
 use momac_types::config::SegmentConfig;
 use momac_types::msg::{BlobPair, CameraBlob, Encoding, StereoFrameHeader};
 
+use crate::components::{DEFAULT_RUN_CAPACITY, Labelled, Labeller, Selection};
 use crate::error::{CreateError, FrameError};
 use crate::kernel::{self, Window};
 use crate::moments::RawMoments;
@@ -20,7 +21,8 @@ pub const MAX_HEIGHT_PX: u32 = 4096;
 /// Built once for an image geometry; [`Segmenter::step`] then segments one mono8 image per
 /// call in a single pass, without allocating. By default the moments are global — every bright
 /// pixel of the image, the thesis's behaviour; [`Segmenter::set_roi`] restricts them to a
-/// tracking window.
+/// tracking window, [`Segmenter::set_selection`] to the largest connected bright region (so
+/// that a reflection or another light does not pull the centroid off the LED).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Segmenter {
     config: SegmentConfig,
@@ -29,6 +31,12 @@ pub struct Segmenter {
     stride_bytes: u32,
     image_len: usize,
     roi: Option<Roi>,
+    selection: Selection,
+    /// The region table of [`Selection::Largest`], allocated when that selection is first set
+    /// (a `Global` segmenter carries none).
+    labeller: Option<Labeller>,
+    /// Runs the table holds (or will hold, once allocated).
+    run_capacity: usize,
 }
 
 impl Segmenter {
@@ -90,6 +98,9 @@ impl Segmenter {
             stride_bytes,
             image_len,
             roi: None,
+            selection: Selection::Global,
+            labeller: None,
+            run_capacity: DEFAULT_RUN_CAPACITY.min(max_runs(width_px, height_px)),
         })
     }
 
@@ -131,24 +142,110 @@ impl Segmenter {
         self.roi
     }
 
+    /// Chooses which bright pixels the moments are taken over: [`Selection::Global`] (the
+    /// thesis, eq 3.46–3.47 over all of them; the default) or [`Selection::Largest`] (the
+    /// largest 8-connected region only, issue #5). The first switch to `Largest` allocates the
+    /// region table ([`Segmenter::run_capacity`] runs) — here, at configuration time, never in
+    /// [`Segmenter::step`]. The tracking window, if set, applies to both.
+    pub fn set_selection(&mut self, selection: Selection) {
+        self.selection = selection;
+        if selection == Selection::Largest && self.labeller.is_none() {
+            self.labeller = Some(Labeller::new(self.run_capacity));
+        }
+    }
+
+    /// The selection in force.
+    pub fn selection(&self) -> Selection {
+        self.selection
+    }
+
+    /// Sets how many runs (horizontal stretches of bright pixels in one row) the region table
+    /// of [`Selection::Largest`] holds; default [`DEFAULT_RUN_CAPACITY`], and never more than
+    /// the image can have (`⌈width/2⌉·height`). Reallocates the table if one is allocated and
+    /// resets [`Segmenter::run_overflows`]. A frame with more runs gets the global moments.
+    pub fn set_run_capacity(&mut self, runs: usize) {
+        self.run_capacity = runs.min(max_runs(self.width_px, self.height_px));
+        if self.labeller.is_some() {
+            self.labeller = Some(Labeller::new(self.run_capacity));
+        }
+    }
+
+    /// Runs the region table of [`Selection::Largest`] holds (see
+    /// [`Segmenter::set_run_capacity`]).
+    pub fn run_capacity(&self) -> usize {
+        self.run_capacity
+    }
+
+    /// Frames segmented with [`Selection::Largest`] that had more bright runs than
+    /// [`Segmenter::run_capacity`] and therefore got the **global** moments instead of the
+    /// largest region's (counted, not an error: the table is fixed so that `step` never
+    /// allocates). The process logs when this grows — such a frame is bright or noisy enough
+    /// that the threshold is probably wrong. 0 while the selection has always been `Global`.
+    pub fn run_overflows(&self) -> u64 {
+        self.labeller.as_ref().map_or(0, Labeller::overflows)
+    }
+
+    /// Connected bright regions (8-connectivity) found in the last frame segmented with
+    /// [`Selection::Largest`]: 1 means no distractor was in view. 0 if nothing was bright, the
+    /// frame overflowed the run table, or the selection has always been `Global`.
+    pub fn last_region_count(&self) -> u32 {
+        self.labeller.as_ref().map_or(0, Labeller::last_regions)
+    }
+
     /// Segments one image: raw moments of the pixels strictly brighter than the threshold
-    /// (inside the window, if one is set), and the centroid, orientation and axes that follow.
+    /// (inside the window, if one is set; of the largest connected region only, with
+    /// [`Selection::Largest`]), and the centroid, orientation and axes that follow.
     /// The blob is "not seen" (`seen = 0`, derived fields zero) with fewer than `min_area_px`
-    /// bright pixels. One pass, no allocation.
+    /// such pixels. One pass, no allocation.
     ///
     /// # Errors
     ///
     /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
     pub fn step(&mut self, image: &[u8]) -> Result<CameraBlob, FrameError> {
-        Ok(self.moments(image)?.to_blob(self.config.min_area_px))
+        Ok(self
+            .selected_moments(image)?
+            .to_blob(self.config.min_area_px))
     }
 
-    /// The raw moments [`Segmenter::step`] starts from (same checks, same pass).
+    /// The raw moments [`Segmenter::step`] starts from, under the selection in force (same
+    /// checks, same pass). `&mut self`: [`Selection::Largest`] works in the segmenter's region
+    /// table.
+    ///
+    /// # Errors
+    ///
+    /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
+    pub fn selected_moments(&mut self, image: &[u8]) -> Result<RawMoments, FrameError> {
+        let window = self.window_for(image)?;
+        let (stride, threshold) = (self.stride_bytes as usize, self.config.threshold);
+        Ok(match (self.selection, self.labeller.as_mut()) {
+            (Selection::Largest, Some(labeller)) => {
+                match labeller.label(image, stride, window, threshold) {
+                    Labelled::Largest(m) | Labelled::Overflow(m) => m,
+                }
+            }
+            _ => kernel::accumulate(image, stride, window, threshold),
+        })
+    }
+
+    /// The **global** raw moments — every bright pixel of the image or tracking window, the
+    /// thesis's eq 3.46–3.47 input — whatever the selection (with [`Selection::Global`] this
+    /// is what [`Segmenter::step`] starts from). Same checks and pass as `step`.
     ///
     /// # Errors
     ///
     /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
     pub fn moments(&self, image: &[u8]) -> Result<RawMoments, FrameError> {
+        let window = self.window_for(image)?;
+        Ok(kernel::accumulate(
+            image,
+            self.stride_bytes as usize,
+            window,
+            self.config.threshold,
+        ))
+    }
+
+    /// Checks the buffer length; the pixels to look at (the tracking window or the image).
+    fn window_for(&self, image: &[u8]) -> Result<Window, FrameError> {
         if image.len() != self.image_len {
             return Err(FrameError::ImageLength {
                 actual: image.len(),
@@ -157,16 +254,10 @@ impl Segmenter {
                 height_px: self.height_px,
             });
         }
-        let window = match self.roi {
+        Ok(match self.roi {
             None => Window::full(self.width_px as usize, self.height_px as usize),
             Some(roi) => roi.window(),
-        };
-        Ok(kernel::accumulate(
-            image,
-            self.stride_bytes as usize,
-            window,
-            self.config.threshold,
-        ))
+        })
     }
 
     /// Whether a seen blob counts as elongated: major over minor axis at least
@@ -177,6 +268,11 @@ impl Segmenter {
             && blob.major_axis_px > 0.0
             && blob.major_axis_px >= self.config.elongation_ratio * blob.minor_axis_px
     }
+}
+
+/// Most runs a `width × height` image can have: every other pixel of every row bright.
+fn max_runs(width_px: u32, height_px: u32) -> usize {
+    (width_px as usize).div_ceil(2) * height_px as usize
 }
 
 /// Both cameras of a stereo frame: one [`Segmenter`] each, so that each can have its own
@@ -228,6 +324,24 @@ impl StereoSegmenter {
             header.height_px,
             header.stride_bytes,
         )
+    }
+
+    /// Sets the selection of both cameras (see [`Segmenter::set_selection`]).
+    pub fn set_selection(&mut self, selection: Selection) {
+        self.left.set_selection(selection);
+        self.right.set_selection(selection);
+    }
+
+    /// The selection in force (both cameras always share it through
+    /// [`StereoSegmenter::set_selection`]; this is the left one's).
+    pub fn selection(&self) -> Selection {
+        self.left.selection()
+    }
+
+    /// [`Segmenter::run_overflows`] of both cameras together: frames × cameras that fell back
+    /// to global moments.
+    pub fn run_overflows(&self) -> u64 {
+        self.left.run_overflows() + self.right.run_overflows()
     }
 
     /// The left camera's segmenter.

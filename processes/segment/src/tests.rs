@@ -9,8 +9,8 @@ use proptest::prelude::*;
 
 use crate::kernel::{self, Window};
 use crate::{
-    CreateError, FrameError, MAX_HEIGHT_PX, MAX_WIDTH_PX, RawMoments, Roi, Segmenter,
-    StereoSegmenter, naive,
+    CreateError, DEFAULT_RUN_CAPACITY, FrameError, MAX_HEIGHT_PX, MAX_WIDTH_PX, RawMoments, Roi,
+    Segmenter, Selection, StereoSegmenter, naive,
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -83,6 +83,7 @@ fn config(threshold: u8, min_area_px: u32) -> SegmentConfig {
         threshold,
         min_area_px,
         elongation_ratio: 2.0,
+        ..SegmentConfig::default()
     }
 }
 
@@ -974,4 +975,605 @@ fn ellipse_population_meets_the_spec_figures() {
         orientation_rms < 0.5,
         "orientation RMS {orientation_rms}° (b 5–20)"
     );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Selection::Largest: the largest connected bright region (issue #5)
+
+/// The reference for `Selection::Largest`: flood fill (8-connectivity) in raster order over the
+/// pixels of `window` strictly brighter than `threshold`; the region with the most pixels, the
+/// first found on a tie. Returns its moments, summed pixel by pixel, and the number of regions.
+fn flood_fill_largest(
+    image: &[u8],
+    stride: usize,
+    window: Window,
+    threshold: u8,
+) -> (RawMoments, u32) {
+    let bright = |u: usize, v: usize| image[v * stride + u] > threshold;
+    let (w, h) = (window.u1 - window.u0, window.v1 - window.v0);
+    let mut seen = vec![false; w * h];
+    let (mut best, mut regions) = (RawMoments::default(), 0);
+    let mut stack = Vec::new();
+    for v in window.v0..window.v1 {
+        for u in window.u0..window.u1 {
+            if !bright(u, v) || seen[(v - window.v0) * w + u - window.u0] {
+                continue;
+            }
+            regions += 1;
+            let mut m = RawMoments::default();
+            seen[(v - window.v0) * w + u - window.u0] = true;
+            stack.push((u, v));
+            while let Some((pu, pv)) = stack.pop() {
+                m.add_pixel(pu as u64, pv as u64);
+                for (du, dv) in [
+                    (-1, -1),
+                    (0, -1),
+                    (1, -1),
+                    (-1, 0),
+                    (1, 0),
+                    (-1, 1),
+                    (0, 1),
+                    (1, 1),
+                ] {
+                    let (nu, nv) = (pu as isize + du, pv as isize + dv);
+                    let inside = nu >= window.u0 as isize
+                        && nu < window.u1 as isize
+                        && nv >= window.v0 as isize
+                        && nv < window.v1 as isize;
+                    if !inside {
+                        continue;
+                    }
+                    let (nu, nv) = (nu as usize, nv as usize);
+                    let k = (nv - window.v0) * w + nu - window.u0;
+                    if bright(nu, nv) && !seen[k] {
+                        seen[k] = true;
+                        stack.push((nu, nv));
+                    }
+                }
+            }
+            if m.m00 > best.m00 {
+                best = m;
+            }
+        }
+    }
+    (best, regions)
+}
+
+/// Horizontal runs of bright pixels in `window` (what the region table has to hold).
+fn count_runs(image: &[u8], stride: usize, window: Window, threshold: u8) -> usize {
+    (window.v0..window.v1)
+        .map(|v| {
+            (window.u0..window.u1)
+                .filter(|&u| {
+                    image[v * stride + u] > threshold
+                        && (u == window.u0 || image[v * stride + u - 1] <= threshold)
+                })
+                .count()
+        })
+        .sum()
+}
+
+/// Moments of the pixels `(u, v)` for which `inside` holds, in a `w × h` image.
+fn moments_where(w: usize, h: usize, inside: impl Fn(usize, usize) -> bool) -> RawMoments {
+    let mut m = RawMoments::default();
+    for v in 0..h {
+        for u in 0..w {
+            if inside(u, v) {
+                m.add_pixel(u as u64, v as u64);
+            }
+        }
+    }
+    m
+}
+
+fn disc(centre_u_px: f64, centre_v_px: f64, radius_px: f64) -> Ellipse {
+    Ellipse {
+        centre_u_px,
+        centre_v_px,
+        a_px: radius_px,
+        b_px: radius_px,
+        phi_rad: 0.0,
+    }
+}
+
+/// A 640×480 frame: noise in 0..=60 (below the default threshold 200) and the discs at 255.
+fn discs_frame(discs: &[Ellipse], seed: u64) -> Vec<u8> {
+    let mut noise = Noise(seed);
+    let mut image = vec![0u8; 640 * 480];
+    for v in 0..480 {
+        for u in 0..640 {
+            image[v * 640 + u] = if discs.iter().any(|d| d.contains(u, v)) {
+                255
+            } else {
+                noise.byte(60)
+            };
+        }
+    }
+    image
+}
+
+/// Three discs of radius 5, 12, 8 px: the largest is neither the first nor the last found.
+const THREE_DISCS: [Ellipse; 3] = [
+    Ellipse {
+        centre_u_px: 101.3,
+        centre_v_px: 80.6,
+        a_px: 5.0,
+        b_px: 5.0,
+        phi_rad: 0.0,
+    },
+    Ellipse {
+        centre_u_px: 402.71,
+        centre_v_px: 203.18,
+        a_px: 12.0,
+        b_px: 12.0,
+        phi_rad: 0.0,
+    },
+    Ellipse {
+        centre_u_px: 551.1,
+        centre_v_px: 390.9,
+        a_px: 8.0,
+        b_px: 8.0,
+        phi_rad: 0.0,
+    },
+];
+
+fn largest_segmenter(threshold: u8, min_area_px: u32, w: u32, h: u32, stride: u32) -> Segmenter {
+    let mut seg = Segmenter::new(&config(threshold, min_area_px), w, h, stride).unwrap();
+    seg.set_selection(Selection::Largest);
+    seg
+}
+
+#[test]
+fn largest_picks_the_biggest_of_three_discs() {
+    let image = discs_frame(&THREE_DISCS, 0x5eed_0001);
+    let big = THREE_DISCS[1];
+    let mut seg = Segmenter::new(&SegmentConfig::default(), 640, 480, 640).unwrap();
+    assert_eq!(seg.selection(), Selection::Global);
+    let global = seg.step(&image).unwrap();
+
+    seg.set_selection(Selection::Largest);
+    let blob = seg.step(&image).unwrap();
+    assert_eq!(seg.last_region_count(), 3);
+    let truth = moments_where(640, 480, |u, v| big.contains(u, v));
+    assert_eq!(seg.selected_moments(&image).unwrap(), truth);
+    assert_eq!(blob, truth.to_blob(SegmentConfig::default().min_area_px));
+    // The centroid of the disc's own pixels, computed independently in f64.
+    let pixels: Vec<_> = (0..480)
+        .flat_map(|v| (0..640).map(move |u| (u, v)))
+        .filter(|&(u, v)| big.contains(u, v))
+        .collect();
+    let n = pixels.len() as f64;
+    let mean_u = pixels.iter().map(|p| p.0 as f64).sum::<f64>() / n;
+    let mean_v = pixels.iter().map(|p| p.1 as f64).sum::<f64>() / n;
+    assert!(blob.is_seen());
+    assert_eq!(blob.m00, n, "area = the disc's pixel count");
+    assert!(
+        (blob.centroid_u_px - mean_u).abs() < 0.01 && (blob.centroid_v_px - mean_v).abs() < 0.01,
+        "{blob:?} vs ({mean_u}, {mean_v})"
+    );
+    assert!(
+        (blob.centroid_u_px - big.centre_u_px).abs() < 0.1,
+        "{blob:?}"
+    );
+    assert!(
+        (blob.centroid_v_px - big.centre_v_px).abs() < 0.1,
+        "{blob:?}"
+    );
+
+    // The thesis's global moments take all three and land between them.
+    assert!(global.m00 > blob.m00 + 200.0, "{global:?}");
+    let off =
+        (global.centroid_u_px - big.centre_u_px).hypot(global.centroid_v_px - big.centre_v_px);
+    assert!(off > 20.0, "global centroid only {off} px off");
+    // `moments` stays global whatever the selection.
+    assert_eq!(seg.moments(&image).unwrap().m00 as f64, global.m00);
+    // And back.
+    seg.set_selection(Selection::Global);
+    assert_eq!(seg.step(&image).unwrap(), global);
+}
+
+#[test]
+fn regions_touching_diagonally_are_one() {
+    // 3×3 squares meeting corner to corner: down-right, then down-left of the first.
+    for second_u0 in [13usize, 7] {
+        let mut image = vec![0u8; 40 * 30];
+        let square = |image: &mut Vec<u8>, u0: usize, v0: usize| {
+            for v in v0..v0 + 3 {
+                for u in u0..u0 + 3 {
+                    image[v * 40 + u] = 255;
+                }
+            }
+        };
+        square(&mut image, 10, 10);
+        square(&mut image, second_u0, 13);
+        let mut seg = largest_segmenter(100, 1, 40, 30, 40);
+        let largest = seg.selected_moments(&image).unwrap();
+        assert_eq!(seg.last_region_count(), 1, "u0 = {second_u0}");
+        assert_eq!(largest, seg.moments(&image).unwrap());
+        assert_eq!(largest.m00, 18);
+
+        // One pixel further apart they are two (tie: the first in scan order wins).
+        let mut image = vec![0u8; 40 * 30];
+        square(&mut image, 10, 10);
+        square(&mut image, if second_u0 > 10 { 14 } else { 6 }, 13);
+        let largest = seg.selected_moments(&image).unwrap();
+        assert_eq!(seg.last_region_count(), 2, "u0 = {second_u0}");
+        assert_eq!(
+            largest,
+            moments_where(40, 30, |u, v| (10..13).contains(&u)
+                && (10..13).contains(&v))
+        );
+    }
+}
+
+#[test]
+fn u_shape_and_comb_merge_regions_found_separately() {
+    let (w, h) = (120usize, 90usize);
+    // U: two 3 px wide branches, rows 5..40, joined by a bar at rows 40..43 (the join is found
+    // last). 2·105 + 69 = 279 px. A 12×12 block (144 px) outranks either branch alone.
+    let u_shape = |u: usize, v: usize| {
+        ((10..13).contains(&u) || (30..33).contains(&u)) && (5..40).contains(&v)
+            || (10..33).contains(&u) && (40..43).contains(&v)
+    };
+    // Comb: five 1 px prongs, rows 50..80, joined at row 80 by a bar whose pieces meet the
+    // prongs diagonally only: the merges chain through several roots.
+    let comb = |u: usize, v: usize| {
+        (50..80).contains(&v) && [60, 64, 68, 72, 76].contains(&u)
+            || v == 80 && (61..76).contains(&u)
+    };
+    let block = |u: usize, v: usize| (90..102).contains(&u) && (10..22).contains(&v);
+    let render_set = |set: &dyn Fn(usize, usize) -> bool| {
+        let mut image = vec![0u8; w * h];
+        for v in 0..h {
+            for u in 0..w {
+                if set(u, v) {
+                    image[v * w + u] = 255;
+                }
+            }
+        }
+        image
+    };
+    let mut seg = largest_segmenter(100, 1, w as u32, h as u32, w as u32);
+
+    let image = render_set(&|u, v| u_shape(u, v) || block(u, v));
+    let m = seg.selected_moments(&image).unwrap();
+    assert_eq!(m, moments_where(w, h, u_shape));
+    assert_eq!((m.m00, seg.last_region_count()), (279, 2));
+
+    let image = render_set(&|u, v| comb(u, v) || block(u, v));
+    let m = seg.selected_moments(&image).unwrap();
+    assert_eq!(m, moments_where(w, h, comb));
+    assert_eq!((m.m00, seg.last_region_count()), (5 * 30 + 15, 2));
+}
+
+#[test]
+fn tracking_window_excludes_a_larger_disc_outside_it() {
+    let small = disc(120.4, 300.3, 6.0);
+    let large = disc(500.2, 100.7, 12.0);
+    let image = discs_frame(&[small, large], 0x5eed_0002);
+    let mut seg = Segmenter::new(&SegmentConfig::default(), 640, 480, 640).unwrap();
+    seg.set_selection(Selection::Largest);
+    assert_eq!(
+        seg.selected_moments(&image).unwrap(),
+        moments_where(640, 480, |u, v| large.contains(u, v))
+    );
+    seg.set_roi(Some(Roi::centred(118.0, 302.0, 30, 30)));
+    let blob = seg.step(&image).unwrap();
+    assert_eq!(seg.last_region_count(), 1);
+    assert_eq!(
+        seg.selected_moments(&image).unwrap(),
+        moments_where(640, 480, |u, v| small.contains(u, v))
+    );
+    assert!((blob.centroid_u_px - 120.4).abs() < 0.2 && (blob.centroid_v_px - 300.3).abs() < 0.2);
+}
+
+#[test]
+fn run_overflow_falls_back_to_global_and_is_counted() {
+    // Rows 0..100 of every other pixel bright: 320 runs a row, 32 000 runs > 8192.
+    let led = disc(300.5, 300.5, 10.0);
+    let mut image = discs_frame(&[led], 0x5eed_0003);
+    for v in 0..100 {
+        for u in (0..640).step_by(2) {
+            image[v * 640 + u] = 255;
+        }
+    }
+    let mut seg = Segmenter::new(&SegmentConfig::default(), 640, 480, 640).unwrap();
+    assert_eq!(seg.run_overflows(), 0);
+    seg.set_selection(Selection::Largest);
+    assert_eq!(seg.run_capacity(), DEFAULT_RUN_CAPACITY);
+    let global = seg.moments(&image).unwrap();
+    assert_eq!(seg.selected_moments(&image).unwrap(), global);
+    assert_eq!((seg.run_overflows(), seg.last_region_count()), (1, 0));
+    assert_eq!(seg.step(&image).unwrap(), global.to_blob(12));
+    assert_eq!(seg.run_overflows(), 2);
+
+    // A normal frame afterwards: the largest region again, the counter unchanged.
+    let clean = discs_frame(&[led, disc(50.5, 50.5, 4.0)], 0x5eed_0004);
+    assert_eq!(
+        seg.selected_moments(&clean).unwrap(),
+        moments_where(640, 480, |u, v| led.contains(u, v))
+    );
+    assert_eq!(seg.run_overflows(), 2);
+
+    // Exactly at capacity is fine; one run more overflows.
+    let mut seg = largest_segmenter(100, 1, 20, 3, 20);
+    assert_eq!(seg.run_capacity(), 30, "capped at ⌈20/2⌉·3 runs");
+    let mut image = vec![0u8; 60];
+    for u in [1, 5, 9, 13] {
+        image[u] = 255; // four single-pixel runs in row 0
+    }
+    image[20 + 5] = 255; // row 1, under the second: joins it
+    image[40 + 6] = 255; // row 2, diagonally below that: joins too — six runs in all
+    let window = Window::full(20, 3);
+    assert_eq!(count_runs(&image, 20, window, 100), 6);
+    let (reference, _) = flood_fill_largest(&image, 20, window, 100);
+    assert_eq!(
+        reference,
+        moments_where(20, 3, |u, v| [(5, 0), (5, 1), (6, 2)].contains(&(u, v)))
+    );
+    seg.set_run_capacity(6);
+    assert_eq!(seg.selected_moments(&image).unwrap(), reference);
+    assert_eq!(seg.run_overflows(), 0);
+    seg.set_run_capacity(5);
+    assert_eq!(
+        seg.selected_moments(&image).unwrap(),
+        seg.moments(&image).unwrap()
+    );
+    assert_eq!(seg.run_overflows(), 1);
+    seg.set_run_capacity(6);
+    assert_eq!(seg.run_overflows(), 0, "a new table starts counting afresh");
+}
+
+#[test]
+fn largest_region_below_min_area_is_not_seen() {
+    // Two 3×4 patches of 12 px: together enough for min_area 13, each alone not.
+    let mut image = vec![0u8; 50 * 40];
+    for (u0, v0) in [(30usize, 10usize), (5, 11)] {
+        for v in v0..v0 + 4 {
+            for u in u0..u0 + 3 {
+                image[v * 50 + u] = 230;
+            }
+        }
+    }
+    let mut seg = Segmenter::new(&config(200, 13), 50, 40, 50).unwrap();
+    assert!(seg.step(&image).unwrap().is_seen(), "global: 24 px");
+    seg.set_selection(Selection::Largest);
+    let blob = seg.step(&image).unwrap();
+    assert!(!blob.is_seen());
+    assert_eq!(
+        blob.m00, 12.0,
+        "the moments are reported even when not seen"
+    );
+    for x in [
+        blob.centroid_u_px,
+        blob.centroid_v_px,
+        blob.orientation_rad,
+        blob.major_axis_px,
+        blob.minor_axis_px,
+    ] {
+        assert_eq!(x, 0.0);
+    }
+    // A tie goes to the region reached first in raster order: the right patch starts a row
+    // higher.
+    let blob = largest_segmenter(200, 12, 50, 40, 50).step(&image).unwrap();
+    assert!(blob.is_seen());
+    assert_eq!((blob.centroid_u_px, blob.centroid_v_px), (31.0, 11.5));
+
+    // Nothing bright: not seen, all zero.
+    let mut seg = largest_segmenter(200, 1, 50, 40, 50);
+    assert_eq!(seg.step(&vec![200u8; 2000]).unwrap(), CameraBlob::default());
+    assert_eq!(seg.last_region_count(), 0);
+}
+
+#[test]
+fn stereo_selection_applies_to_both_cameras() {
+    let header = StereoFrameHeader::mono8(3, 99, 64, 48);
+    let mut payload = vec![0u8; header.payload_len()];
+    {
+        let (left, right) = header.split_mut(&mut payload).unwrap();
+        for image in [left, right] {
+            image[5 * 64 + 5] = 255; // a one-pixel distractor
+            for v in 20..23 {
+                for u in 30..32 {
+                    image[v * 64 + u] = 255; // the 2×3 LED
+                }
+            }
+        }
+    }
+    let mut seg = StereoSegmenter::for_header(&config(100, 1), &header).unwrap();
+    let global = seg.step(&header, &payload).unwrap();
+    assert_eq!((global.left.m00, global.right.m00), (7.0, 7.0));
+    seg.set_selection(Selection::Largest);
+    assert_eq!(
+        (
+            seg.selection(),
+            seg.left().selection(),
+            seg.right().selection()
+        ),
+        (Selection::Largest, Selection::Largest, Selection::Largest)
+    );
+    let pair = seg.step(&header, &payload).unwrap();
+    for blob in [pair.left, pair.right] {
+        assert_eq!(
+            (blob.m00, blob.centroid_u_px, blob.centroid_v_px),
+            (6.0, 30.5, 21.0)
+        );
+    }
+    assert_eq!(seg.run_overflows(), 0);
+    seg.right_mut().set_run_capacity(1);
+    seg.step(&header, &payload).unwrap();
+    assert_eq!((seg.left().run_overflows(), seg.run_overflows()), (0, 1));
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// One bright region (a rendered ellipse on noise below the threshold): `Largest` gives
+    /// exactly the global moments and blob.
+    #[test]
+    fn largest_equals_global_with_one_blob(e in ellipse_strategy(), seed in 1u64..u64::MAX) {
+        let (w, h) = (160usize, 160usize);
+        let stride = w + 3;
+        let mut noise = Noise(seed);
+        let image = render(w, h, stride, &e, |_, _| noise.byte(127));
+        let mut global = Segmenter::new(&config(127, 1), w as u32, h as u32, stride as u32).unwrap();
+        let mut largest = global.clone();
+        largest.set_selection(Selection::Largest);
+        prop_assert_eq!(largest.selected_moments(&image).unwrap(), global.moments(&image).unwrap());
+        prop_assert_eq!(largest.step(&image).unwrap(), global.step(&image).unwrap());
+        prop_assert_eq!(largest.last_region_count(), 1);
+    }
+
+    /// Against the flood-fill reference on arbitrary images (many regions, merges in every
+    /// shape), with and without a tracking window.
+    #[test]
+    fn largest_equals_flood_fill(
+        (w, h, stride, image) in image_strategy(),
+        threshold in 0u8..255,
+        roi in proptest::option::of((0u32..320, 0u32..30, 0u32..320, 0u32..30).prop_map(|(u, v, rw, rh)| Roi::new(u, v, rw, rh))),
+    ) {
+        let mut seg = largest_segmenter(threshold, 1, w as u32, h as u32, stride as u32);
+        let window = match seg.set_roi(roi) {
+            Some(r) => r.window(),
+            None => Window::full(w, h),
+        };
+        let (reference, regions) = flood_fill_largest(&image, stride, window, threshold);
+        prop_assert!(count_runs(&image, stride, window, threshold) <= seg.run_capacity());
+        prop_assert_eq!(seg.selected_moments(&image).unwrap(), reference);
+        prop_assert_eq!(seg.last_region_count(), regions);
+        prop_assert_eq!(seg.run_overflows(), 0);
+    }
+
+    /// With a small run table: the largest region while the runs fit, the global moments (and
+    /// one more overflow counted) as soon as they do not.
+    #[test]
+    fn small_run_table_falls_back_exactly_when_full(
+        (w, h, stride, image) in image_strategy(),
+        threshold in 0u8..255,
+        capacity in 0usize..40,
+    ) {
+        let mut seg = largest_segmenter(threshold, 1, w as u32, h as u32, stride as u32);
+        seg.set_run_capacity(capacity);
+        let window = Window::full(w, h);
+        let runs = count_runs(&image, stride, window, threshold);
+        let got = seg.selected_moments(&image).unwrap();
+        if runs > seg.run_capacity() {
+            prop_assert_eq!(got, naive::raw_moments(&image, w, h, stride, threshold));
+            prop_assert_eq!(seg.run_overflows(), 1);
+        } else {
+            prop_assert_eq!(got, flood_fill_largest(&image, stride, window, threshold).0);
+            prop_assert_eq!(seg.run_overflows(), 0);
+        }
+    }
+
+    #[test]
+    fn largest_is_never_nan((w, h, stride, image) in image_strategy(), threshold in 0u8..255, min_area in 1u32..50) {
+        let blob = largest_segmenter(threshold, min_area, w as u32, h as u32, stride as u32)
+            .step(&image)
+            .unwrap();
+        for x in [blob.centroid_u_px, blob.centroid_v_px, blob.orientation_rad, blob.major_axis_px, blob.minor_axis_px] {
+            prop_assert!(x.is_finite(), "{:?}", blob);
+        }
+        prop_assert!(blob.minor_axis_px <= blob.major_axis_px);
+        prop_assert_eq!(blob.is_seen(), blob.m00 >= f64::from(min_area));
+    }
+}
+
+/// Counts the heap allocations of the current thread, to show that `step` makes none.
+mod counting_alloc {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    pub(super) struct Counting;
+
+    thread_local! {
+        static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+    }
+
+    /// Allocations made by this thread so far.
+    pub(super) fn allocations() -> u64 {
+        ALLOCATIONS.with(Cell::get)
+    }
+
+    // SAFETY: every call is forwarded unchanged to the system allocator; the counter is a
+    // const-initialised thread-local `Cell` without destructor, which itself never allocates.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            ALLOCATIONS.with(|c| c.set(c.get() + 1));
+            // SAFETY: the caller upholds `GlobalAlloc::alloc`'s contract, passed on as is.
+            unsafe { System.alloc(layout) }
+        }
+
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: `ptr` came from `System.alloc` with this layout (see `alloc`).
+            unsafe { System.dealloc(ptr, layout) }
+        }
+
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            ALLOCATIONS.with(|c| c.set(c.get() + 1));
+            // SAFETY: as for `dealloc`; the caller upholds `realloc`'s contract.
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+}
+
+#[test]
+fn largest_step_does_not_allocate() {
+    let image = discs_frame(&THREE_DISCS, 0x5eed_0005);
+    let mut overflowing = image.clone();
+    for p in overflowing.iter_mut().step_by(2) {
+        *p = 255;
+    }
+    let mut seg = Segmenter::new(&SegmentConfig::default(), 640, 480, 640).unwrap();
+    seg.set_selection(Selection::Largest);
+    let before = counting_alloc::allocations();
+    let mut seen = 0;
+    for frame in [&image, &overflowing, &image] {
+        seen += u32::from(seg.step(frame).unwrap().is_seen());
+    }
+    seg.set_roi(Some(Roi::centred(400.0, 200.0, 40, 40)));
+    seen += u32::from(seg.step(&image).unwrap().is_seen());
+    let after = counting_alloc::allocations();
+    assert_eq!(after - before, 0, "allocations during step");
+    assert_eq!((seen, seg.run_overflows()), (4, 1));
+}
+
+/// Time per 640×480 frame of `Largest` against `Global` on the three-disc frame (dark noise,
+/// discs of radius 5, 8, 12 px). Run in release:
+/// `cargo test -p momac-segment --release -- --ignored --nocapture selection_speed`.
+#[test]
+#[ignore = "a measurement, not a check: run in release with --nocapture"]
+fn selection_speed() {
+    use std::hint::black_box;
+    use std::time::Instant;
+    let frames = [
+        ("3 discs", discs_frame(&THREE_DISCS, 0x5eed_0006)),
+        ("dark", discs_frame(&[], 0x5eed_0007)),
+    ];
+    let frames_per_run = 4000u32;
+    for (name, image) in &frames {
+        let mut global = Segmenter::new(&SegmentConfig::default(), 640, 480, 640).unwrap();
+        let mut largest = global.clone();
+        largest.set_selection(Selection::Largest);
+        let time = |seg: &mut Segmenter| {
+            // Best of 5 runs: the machine is shared.
+            (0..5)
+                .map(|_| {
+                    let start = Instant::now();
+                    for _ in 0..frames_per_run {
+                        black_box(seg.step(black_box(image)).unwrap());
+                    }
+                    start.elapsed().as_nanos() as f64 / f64::from(frames_per_run)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let (global_ns, largest_ns) = (time(&mut global), time(&mut largest));
+        println!(
+            "{name}: global {global_ns:.0} ns/frame, largest {largest_ns:.0} ns/frame, ratio {:.2}",
+            largest_ns / global_ns
+        );
+    }
 }

@@ -6,7 +6,7 @@ use serde::Deserialize;
 
 use super::source::{Checker, ConfigError, Source};
 use super::typed::{
-    BiasLine, ControllerConfig, JointsConfig, PBiasGains, PiGains, PlatformConfig,
+    BiasLine, BlobSelection, ControllerConfig, JointsConfig, PBiasGains, PiGains, PlatformConfig,
     PredictionConfig, ReferenceColumn, SegmentConfig, SequencerConfig, SequencerMode,
 };
 use crate::msg::{JointLaw, Predictor, Triangulation};
@@ -29,6 +29,7 @@ struct RawSegment {
     threshold: i64,
     min_area_px: i64,
     elongation_ratio: f64,
+    selection: BlobSelection,
 }
 
 #[derive(Debug, Deserialize)]
@@ -324,6 +325,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
             threshold: s.threshold.clamp(0, 254) as u8,
             min_area_px: s.min_area_px.max(1) as u32,
             elongation_ratio: s.elongation_ratio,
+            selection: s.selection,
         },
         triangulation: raw.triangulation.method,
         prediction: PredictionConfig {

@@ -154,6 +154,20 @@ pub struct SegmentConfig {
     pub min_area_px: u32,
     /// Major/minor axis ratio above which the target counts as elongated (gripper vertical).
     pub elongation_ratio: f64,
+    /// Which bright pixels the moments are taken over.
+    pub selection: BlobSelection,
+}
+
+/// Which bright pixels make the target's blob.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlobSelection {
+    /// All of them: the thesis's global moments (eq 3.46–3.47). With another bright spot in
+    /// view the centroid lands between the spots.
+    #[default]
+    Global,
+    /// The largest connected bright region only: the LED when smaller distractors are in view.
+    Largest,
 }
 
 impl Default for SegmentConfig {
@@ -162,6 +176,7 @@ impl Default for SegmentConfig {
             threshold: 200,
             min_area_px: 12,
             elongation_ratio: 2.0,
+            selection: BlobSelection::Global,
         }
     }
 }

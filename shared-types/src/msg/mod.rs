@@ -25,10 +25,10 @@ pub use channel::{Channel, ChannelQos};
 pub use command::{ActuatorCommand, JointLaw, Phase};
 pub use estimate::{Predictor, TargetEstimate, Triangulation};
 pub use frame::{Encoding, FrameSource, StereoFrameHeader};
-pub use stats::{Heartbeat, LatencySummary, ProcessName, ProcessStats};
+pub use stats::{Heartbeat, LatencySummary, ProcessName, ProcessStats, RunOutcome};
 pub use telemetry::{NodeTelemetry, RobotTelemetry};
 pub use trace::{Stage, Trace};
-pub use world::WorldTruth;
+pub use world::{MAX_DISTRACTORS, WorldTruth};
 
 /// Every channel of the pipeline, in data-flow order (for the recorder and for docs).
 pub const ALL_CHANNELS: [Channel; 8] = [

@@ -4,7 +4,18 @@ use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 use super::channel::{Channel, PROCESS_QOS};
+use super::code_enum;
 use super::trace::Trace;
+
+code_enum! {
+    /// How a run ended, as the process that ends it announces it (`Heartbeat::run_outcome`).
+    RunOutcome {
+        /// The task was done (the target gripped, a replay at its end).
+        Success = 1,
+        /// The run gave up (a time limit passed without the grip).
+        Failure = 2,
+    }
+}
 
 /// The stats channel (one message per process per second).
 pub const STATS_CHANNEL: Channel = Channel {
@@ -68,8 +79,10 @@ pub struct Heartbeat {
     /// Non-zero when the process announces that the run is done (control after the grasp, a
     /// replay at the end of its file): launch then stops everything and reports.
     pub run_done: u8,
+    /// With `run_done`: how the run ended, a [`RunOutcome`] code (0 before it is done).
+    pub run_outcome: u8,
     /// Reserved, zero.
-    pub reserved: [u8; 2],
+    pub reserved: u8,
     /// Heartbeat counter since start, from 0.
     pub sequence: u64,
     /// Monotonic time of sending, ns.

@@ -60,6 +60,11 @@ pub struct RobotTelemetry {
     pub firmware_time_us: u64,
     /// When `bridge` received the frame's last byte, monotonic ns.
     pub received_ns: u64,
+    /// How long a command takes from `control`'s stamp until its last byte has crossed the
+    /// serial line (bridge stage + port write + wire time), as `bridge` measured it on recent
+    /// commands, ns (0: nothing measured yet). `control` predicts the target to
+    /// `now + this` — the instant its command acts (eq 7.33–7.35).
+    pub command_latency_ns: u64,
     /// Sequence number of the last command the robot acknowledged.
     pub last_acked_sequence: u32,
     /// Telemetry frame counter of the robot.

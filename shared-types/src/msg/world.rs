@@ -39,15 +39,35 @@ pub struct WorldTruth {
     pub target_world_mm: [f64; 3],
     /// Unit vector of an elongated target's long axis in `F0` (zero for a sphere).
     pub target_axis: [f64; 3],
+    /// Target radius, mm (the capsule's radius for an elongated target).
+    pub target_radius_mm: f64,
+    /// An elongated target's tip-to-tip length along `target_axis`, mm (0 for a sphere).
+    pub target_length_mm: f64,
+    /// Bright spots that are not the target: centre x, y, z in `F0` and radius, mm. The first
+    /// `distractor_count` are used; the rest are zero.
+    pub distractors_mm: [[f64; 4]; MAX_DISTRACTORS],
     /// Non-zero while the fingers hold the target.
     pub grasped: u8,
+    /// How many of `distractors_mm` are in the scene.
+    pub distractor_count: u8,
     /// Reserved, zero.
-    pub reserved: [u8; 7],
+    pub reserved: [u8; 6],
 }
+
+/// How many distractors a world-truth message carries (a scenario with more is refused).
+pub const MAX_DISTRACTORS: usize = 4;
 
 impl WorldTruth {
     /// Whether the target is held.
     pub fn is_grasped(&self) -> bool {
         self.grasped != 0
+    }
+
+    /// The distractors in the scene: centre (mm, `F0`) and radius (mm).
+    pub fn distractors(&self) -> impl Iterator<Item = ([f64; 3], f64)> + '_ {
+        let n = usize::from(self.distractor_count).min(MAX_DISTRACTORS);
+        self.distractors_mm[..n]
+            .iter()
+            .map(|d| ([d[0], d[1], d[2]], d[3]))
     }
 }

@@ -10,12 +10,23 @@ use std::process::{Child, Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use momac_harness::{Process, ProcessOptions};
+use momac_harness::{Process, ProcessOptions, Sub};
+use momac_types::msg::Heartbeat;
 
 /// The workspace root.
 pub fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
+
+/// Every process binary (each is also its package's name).
+pub const PROCESS_BINARIES: [&str; 6] = [
+    "sim",
+    "bridge",
+    "capture",
+    "segment",
+    "triangulate",
+    "control",
+];
 
 /// The process binaries, built once per test binary with the same cargo and profile as the
 /// tests (`cargo test` builds a package's own binaries only for its own tests; these live in
@@ -34,22 +45,11 @@ pub fn binary(name: &str) -> PathBuf {
         let target_dir = profile_dir.parent().expect("target dir").to_owned();
         let mut cmd = Command::new(env!("CARGO"));
         cmd.current_dir(workspace())
-            .args([
-                "build",
-                "--quiet",
-                "-p",
-                "bridge",
-                "-p",
-                "sim",
-                "-p",
-                "momac-launch",
-                "--bin",
-                "bridge",
-                "--bin",
-                "sim",
-                "--bin",
-                "launch",
-            ])
+            .args(["build", "--quiet"])
+            .args(PROCESS_BINARIES.iter().flat_map(|b| ["-p", b]))
+            .args(["-p", "momac-launch"])
+            .args(PROCESS_BINARIES.iter().flat_map(|b| ["--bin", b]))
+            .args(["--bin", "launch"])
             .env("CARGO_TARGET_DIR", &target_dir);
         if release {
             cmd.arg("--release");
@@ -59,7 +59,7 @@ pub fn binary(name: &str) -> PathBuf {
             .expect("running cargo build for the process binaries");
         assert!(
             status.success(),
-            "cargo build of bridge, sim and launch failed"
+            "cargo build of {PROCESS_BINARIES:?} and launch failed"
         );
         profile_dir
     });
@@ -271,4 +271,180 @@ pub fn wait_until<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Optio
         );
         std::thread::sleep(Duration::from_millis(5));
     }
+}
+
+/// A running `launch`, its stdout and stderr in files; SIGKILLed (with its children, through
+/// their parent-death signal) if the test fails.
+pub struct Launch {
+    pub proc: Proc,
+    pub stdout: PathBuf,
+}
+
+impl Launch {
+    pub fn start(run: &Run, file: &Path, extra: &[&str]) -> Launch {
+        let stdout = run.dir.join("launch.stdout");
+        let stderr = run.dir.join("launch.stderr");
+        let mut cmd = Command::new(binary("launch"));
+        // Not "started by cargo": the tests built the binaries already.
+        for (k, _) in std::env::vars_os() {
+            if k.to_string_lossy().starts_with("CARGO") {
+                cmd.env_remove(k);
+            }
+        }
+        let child = cmd
+            .current_dir(workspace())
+            .arg(file)
+            .arg("--iox-root")
+            .arg(&run.iox_root)
+            .args(extra)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(&stdout).unwrap())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .expect("starting launch");
+        Launch {
+            proc: Proc::new(child, stderr),
+            stdout,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.proc.pid()
+    }
+
+    pub fn log(&self) -> String {
+        self.proc.log_text()
+    }
+
+    pub fn out(&self) -> String {
+        std::fs::read_to_string(&self.stdout).unwrap_or_default()
+    }
+
+    pub fn wait_for_log(&self, needle: &str, timeout: Duration) {
+        self.proc.wait_for_log(needle, timeout);
+    }
+
+    /// Waits for launch to exit; its exit code.
+    pub fn wait(&mut self, timeout: Duration) -> Option<i32> {
+        self.proc.wait_exit(timeout)
+    }
+
+    /// Sends `sig` and expects launch to end cleanly: exit 0 within 20 s.
+    pub fn stop(&mut self, sig: i32) {
+        self.signal(sig);
+        let code = self.wait(Duration::from_secs(20));
+        assert_eq!(code, Some(0), "{}", self.log());
+    }
+
+    pub fn signal(&self, sig: i32) {
+        kill(self.pid(), sig);
+    }
+}
+
+/// The test's own view of the run's heartbeats.
+pub struct Watcher {
+    pub heartbeats: Sub<Heartbeat>,
+    pub process: Process,
+    pub launch_log: PathBuf,
+}
+
+impl Watcher {
+    pub fn new(run: &Run, launch: &Launch) -> Watcher {
+        let process = run.process("test-watch");
+        Watcher {
+            heartbeats: process.subscriber().unwrap(),
+            process,
+            launch_log: launch.proc.log.clone(),
+        }
+    }
+
+    /// The next heartbeat of `name` matching `pred`; panics with launch's log after `timeout`.
+    pub fn wait(
+        &self,
+        name: &str,
+        timeout: Duration,
+        pred: impl Fn(&Heartbeat) -> bool,
+    ) -> Heartbeat {
+        let end = Instant::now() + timeout;
+        loop {
+            let mut found = None;
+            self.heartbeats.drain(|hb| {
+                if found.is_none() && hb.process.as_str() == name && pred(hb) {
+                    found = Some(*hb);
+                }
+            });
+            if let Some(hb) = found {
+                return hb;
+            }
+            if Instant::now() > end {
+                panic!(
+                    "no heartbeat of {name} within {timeout:?}; launch said:\n{}",
+                    std::fs::read_to_string(&self.launch_log).unwrap_or_default()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// The pid of `name` once it is ready.
+    pub fn ready_pid(&self, name: &str) -> u32 {
+        self.wait(name, Duration::from_secs(30), |hb| hb.ready != 0)
+            .pid
+    }
+
+    pub fn close(self) {
+        drop(self.heartbeats);
+        self.process.shutdown();
+    }
+}
+
+pub fn alive(pid: u32) -> bool {
+    // A zombie still "exists" for kill(0): read its state instead.
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat_state(&stat).is_none_or(|s| s != 'Z'),
+        Err(_) => false,
+    }
+}
+
+pub fn stat_state(stat: &str) -> Option<char> {
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.trim_start().chars().next())
+}
+
+/// Children of `parent` that are zombies (exited, not reaped).
+pub fn zombies_of(parent: u32) -> Vec<u32> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+                return false;
+            };
+            let Some((_, rest)) = stat.rsplit_once(')') else {
+                return false;
+            };
+            let mut f = rest.split_whitespace();
+            let state = f.next();
+            let ppid = f.next().and_then(|p| p.parse::<u32>().ok());
+            state == Some("Z") && ppid == Some(parent)
+        })
+        .collect()
+}
+
+pub fn kill(pid: u32, sig: i32) {
+    // SAFETY: kill(2) on a pid of this test's run.
+    assert_eq!(unsafe { libc::kill(pid as i32, sig) }, 0, "kill {pid}");
+}
+
+/// The one session folder of the run.
+pub fn session(run: &Run) -> PathBuf {
+    let dirs: Vec<PathBuf> = std::fs::read_dir(run.dir.join("sessions"))
+        .expect("a sessions folder")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    dirs[0].clone()
 }

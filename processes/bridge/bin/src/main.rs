@@ -54,6 +54,24 @@ fn main() -> ExitCode {
     momac_harness::exit_code("bridge", load(&args), |s| run(opts, s))
 }
 
+/// Control stamp → the command's last byte across the wire, smoothed over recent commands
+/// (an exponential average with weight 1/8): what `control` adds to `now` to predict the target
+/// to the instant its command acts (`RobotTelemetry::command_latency_ns`).
+#[derive(Default)]
+struct CommandLatency(std::cell::Cell<u64>);
+
+impl CommandLatency {
+    fn record(&self, ns: u64) {
+        let avg = self.0.get();
+        self.0
+            .set(if avg == 0 { ns } else { avg - avg / 8 + ns / 8 });
+    }
+
+    fn get(&self) -> u64 {
+        self.0.get()
+    }
+}
+
 /// The open port and its registration in the event loop.
 struct OpenPort {
     port: Port,
@@ -87,6 +105,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let mut link_timer: Option<(Token, u64)> = None;
     let mut down_since_ns = Some(lp.now_ns());
     let mut buf = [0u8; 512];
+    let command_latency = CommandLatency::default();
 
     info!(
         "bridge: serial {} at {baud} baud, command timeout {:?}",
@@ -153,7 +172,8 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         let now = lp.now_ns();
         let mut lost: Option<String> = None;
         let mut on_event = |event: LinkEvent| match event {
-            LinkEvent::Telemetry(t) => {
+            LinkEvent::Telemetry(mut t) => {
+                t.command_latency_ns = command_latency.get();
                 if let Err(e) = telemetry.publish(&t) {
                     warn!("bridge(robot/telemetry): {e:#}");
                     stats.count_error();
@@ -242,6 +262,11 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 write_time.record(done - before);
                 wire_time.record(frame.bytes().len() as u64 * byte_ns);
                 if let Some(trace) = link.written(frame.seq, done) {
+                    if let Some(c) = trace.at(Stage::Control)
+                        && let Some(ns) = done.checked_sub(c)
+                    {
+                        command_latency.record(ns + frame.bytes().len() as u64 * byte_ns);
+                    }
                     stats.count_out(1);
                     stats.loop_tick(done);
                     if let Some(ns) = trace.stage_latency_ns(Stage::Bridge) {

@@ -19,8 +19,8 @@ use momac_sim::pty::Pty;
 use momac_sim::scenario::{self, GraspEvent, RobotTruth, Scenario, World};
 use momac_sim::settings::{self, SimSettings};
 use momac_types::config::{self, ConfigError};
-use momac_types::msg::WorldTruth;
-use tracing::{info, warn};
+use momac_types::msg::{RunOutcome, WorldTruth};
+use tracing::{error, info, warn};
 
 /// The simulated robot behind a pseudo-terminal.
 #[derive(Parser, Debug)]
@@ -81,6 +81,10 @@ fn main() -> ExitCode {
 /// [`Body`]; this is how often the simulator catches up with the wall clock).
 const PHYSICS_TICK: Duration = Duration::from_millis(1);
 
+/// How long the fingers must hold the target before the run counts as a grip: a grasp that
+/// slips at once is not one.
+const GRIP_HOLD: Duration = Duration::from_millis(300);
+
 fn truth_of(state: &body::BodyState) -> RobotTruth {
     RobotTruth {
         pose: state.pose,
@@ -123,6 +127,9 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let mut tx = Vec::with_capacity(256);
     let mut buf = [0u8; 512];
     let mut was_open = false;
+    let mut grasped_at_s: Option<f64> = None;
+    let mut announced = false;
+    let time_limit_s = s.scenario.time_limit.as_secs_f64();
     info!(
         "sim: robot at {} (pty {}), {} baud, scenario {:?}: {}",
         s.serial.port.display(),
@@ -151,7 +158,11 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 let state = body.state();
                 match world.step(state.time_s, &truth_of(&state)) {
                     Some(GraspEvent::Grasped { distance_mm }) => {
-                        info!("sim: target grasped ({distance_mm:.1} mm from the gripping point)")
+                        info!(
+                            "sim: target grasped at {:.2} s ({distance_mm:.1} mm from the gripping point)",
+                            state.time_s
+                        );
+                        grasped_at_s = Some(state.time_s);
                     }
                     Some(GraspEvent::Missed {
                         distance_mm,
@@ -160,8 +171,34 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                         "sim: fingers closed on nothing: target {distance_mm:.1} mm away, pitch off by {:.1}°",
                         pitch_error_rad.to_degrees()
                     ),
-                    Some(GraspEvent::Released) => info!("sim: target released"),
+                    Some(GraspEvent::Released) => {
+                        info!("sim: target released");
+                        grasped_at_s = None;
+                    }
                     None => {}
+                }
+                // The run's outcome is world truth: the grip held for GRIP_HOLD, or the
+                // scenario's time limit passed without it.
+                if !announced {
+                    if let Some(t) = grasped_at_s
+                        && state.time_s - t >= GRIP_HOLD.as_secs_f64()
+                    {
+                        info!(
+                            "sim: the target is gripped (held {:.1} s); run done at {:.2} s",
+                            GRIP_HOLD.as_secs_f64(),
+                            state.time_s
+                        );
+                        lp.process().announce_done(RunOutcome::Success)?;
+                        announced = true;
+                    } else if state.time_s >= time_limit_s {
+                        error!(
+                            "sim: time limit {time_limit_s:.0} s of scenario {:?} passed without a grip; target {:.0} mm from the gripping point",
+                            s.scenario.name,
+                            world.target_distance_mm(&truth_of(&state))
+                        );
+                        lp.process().announce_done(RunOutcome::Failure)?;
+                        announced = true;
+                    }
                 }
                 lp.stats().loop_tick(now);
             }

@@ -6,6 +6,7 @@
 //! `shape` and `kind`. Every problem names the file, the key and its line, and all of them are
 //! reported at once.
 
+use momac_types::msg::MAX_DISTRACTORS;
 use std::path::Path;
 use std::time::Duration;
 
@@ -354,6 +355,16 @@ pub fn validate_scenario(source: &Source) -> Result<Scenario, ConfigError> {
         "deg (180 accepts any pitch)",
     );
 
+    c.require(
+        raw.distractors.len() <= MAX_DISTRACTORS,
+        "distractors",
+        || {
+            format!(
+                "{} distractors; world truth carries at most {MAX_DISTRACTORS}",
+                raw.distractors.len()
+            )
+        },
+    );
     let mut distractors = Vec::with_capacity(raw.distractors.len());
     for (i, d) in raw.distractors.iter().enumerate() {
         let key = format!("distractors[{i}]");

@@ -5,6 +5,7 @@ use momac_types::config::RobotConfig;
 use momac_types::geometry::arm::wrap_pi;
 use momac_types::geometry::frames::world_from_vehicle;
 use momac_types::geometry::{ArmGeometry, ArmMount, JointAngles, Pose2};
+use momac_types::msg::MAX_DISTRACTORS;
 use momac_types::msg::{Trace, WorldTruth};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -284,8 +285,20 @@ impl World {
             gripper_world_mm: self.gripper_world_mm(&r),
             target_world_mm: self.target_world_mm(),
             target_axis: self.target_axis().unwrap_or([0.0; 3]),
+            target_radius_mm: self.shape.radius_mm(),
+            target_length_mm: match self.shape {
+                TargetShape::Sphere { .. } => 0.0,
+                TargetShape::Elongated { length_mm, .. } => length_mm,
+            },
+            distractors_mm: std::array::from_fn(|i| {
+                self.distractors.get(i).map_or([0.0; 4], |d| {
+                    let [x, y, z] = d.position_mm;
+                    [x, y, z, d.radius_mm]
+                })
+            }),
             grasped: u8::from(self.is_grasped()),
-            reserved: [0; 7],
+            distractor_count: self.distractors.len().min(MAX_DISTRACTORS) as u8,
+            reserved: [0; 6],
         }
     }
 }

@@ -1,0 +1,213 @@
+//! [`SimSource`]: the simulated stereo camera as a [`StereoSource`], paced on its own frame grid
+//! and rendering the world truth moved to each frame's capture instant.
+
+use std::time::Duration;
+
+use momac_types::config::RobotConfig;
+use momac_types::geometry::{ArmMount, Pose2, StereoRig};
+use momac_types::msg::{FrameSource, WorldTruth};
+
+use super::SimOptions;
+use super::render::SimRenderer;
+use super::scene::{Scene, left_from_world};
+use super::truth::TruthHistory;
+use crate::source::{CaptureInfo, FrameGeometry, SourceError, StereoSource, monotonic_now_ns};
+
+/// The simulated stereo camera: a [`SimRenderer`] fed with the simulator's world truth
+/// (`sim/world`, 200 Hz) and paced like a camera.
+///
+/// - **Pacing.** From [`StereoSource::start`] the source keeps a grid of due instants one
+///   frame period apart, starting at the start instant; [`SimSource::next_due_ns`] says when
+///   the next frame is due, so the process can sleep until then in its event loop. Called
+///   early, [`StereoSource::next_into`] sleeps until the due instant (`clock_nanosleep`,
+///   absolute, never spinning). The capture instant is `max(due, now)`; a call more than a
+///   period late skips the grid slots it missed (counted by [`SimSource::missed_slots`])
+///   rather than bursting frames to catch up, as a free-running camera would.
+/// - **What a frame shows.** The truth moved linearly to the capture instant from the last
+///   two truths ([`truth_at`](super::truth_at); see the `truth` module for why), through
+///   the whole frame chain: world → vehicle (the pose) → arm base (`robot.toml` mount) → left
+///   camera (eq 7.22) → right camera. Before the first truth it renders the background only —
+///   the target is "not seen" — and [`SimSource::has_truth`] says so.
+#[derive(Debug, Clone)]
+pub struct SimSource {
+    renderer: SimRenderer,
+    mount: ArmMount,
+    period_ns: u64,
+    history: TruthHistory,
+    next_due_ns: Option<u64>,
+    sequence: u64,
+    missed_slots: u64,
+}
+
+impl SimSource {
+    /// A simulated camera for `rig`, on the robot `robot` (its arm mount places the rig on
+    /// the vehicle), one frame every `frame_period` (`timing.toml`).
+    ///
+    /// # Errors
+    ///
+    /// As [`SimRenderer::new`], and [`SourceError::Config`] for a zero or absurd period.
+    pub fn new(
+        rig: &StereoRig,
+        robot: &RobotConfig,
+        frame_period: Duration,
+        options: &SimOptions,
+    ) -> Result<Self, SourceError> {
+        Self::from_renderer(SimRenderer::new(rig, options)?, robot.mount, frame_period)
+    }
+
+    /// A simulated camera around an existing renderer (building one undistorts every pixel
+    /// of both cameras; a renderer can be cloned instead).
+    ///
+    /// # Errors
+    ///
+    /// [`SourceError::Config`] for a frame period of zero or above an hour.
+    pub fn from_renderer(
+        renderer: SimRenderer,
+        mount: ArmMount,
+        frame_period: Duration,
+    ) -> Result<Self, SourceError> {
+        if frame_period.is_zero() || frame_period > Duration::from_secs(3600) {
+            return Err(SourceError::Config {
+                key: "frame_period_ms".into(),
+                message: format!(
+                    "{frame_period:?}: the simulated camera needs a period above 0 and up to an hour"
+                ),
+            });
+        }
+        Ok(Self {
+            renderer,
+            mount,
+            period_ns: frame_period.as_nanos() as u64,
+            history: TruthHistory::default(),
+            next_due_ns: None,
+            sequence: 0,
+            missed_slots: 0,
+        })
+    }
+
+    /// Feeds the latest world truth. The last two (by stamp) are kept; a truth older than
+    /// the newest kept one is ignored. Returns whether it was kept.
+    pub fn observe(&mut self, truth: &WorldTruth) -> bool {
+        self.history.observe(truth)
+    }
+
+    /// Whether any truth has arrived: without one, frames are background only.
+    pub fn has_truth(&self) -> bool {
+        self.history.has_truth()
+    }
+
+    /// When the next frame is due, `CLOCK_MONOTONIC` ns; `None` unless started.
+    pub fn next_due_ns(&self) -> Option<u64> {
+        self.next_due_ns
+    }
+
+    /// The frame period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Grid slots skipped because [`StereoSource::next_into`] was called more than a period
+    /// late (frames a camera would have dropped).
+    pub fn missed_slots(&self) -> u64 {
+        self.missed_slots
+    }
+
+    /// The renderer.
+    pub fn renderer(&self) -> &SimRenderer {
+        &self.renderer
+    }
+
+    /// The world truth at `t_ns` as the next frame would use it; `None` before any truth.
+    pub fn truth_at(&self, t_ns: u64) -> Option<WorldTruth> {
+        self.history
+            .at(t_ns, self.renderer.options().max_extrapolation)
+    }
+
+    /// The scene at `t_ns` in the left camera frame `FL` (empty before any truth).
+    pub fn scene_at(&self, t_ns: u64) -> Scene {
+        match self.truth_at(t_ns) {
+            Some(truth) => {
+                let [x_mm, y_mm, theta_rad] = truth.robot_pose;
+                let pose = Pose2 {
+                    x_mm,
+                    y_mm,
+                    theta_rad,
+                };
+                let iso = left_from_world(self.renderer.rig(), &self.mount, pose);
+                Scene::from_truth(&truth, &iso)
+            }
+            None => Scene::empty(),
+        }
+    }
+}
+
+/// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC` (absolute, so a signal that interrupts
+/// the sleep costs no drift: it is simply resumed; the wait is at most one frame period).
+fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec for the call, the remainder pointer may be null
+        // with TIMER_ABSTIME, and CLOCK_MONOTONIC exists on Linux; the call only sleeps.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+impl StereoSource for SimSource {
+    fn kind(&self) -> FrameSource {
+        FrameSource::Simulated
+    }
+
+    fn geometry(&self) -> FrameGeometry {
+        self.renderer.geometry()
+    }
+
+    /// Starts the frame grid now: the first frame is due at once.
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.next_due_ns = Some(monotonic_now_ns());
+        Ok(())
+    }
+
+    /// Sleeps until the next frame is due, renders the scene at the capture instant into
+    /// `left` and `right` and advances the grid. Never ends (`Ok(None)` is never returned).
+    fn next_into(
+        &mut self,
+        left: &mut [u8],
+        right: &mut [u8],
+    ) -> Result<Option<CaptureInfo>, SourceError> {
+        let due_ns = self.next_due_ns.ok_or(SourceError::NotStarted)?;
+        self.geometry().check_buffers(left, right)?;
+        if monotonic_now_ns() < due_ns {
+            sleep_until(due_ns);
+        }
+        let capture_ns = monotonic_now_ns().max(due_ns);
+        self.sequence += 1;
+        let scene = self.scene_at(capture_ns);
+        self.renderer.render(&scene, self.sequence, left, right)?;
+        // The next slot of the grid after this capture; slots already past are skipped.
+        let late_slots = (capture_ns - due_ns) / self.period_ns;
+        self.missed_slots += late_slots;
+        self.next_due_ns = Some(due_ns + (late_slots + 1) * self.period_ns);
+        Ok(Some(CaptureInfo {
+            sequence: self.sequence,
+            capture_ns,
+            skew_ns: 0,
+        }))
+    }
+
+    fn stop(&mut self) {
+        self.next_due_ns = None;
+    }
+}

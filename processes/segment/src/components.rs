@@ -1,0 +1,531 @@
+//! Selecting the LED among other bright spots: the moments of the largest connected bright
+//! region instead of all bright pixels (issue #5, SPEC §4).
+//!
+//! # Why
+//!
+//! The thesis computes *global* moments (eq 3.46–3.47 over every pixel above the threshold,
+//! §2.4). With a single LED in view that is the LED; with a distractor in view — a reflection,
+//! a lamp, the other robot's LED — the centroid lands somewhere between the spots, on no object
+//! at all, and triangulation turns it into a point in mid-air. [`Selection::Largest`] keeps the
+//! pixels of one 8-connected region only, the one with the most pixels, on the assumption that
+//! the LED is the largest bright thing in view (a tracking window, [`crate::Roi`], handles the
+//! case where it is not). [`Selection::Global`] stays the default: the thesis's behaviour.
+//!
+//! # How
+//!
+//! One pass over the image (or the tracking window), built like the fused kernel
+//! ([`crate::kernel`]) so that dark pixels cost next to nothing:
+//!
+//! 1. **Skips.** Bands of [`BAND`] rows, then rows, then 64-byte chunks whose maximum is not
+//!    above the threshold are skipped after one vectorised max reduction — on an LED frame that
+//!    is nearly the whole image.
+//! 2. **Runs.** In a bright chunk a 64-bit mask of the bright pixels is formed; its transitions
+//!    `mask ^ (mask << 1 | carry)` are the starts and ends of the horizontal *runs* of bright
+//!    pixels, read off with `trailing_zeros`. A run is `(row, first column, one past the last)`.
+//! 3. **Union-find over runs.** A run is connected to each run of the row above that overlaps
+//!    it or touches it diagonally (8-connectivity: `[s, e)` and `[s', e')` are connected when
+//!    `s ≤ e'` and `s' ≤ e`); a two-pointer walk over the two rows' runs finds them and unites
+//!    their sets. The smaller index always becomes the root, so a region's root is its first
+//!    run in scan order — which makes the tie-break ("the first region in scan order") free, and
+//!    lets one sweep in index order flatten every run onto its root. Regions that meet only
+//!    further down (a U, a comb) are merged when the joining run is found.
+//! 4. **Moments.** Each run's count, `Σu`, `Σu²` come in closed form from its ends; a region's
+//!    moments fold them with the row index exactly as the kernel folds a row's sums —
+//!    `m00 += c`, `m10 += Σu`, `m01 += v·c`, `m20 += Σu²`, `m11 += v·Σu`, `m02 += v²·c`, all
+//!    integers. Integer addition does not care about grouping, so with a single bright region
+//!    the result is *exactly* the global moments, bit for bit.
+//!
+//! # Fixed capacity
+//!
+//! The run table, parents and per-region counts are allocated once, when the selection is set
+//! ([`Labeller::new`], [`DEFAULT_RUN_CAPACITY`] runs), never per frame. A frame with more runs
+//! than that (a bright, noisy or textured scene: 8192 runs is ~85 px of run per row at 640×480)
+//! is not an LED frame the selection can help with; rather than allocate, the frame gets the
+//! global moments and the overflow is counted ([`crate::Segmenter::run_overflows`]) for the
+//! process to log.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::kernel::{self, CHUNK, Window};
+use crate::moments::RawMoments;
+
+/// Runs the region table holds unless told otherwise: 8192 runs × 20 bytes = 160 KiB per
+/// camera. An LED frame has a few dozen (one per row of each spot).
+pub const DEFAULT_RUN_CAPACITY: usize = 8192;
+
+/// Rows per band of the band test (as in the kernel).
+const BAND: usize = 8;
+
+/// Which bright pixels the moments are taken over (SPEC §4: the thesis's global moments, or
+/// something smarter that keeps them available).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Selection {
+    /// Every pixel brighter than the threshold (inside the tracking window, if any): the
+    /// thesis's global moments, eq 3.46–3.47. Distractors in view pull the centroid off the LED.
+    #[default]
+    Global,
+    /// Only the largest 8-connected region of bright pixels (the most pixels; on a tie, the
+    /// region reached first in raster order). Distractors smaller than the LED are ignored.
+    Largest,
+}
+
+impl Selection {
+    /// The name used in configuration files: `"global"` or `"largest"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Global => "global",
+            Self::Largest => "largest",
+        }
+    }
+}
+
+impl fmt::Display for Selection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A selection name that is neither `"global"` nor `"largest"`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("segment.selection = {value:?} is not one of \"global\" (thesis) or \"largest\"")]
+pub struct ParseSelectionError {
+    /// The text given.
+    pub value: String,
+}
+
+impl FromStr for Selection {
+    type Err = ParseSelectionError;
+
+    /// `"global"` or `"largest"`, exactly (lower case), as in `controller.toml`'s `[segment]`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "global" => Ok(Self::Global),
+            "largest" => Ok(Self::Largest),
+            _ => Err(ParseSelectionError {
+                value: s.to_owned(),
+            }),
+        }
+    }
+}
+
+/// A horizontal run of bright pixels: row `v`, columns `s..e` (absolute, half open).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Run {
+    v: u32,
+    s: u32,
+    e: u32,
+}
+
+impl Run {
+    /// The run's contribution to the raw moments, folded as the kernel folds a row.
+    #[inline]
+    fn moments(self) -> RawMoments {
+        let (v, s, e) = (u64::from(self.v), u64::from(self.s), u64::from(self.e));
+        let c = e - s;
+        // Σ_{u=s}^{e-1} u: c terms from s to e − 1 (the product is even).
+        let su = (s + e - 1) * c / 2;
+        let suu = sum_of_squares_below(e) - sum_of_squares_below(s);
+        RawMoments {
+            m00: c,
+            m10: su,
+            m01: v * c,
+            m20: suu,
+            m11: v * su,
+            m02: v * v * c,
+        }
+    }
+}
+
+/// `Σ_{u<n} u² = n(n − 1)(2n − 1)/6` (0 for n = 0).
+#[inline]
+fn sum_of_squares_below(n: u64) -> u64 {
+    n * n.saturating_sub(1) * (2 * n).saturating_sub(1) / 6
+}
+
+/// What one labelling pass produced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Labelled {
+    /// The moments of the largest region (all zero if nothing is bright).
+    Largest(RawMoments),
+    /// More runs than the table holds: the global moments instead.
+    Overflow(RawMoments),
+}
+
+/// The region table of [`Selection::Largest`]: preallocated buffers and the overflow counter.
+///
+/// Cloning copies the buffers at their full length (boxed slices, not `Vec`s whose clone
+/// would shrink to the used length), so a clone has the same capacity. Equality compares the
+/// capacity and the counters, not the scratch contents.
+#[derive(Clone)]
+pub(crate) struct Labeller {
+    runs: Box<[Run]>,
+    /// `parent[i] ≤ i`; a root has `parent[i] = i`. After [`Labeller::label`] every run points
+    /// at its root directly.
+    parent: Box<[u32]>,
+    /// Pixel count of the region rooted at `i` (meaningful for roots only).
+    count: Box<[u32]>,
+    /// Runs in use this frame.
+    len: usize,
+    /// Frames that overflowed the table since construction.
+    overflows: u64,
+    /// Regions found in the last frame (0 after an overflow).
+    last_regions: u32,
+}
+
+impl Labeller {
+    /// A table of `capacity` runs (allocated here, once).
+    pub(crate) fn new(capacity: usize) -> Self {
+        Self {
+            runs: vec![Run::default(); capacity].into_boxed_slice(),
+            parent: vec![0; capacity].into_boxed_slice(),
+            count: vec![0; capacity].into_boxed_slice(),
+            len: 0,
+            overflows: 0,
+            last_regions: 0,
+        }
+    }
+
+    /// Runs the table holds.
+    pub(crate) fn capacity(&self) -> usize {
+        self.runs.len()
+    }
+
+    /// Frames since construction with more runs than [`Labeller::capacity`].
+    pub(crate) fn overflows(&self) -> u64 {
+        self.overflows
+    }
+
+    /// Connected bright regions in the last frame labelled (0 if it overflowed).
+    pub(crate) fn last_regions(&self) -> u32 {
+        self.last_regions
+    }
+
+    /// The moments of the largest 8-connected region of pixels of `window` strictly brighter
+    /// than `threshold`, or the global moments if the frame has more runs than the table holds.
+    /// Same contract on `image`, `stride` and `window` as [`kernel::accumulate`].
+    pub(crate) fn label(
+        &mut self,
+        image: &[u8],
+        stride: usize,
+        window: Window,
+        threshold: u8,
+    ) -> Labelled {
+        self.len = 0;
+        self.last_regions = 0;
+        if window.is_empty() {
+            return Labelled::Largest(RawMoments::default());
+        }
+        if self.scan(image, stride, window, threshold).is_err() {
+            self.overflows += 1;
+            self.len = 0;
+            return Labelled::Overflow(kernel::accumulate(image, stride, window, threshold));
+        }
+        Labelled::Largest(self.largest())
+    }
+
+    /// Finds the runs and unites the connected ones. `Err` when the table is full.
+    fn scan(
+        &mut self,
+        image: &[u8],
+        stride: usize,
+        window: Window,
+        threshold: u8,
+    ) -> Result<(), Full> {
+        let row_len = window.u1 - window.u0;
+        let row = |v: usize| {
+            let start = v * stride + window.u0;
+            &image[start..start + row_len]
+        };
+        // Indices of the runs of the row above, empty when that row had none.
+        let mut above = 0..0;
+        let mut band_start = window.v0;
+        while band_start < window.v1 {
+            let band_end = (band_start + BAND).min(window.v1);
+            let band = band_start..band_end;
+            band_start = band_end;
+            if band_max(band.clone().map(row)) <= threshold {
+                above = 0..0;
+                continue;
+            }
+            for v in band {
+                let px = row(v);
+                if max_of(px) <= threshold {
+                    above = 0..0;
+                    continue;
+                }
+                let first = self.len;
+                self.row_runs(px, window.u0 as u32, v as u32, threshold)?;
+                let here = first..self.len;
+                self.connect(above, here.clone());
+                above = here;
+            }
+        }
+        Ok(())
+    }
+
+    /// Appends the runs of one row (`px` starts at absolute column `u0`).
+    #[inline]
+    fn row_runs(&mut self, px: &[u8], u0: u32, v: u32, threshold: u8) -> Result<(), Full> {
+        let (chunks, tail) = px.as_chunks::<CHUNK>();
+        // Start column of the run still open at the end of the previous chunk.
+        let mut open: Option<u32> = None;
+        let mut base = u0;
+        for chunk in chunks {
+            // A dark chunk holds no run start, and no run end unless one is open.
+            if open.is_some() || max_of(chunk) > threshold {
+                self.transitions(bright_bits(chunk, threshold), base, v, &mut open)?;
+            }
+            base += CHUNK as u32;
+        }
+        if !tail.is_empty() {
+            self.transitions(bright_bits(tail, threshold), base, v, &mut open)?;
+            base += tail.len() as u32;
+        }
+        if let Some(s) = open {
+            self.push(Run { v, s, e: base })?;
+        }
+        Ok(())
+    }
+
+    /// Opens and closes runs at the transitions of one chunk's mask (bit `k` = pixel
+    /// `base + k` is bright); `open` carries a run across chunk boundaries.
+    #[inline(always)]
+    fn transitions(
+        &mut self,
+        bits: u64,
+        base: u32,
+        v: u32,
+        open: &mut Option<u32>,
+    ) -> Result<(), Full> {
+        let carry = u64::from(open.is_some());
+        let mut t = bits ^ ((bits << 1) | carry);
+        while t != 0 {
+            let u = base + t.trailing_zeros();
+            match open.take() {
+                None => *open = Some(u),
+                Some(s) => self.push(Run { v, s, e: u })?,
+            }
+            t &= t - 1;
+        }
+        Ok(())
+    }
+
+    /// A new run, its own region for now.
+    #[inline(always)]
+    fn push(&mut self, run: Run) -> Result<(), Full> {
+        let i = self.len;
+        if i == self.runs.len() {
+            return Err(Full);
+        }
+        self.runs[i] = run;
+        self.parent[i] = i as u32;
+        self.len = i + 1;
+        Ok(())
+    }
+
+    /// Unites every run of `here` with each run of `above` (the row before) it touches,
+    /// 8-connectivity. Both are sorted by column and disjoint, so a two-pointer walk sees each
+    /// touching pair once; the run that ends first cannot touch anything further right.
+    fn connect(&mut self, above: std::ops::Range<usize>, here: std::ops::Range<usize>) {
+        let (mut i, mut j) = (above.start, here.start);
+        while i < above.end && j < here.end {
+            let (a, b) = (self.runs[i], self.runs[j]);
+            if a.e < b.s {
+                i += 1;
+            } else if b.e < a.s {
+                j += 1;
+            } else {
+                self.unite(i, j);
+                if a.e < b.e {
+                    i += 1;
+                } else {
+                    j += 1;
+                }
+            }
+        }
+    }
+
+    /// The root of run `i`, halving the path on the way.
+    #[inline]
+    fn find(&mut self, mut i: usize) -> usize {
+        while self.parent[i] as usize != i {
+            let grandparent = self.parent[self.parent[i] as usize];
+            self.parent[i] = grandparent;
+            i = grandparent as usize;
+        }
+        i
+    }
+
+    /// Merges two regions; the smaller root (the region's first run in scan order) stays root.
+    #[inline]
+    fn unite(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra < rb {
+            self.parent[rb] = ra as u32;
+        } else if rb < ra {
+            self.parent[ra] = rb as u32;
+        }
+    }
+
+    /// Flattens the forest, counts the pixels of each region and sums the moments of the
+    /// largest (the first in scan order on a tie).
+    fn largest(&mut self) -> RawMoments {
+        let n = self.len;
+        let (mut best, mut best_count, mut regions) = (0usize, 0u32, 0u32);
+        for i in 0..n {
+            // parent[i] ≤ i, and every run before i already points at its root.
+            let root = self.parent[self.parent[i] as usize] as usize;
+            self.parent[i] = root as u32;
+            let len = self.runs[i].e - self.runs[i].s;
+            if root == i {
+                self.count[i] = len;
+                regions += 1;
+            } else {
+                self.count[root] += len;
+            }
+        }
+        for i in 0..n {
+            // Roots in scan order; strictly more pixels to displace an earlier one.
+            if self.parent[i] as usize == i && self.count[i] > best_count {
+                (best, best_count) = (i, self.count[i]);
+            }
+        }
+        self.last_regions = regions;
+        let mut m = RawMoments::default();
+        if best_count == 0 {
+            return m;
+        }
+        // The region's runs start at its root (its first run).
+        for i in best..n {
+            if self.parent[i] as usize == best {
+                let r = self.runs[i].moments();
+                m.m00 += r.m00;
+                m.m10 += r.m10;
+                m.m01 += r.m01;
+                m.m20 += r.m20;
+                m.m11 += r.m11;
+                m.m02 += r.m02;
+            }
+        }
+        m
+    }
+}
+
+impl fmt::Debug for Labeller {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Labeller")
+            .field("capacity", &self.capacity())
+            .field("overflows", &self.overflows)
+            .field("last_regions", &self.last_regions)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PartialEq for Labeller {
+    fn eq(&self, other: &Self) -> bool {
+        (self.capacity(), self.overflows, self.last_regions)
+            == (other.capacity(), other.overflows, other.last_regions)
+    }
+}
+
+/// The run table is full.
+struct Full;
+
+/// Brightest value of a band of rows: the chunks of all rows fold element-wise into one
+/// `[u8; CHUNK]` accumulator (packed `max`), reduced once per band — the kernel's band test.
+#[inline]
+fn band_max<'a>(rows: impl Iterator<Item = &'a [u8]>) -> u8 {
+    let mut acc = [0u8; CHUNK];
+    let mut tails = 0u8;
+    for row in rows {
+        let (chunks, tail) = row.as_chunks::<CHUNK>();
+        for chunk in chunks {
+            for (a, &p) in acc.iter_mut().zip(chunk) {
+                *a = (*a).max(p);
+            }
+        }
+        tails = tails.max(max_of(tail));
+    }
+    max_of(&acc).max(tails)
+}
+
+/// Brightest value of `px` (0 for none); a plain fold, so that it vectorises.
+#[inline(always)]
+fn max_of(px: &[u8]) -> u8 {
+    px.iter().fold(0, |m, &p| m.max(p))
+}
+
+/// Bit `k` set when `px[k]` is strictly brighter than `threshold` (at most 64 pixels).
+#[inline(always)]
+fn bright_bits(px: &[u8], threshold: u8) -> u64 {
+    debug_assert!(px.len() <= 64);
+    px.iter()
+        .enumerate()
+        .fold(0u64, |m, (k, &p)| m | (u64::from(p > threshold) << k))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs of a one-row image, as `(s, e)` pairs.
+    fn runs_of(px: &[u8], u0: u32, threshold: u8) -> Vec<(u32, u32)> {
+        let mut l = Labeller::new(1024);
+        assert!(l.row_runs(px, u0, 0, threshold).is_ok());
+        l.runs[..l.len].iter().map(|r| (r.s, r.e)).collect()
+    }
+
+    #[test]
+    fn runs_cross_chunk_boundaries_and_end_at_the_row_end() {
+        let mut row = vec![0u8; 200];
+        row[0..3].fill(255); // at the start
+        row[60..70].fill(255); // across the first chunk boundary
+        row[127] = 255; // the last pixel of chunk 1
+        row[128..130].fill(255); // …continued in chunk 2
+        row[150] = 255; // a single pixel
+        row[190..200].fill(255); // to the end, in the tail
+        assert_eq!(
+            runs_of(&row, 7, 100),
+            [(7, 10), (67, 77), (134, 137), (157, 158), (197, 207)]
+        );
+        // A whole bright 64-pixel chunk followed by a dark one ends at the chunk edge.
+        let mut row = vec![0u8; 192];
+        row[64..128].fill(255);
+        assert_eq!(runs_of(&row, 0, 0), [(64, 128)]);
+        assert_eq!(runs_of(&[255; 64], 0, 0), [(0, 64)]);
+        assert_eq!(runs_of(&[0; 64], 0, 0), []);
+    }
+
+    #[test]
+    fn run_moments_are_the_pixel_sums() {
+        for (v, s, e) in [
+            (0u32, 0u32, 1u32),
+            (3, 0, 10),
+            (4095, 4000, 4096),
+            (7, 5, 6),
+        ] {
+            let mut expected = RawMoments::default();
+            for u in s..e {
+                expected.add_pixel(u.into(), v.into());
+            }
+            assert_eq!(Run { v, s, e }.moments(), expected, "{v} {s}..{e}");
+        }
+        assert_eq!(sum_of_squares_below(0), 0);
+        assert_eq!(sum_of_squares_below(1), 0);
+        assert_eq!(sum_of_squares_below(4), 14);
+    }
+
+    #[test]
+    fn selection_names_round_trip() {
+        for s in [Selection::Global, Selection::Largest] {
+            assert_eq!(s.to_string().parse::<Selection>(), Ok(s));
+        }
+        assert_eq!(Selection::default(), Selection::Global);
+        let err = "Largest".parse::<Selection>().unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "segment.selection = \"Largest\" is not one of \"global\" (thesis) or \"largest\""
+        );
+    }
+}
