@@ -8,13 +8,13 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use common::{Launch, Run, Watcher, alive, kill, session, workspace};
+use common::{Launch, Run, Watcher, alive, kill, session, wait_until, workspace};
 use momac_types::msg::WorldTruth;
 
 /// How a trial is set up.
@@ -42,6 +42,7 @@ struct Trial {
 /// Records every `sim/world` message from a thread of its own (iceoryx2 ports are `!Send`).
 struct TruthRecorder {
     stop: Arc<AtomicBool>,
+    latest: Arc<Mutex<Option<WorldTruth>>>,
     thread: Option<JoinHandle<Vec<WorldTruth>>>,
 }
 
@@ -50,6 +51,8 @@ impl TruthRecorder {
         let stop = Arc::new(AtomicBool::new(false));
         let (prefix, root) = (run.prefix.clone(), run.iox_root.clone());
         let flag = stop.clone();
+        let latest = Arc::new(Mutex::new(None));
+        let newest = latest.clone();
         let thread = std::thread::spawn(move || {
             let process = momac_harness::Process::start(
                 momac_harness::ProcessOptions::new("test-truth")
@@ -62,6 +65,9 @@ impl TruthRecorder {
             let mut truths = Vec::with_capacity(20_000);
             while !flag.load(Ordering::Relaxed) {
                 sub.drain(|t| truths.push(*t));
+                if let Some(t) = truths.last() {
+                    *newest.lock().unwrap() = Some(*t);
+                }
                 std::thread::sleep(Duration::from_millis(2));
             }
             sub.drain(|t| truths.push(*t));
@@ -71,8 +77,14 @@ impl TruthRecorder {
         });
         TruthRecorder {
             stop,
+            latest,
             thread: Some(thread),
         }
+    }
+
+    /// The newest world truth so far.
+    fn latest(&self) -> Option<WorldTruth> {
+        *self.latest.lock().unwrap()
     }
 
     fn finish(mut self) -> Vec<WorldTruth> {
@@ -191,15 +203,30 @@ impl Trial {
     /// Waits for launch to end by itself; its exit code and the world truth of the run.
     fn finish(mut self, timeout: Duration) -> Finished {
         let code = self.launch.wait(timeout);
+        self.finished(code)
+    }
+
+    /// Ends the run with Ctrl-C (it must end cleanly); what it recorded.
+    fn stop(mut self) -> Finished {
+        self.launch.signal(libc::SIGINT);
+        let code = self.launch.wait(Duration::from_secs(20));
+        assert_eq!(code, Some(0), "{}", self.launch.log());
+        self.finished(code)
+    }
+
+    fn finished(self, code: Option<i32>) -> Finished {
         let truths = self.recorder.finish();
         let log = self.launch.log();
-        let report =
-            std::fs::read_to_string(session(&self.run).join("report.json")).unwrap_or_default();
+        let session = session(&self.run);
+        let report = std::fs::read_to_string(session.join("report.json"))
+            .map(|t| serde_json::from_str(&t).expect("report.json parses"))
+            .unwrap_or(serde_json::Value::Null);
         Finished {
             code,
             truths,
             log,
             report,
+            session,
             _run: self.run,
         }
     }
@@ -210,8 +237,16 @@ struct Finished {
     code: Option<i32>,
     truths: Vec<WorldTruth>,
     log: String,
-    report: String,
+    report: serde_json::Value,
+    session: PathBuf,
     _run: Run,
+}
+
+impl Finished {
+    fn process_log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.session.join("logs").join(format!("{name}.log")))
+            .unwrap_or_default()
+    }
 }
 
 /// What world truth says about a run.
@@ -224,6 +259,8 @@ struct Outcome {
     grasp_distance_mm: Option<f64>,
     /// The platform's speed at the grasp, mm/s (from the wheel speeds).
     grasp_platform_speed_mm_s: Option<f64>,
+    /// The target's bearing from the robot's heading at the grasp, degrees.
+    grasp_bearing_deg: Option<f64>,
 }
 
 /// Robot geometry the checks need (robot.toml: wheel radius, arm-base offset).
@@ -262,6 +299,7 @@ fn outcome(truths: &[WorldTruth]) -> Outcome {
         start_distance_mm: floor_distance_mm(first),
         grasp_distance_mm: grasp.map(floor_distance_mm),
         grasp_platform_speed_mm_s: grasp.map(platform_speed_mm_s),
+        grasp_bearing_deg: grasp.map(|t| bearing_rad(t).to_degrees()),
     }
 }
 
@@ -285,11 +323,7 @@ fn assert_gripped(f: &Finished, limit_s: f64) -> Outcome {
         speed.abs() < 15.0,
         "platform moving at {speed:.1} mm/s at the grasp"
     );
-    assert!(
-        f.report.contains("\"outcome\": \"success\""),
-        "report.json: {}",
-        f.report
-    );
+    assert_eq!(f.report["run"]["outcome"], "success", "report.json: {}", f.report);
     o
 }
 
@@ -307,13 +341,345 @@ fn the_default_scenario_orients_approaches_and_grips() {
     assert!(o.start_distance_mm > 1400.0, "{o:?}");
     let d = o.grasp_distance_mm.unwrap();
     assert!(d < 620.0, "grasped {d:.0} mm away: beyond the workspace");
+    let b = o.grasp_bearing_deg.unwrap();
+    assert!(b.abs() < 5.0, "not oriented: target {b:.1}° off the arm plane");
+    // Every stage reported, and the chain end to end.
+    for tag in ["capture", "segment", "triangulate", "control", "bridge.e2e"] {
+        let row = report_row(&f.report, tag);
+        assert!(row["count"].as_u64().unwrap() > 100, "{tag}: {row}");
+    }
 }
 
-#[allow(dead_code)]
-fn unused(_: &Path, _: Instant, _: &Watcher) {
-    let _ = (
-        alive(0),
-        kill as fn(u32, i32),
-        bearing_rad as fn(&WorldTruth) -> f64,
+#[test]
+fn the_thesis_timing_grips() {
+    let trial = Trial::start(
+        "cl-thesis",
+        &Setup {
+            scenario: "config/scenarios/static-1500-ahead.toml",
+            timing: Some("config/timing-thesis.toml"),
+            ..Setup::default()
+        },
     );
+    let f = trial.finish(Duration::from_secs(90));
+    assert_gripped(&f, 60.0);
+    // The loops ran at the thesis's periods: 180 ms frames, 60 ms commands.
+    let period = |tag: &str| report_p50_ms(&f.report, tag);
+    assert!((period("capture.period") - 180.0).abs() < 5.0, "{}", f.report);
+    assert!((period("control.period") - 60.0).abs() < 3.0, "{}", f.report);
+}
+
+#[test]
+fn the_cooperative_mode_grips() {
+    let trial = Trial::start(
+        "cl-coop",
+        &Setup {
+            scenario: "config/scenarios/static-1200-right.toml",
+            controller: &[("mode = \"sequential\"", "mode = \"cooperative\"")],
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    assert_gripped(&f, 60.0);
+    assert!(f.process_log("control").contains("sequencer Cooperative"));
+}
+
+#[test]
+fn a_target_moving_on_a_line_is_followed_and_gripped() {
+    let trial = Trial::start(
+        "cl-line",
+        &Setup {
+            scenario: "config/scenarios/line-1500.toml",
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    let o = assert_gripped(&f, 60.0);
+    let moved = target_travel_mm(&f.truths);
+    assert!(moved > 100.0, "the target moved only {moved:.0} mm: {o:?}");
+}
+
+#[test]
+fn a_target_moving_on_a_circle_is_followed_and_gripped() {
+    let trial = Trial::start(
+        "cl-circle",
+        &Setup {
+            scenario: "config/scenarios/circle-1500.toml",
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    let o = assert_gripped(&f, 60.0);
+    let moved = target_travel_mm(&f.truths);
+    assert!(moved > 100.0, "the target moved only {moved:.0} mm: {o:?}");
+}
+
+#[test]
+fn the_largest_blob_is_gripped_among_distractors() {
+    let trial = Trial::start(
+        "cl-distractor",
+        &Setup {
+            scenario: "config/scenarios/distractor-1500.toml",
+            controller: &[("selection = \"global\"", "selection = \"largest\"")],
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    assert_gripped(&f, 60.0);
+}
+
+#[test]
+fn an_elongated_target_is_gripped_with_the_gripper_vertical() {
+    let trial = Trial::start(
+        "cl-elongated",
+        &Setup {
+            scenario: "config/scenarios/elongated-1200.toml",
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    assert_gripped(&f, 60.0);
+    // Absolute pitch θ1 + θ2 + θ3 at the grasp: pointing down (sim's grasp rule checks it too).
+    let t = f.truths.iter().find(|t| t.is_grasped()).unwrap();
+    let pitch_deg = (t.joint_rad[0] + t.joint_rad[1] + t.gripper_rad[0]).to_degrees();
+    assert!((pitch_deg + 90.0).abs() < 15.0, "gripper pitch {pitch_deg:.1}°");
+}
+
+/// Without prediction, at the thesis's timing and high wheel gains, the heading oscillates
+/// more than with it (the thesis's fig 7.9 vs 7.13). The figure: the bearing error's total
+/// variation during the approach beyond its net change — zero for a monotonic convergence,
+/// growing with every swing.
+#[test]
+fn prediction_damps_the_heading_oscillation() {
+    let width = std::env::var("OSC_WIDTH").unwrap_or("40.0".into());
+    let turn = std::env::var("OSC_TURN").unwrap_or("160.0".into());
+    let w = format!("angular_width_px = {width}");
+    let t = format!("max_turn_mm_s = {turn}");
+    let high_gains: &[(&str, &str)] = &[
+        ("angular_width_px = 160.0", w.as_str()),
+        ("max_turn_mm_s = 80.0", t.as_str()),
+    ];
+    let figure = |tag: &str, method: &str| {
+        let mut edits = high_gains.to_vec();
+        let m = format!("method = \"{method}\"           # \"none\"");
+        edits.push(("method = \"linear\"           # \"none\"", m.as_str()));
+        let trial = Trial::start(
+            tag,
+            &Setup {
+                scenario: "config/scenarios/static-1000-left.toml",
+                timing: Some("config/timing-thesis.toml"),
+                controller: &edits,
+                ..Setup::default()
+            },
+        );
+        std::thread::sleep(Duration::from_secs(12));
+        let f = trial.stop();
+        heading_oscillation_deg(&f.truths)
+    };
+    let with = figure("cl-osc-linear", "linear");
+    let without = figure("cl-osc-none", "none");
+    println!("heading oscillation: prediction none {without:.1}°, linear {with:.1}°");
+    assert!(
+        without > with,
+        "no prediction {without:.1}° should oscillate more than linear {with:.1}°"
+    );
+}
+
+/// kill -9 of each pipeline process and of bridge in turn, mid-run: each is restarted, the
+/// others keep their pids, and the run still grips.
+#[test]
+fn kill_9_of_any_stage_mid_run_is_survived_and_still_grips() {
+    let trial = Trial::start(
+        "cl-kill",
+        &Setup {
+            scenario: "config/scenarios/static-1500-ahead.toml",
+            ..Setup::default()
+        },
+    );
+    let watcher = Watcher::new(&trial.run, &trial.launch);
+    let names = ["sim", "bridge", "capture", "segment", "triangulate", "control"];
+    let mut pids: Vec<(&str, u32)> = names.iter().map(|n| (*n, watcher.ready_pid(n))).collect();
+    std::thread::sleep(Duration::from_secs(1));
+    for victim in ["capture", "segment", "triangulate", "control", "bridge"] {
+        let old = pids.iter().find(|(n, _)| *n == victim).unwrap().1;
+        kill(old, libc::SIGKILL);
+        let new = watcher
+            .wait(victim, Duration::from_secs(15), |hb| hb.ready != 0 && hb.pid != old)
+            .pid;
+        assert!(!alive(old), "{victim} {old} still alive");
+        for (name, pid) in &pids {
+            if *name != victim {
+                assert!(alive(*pid), "{name} ({pid}) died when {victim} was killed");
+            }
+        }
+        pids.iter_mut().find(|(n, _)| *n == victim).unwrap().1 = new;
+        std::thread::sleep(Duration::from_millis(700));
+    }
+    watcher.close();
+    let f = trial.finish(Duration::from_secs(90));
+    assert_gripped(&f, 60.0);
+    for victim in ["capture", "segment", "triangulate", "control", "bridge"] {
+        assert_eq!(restarts(&f.report, victim), 1, "{victim}: {}", f.report);
+    }
+}
+
+/// control killed and not restarted while the platform drives: bridge's watchdog sends Stop
+/// after 3 control periods and world truth shows the platform at rest soon after.
+#[test]
+fn the_wheels_stop_when_control_dies() {
+    let trial = Trial::start(
+        "cl-watchdog",
+        &Setup {
+            scenario: "config/scenarios/static-1500-ahead.toml",
+            control_keys: "restart = \"never\"",
+            ..Setup::default()
+        },
+    );
+    let watcher = Watcher::new(&trial.run, &trial.launch);
+    let control = watcher.ready_pid("control");
+    watcher.close();
+    // Wait until the platform drives at a good speed (world truth), then kill control.
+    wait_until(Duration::from_secs(30), "the platform driving", || {
+        trial
+            .recorder
+            .latest()
+            .filter(|t| platform_speed_mm_s(t) > 40.0)
+    });
+    let killed_ns = momac_harness::monotonic_ns();
+    kill(control, libc::SIGKILL);
+    std::thread::sleep(Duration::from_secs(2));
+    let f = trial.stop();
+    let after: Vec<&WorldTruth> = f.truths.iter().filter(|t| t.stamp_ns >= killed_ns).collect();
+    let speed_at_kill = platform_speed_mm_s(after.first().expect("truth after the kill"));
+    let rest = after
+        .iter()
+        .find(|t| t.wheel_rad_s.iter().all(|w| (w * WHEEL_RADIUS_MM).abs() < 2.0))
+        .unwrap_or_else(|| panic!("the platform never came to rest:\n{}", f.log));
+    let rest_ms = (rest.stamp_ns - killed_ns) as f64 / 1e6;
+    println!("control killed at {speed_at_kill:.0} mm/s; wheels at rest {rest_ms:.0} ms later");
+    let bridge_log = f.process_log("bridge");
+    assert!(bridge_log.contains("sent Stop"), "{bridge_log}");
+    // 3 control periods of 20 ms until bridge's Stop, then the wheels' own braking.
+    assert!(rest_ms < 60.0 + 250.0, "at rest only {rest_ms:.0} ms after control died");
+    assert!(!alive(control));
+    assert_eq!(restarts(&f.report, "control"), 0, "{}", f.report);
+}
+
+
+/// The row of `tag` in report.json (stages, end to end, loop periods, other).
+fn report_row<'a>(report: &'a serde_json::Value, tag: &str) -> &'a serde_json::Value {
+    ["stages", "end_to_end", "loop_periods", "other"]
+        .iter()
+        .filter_map(|g| report[*g].as_array())
+        .flatten()
+        .find(|r| r["tag"] == tag)
+        .unwrap_or_else(|| panic!("no {tag} in {report}"))
+}
+
+/// The median of `tag` in report.json, ms.
+fn report_p50_ms(report: &serde_json::Value, tag: &str) -> f64 {
+    report_row(report, tag)["p50_ns"].as_f64().expect("p50_ns") / 1e6
+}
+
+/// How often `name` was restarted, from report.json.
+fn restarts(report: &serde_json::Value, name: &str) -> u64 {
+    report["processes"]
+        .as_array()
+        .and_then(|ps| ps.iter().find(|p| p["name"] == name))
+        .and_then(|p| p["restarts"].as_u64())
+        .unwrap_or(0)
+}
+
+/// How far the target travelled, mm (path length in world truth).
+fn target_travel_mm(truths: &[WorldTruth]) -> f64 {
+    truths
+        .windows(2)
+        .map(|w| {
+            let (a, b) = (w[0].target_world_mm, w[1].target_world_mm);
+            ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt()
+        })
+        .sum()
+}
+
+/// The heading-oscillation figure, degrees: over the approach (the platform driving forward),
+/// the total variation of the target's bearing from the heading beyond its net change, the
+/// bearing sampled every 100 ms (slower than the wheels' own dither, faster than a swing). A
+/// monotonic turn onto the target gives 0; each overshoot and swing back adds twice its
+/// amplitude.
+fn heading_oscillation_deg(truths: &[WorldTruth]) -> f64 {
+    let mut samples: Vec<f64> = Vec::new();
+    let mut next_ns = 0;
+    for t in truths.iter().take_while(|t| !t.is_grasped()) {
+        if platform_speed_mm_s(t) > 5.0 && t.stamp_ns >= next_ns {
+            samples.push(bearing_rad(t).to_degrees());
+            next_ns = t.stamp_ns + 100_000_000;
+        }
+    }
+    if samples.len() < 2 {
+        return 0.0;
+    }
+    let variation: f64 = samples.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
+    variation - (samples[samples.len() - 1] - samples[0]).abs()
+}
+
+/// CPU time of `pid` so far, in clock ticks (utime + stime of /proc/<pid>/stat).
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("/proc/<pid>/stat");
+    let (_, rest) = stat.rsplit_once(')').expect("stat format");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // Fields after the name: state is 3rd overall → index 0 here; utime, stime are 14, 15.
+    f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap()
+}
+
+/// Each process's CPU share over `window`, percent of one core.
+fn cpu_percent(pids: &[(&'static str, u32)], window: Duration) -> Vec<(&'static str, f64)> {
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    let before: Vec<u64> = pids.iter().map(|(_, p)| cpu_ticks(*p)).collect();
+    std::thread::sleep(window);
+    pids.iter()
+        .zip(before)
+        .map(|((name, pid), b)| {
+            let used_s = (cpu_ticks(*pid) - b) as f64 / hz;
+            (*name, 100.0 * used_s / window.as_secs_f64())
+        })
+        .collect()
+}
+
+/// With nothing to do each pipeline process sleeps: the target out of view with frames
+/// flowing, and then the camera stopped. Each process under 2 % of a core.
+#[test]
+fn an_idle_pipeline_uses_almost_no_cpu() {
+    let run_dir = std::env::temp_dir().join(format!("momac-idle-scenario-{}", std::process::id()));
+    std::fs::create_dir_all(&run_dir).unwrap();
+    let text = std::fs::read_to_string(workspace().join("config/scenarios/static-1500-ahead.toml"))
+        .unwrap()
+        .replace("position_mm = [1650.0, 39.0, 150.0]", "position_mm = [-1650.0, 39.0, 150.0]");
+    let scenario = run_dir.join("behind.toml");
+    std::fs::write(&scenario, text).unwrap();
+    let trial = Trial::start(
+        "cl-idle",
+        &Setup {
+            scenario: scenario.to_str().unwrap(),
+            ..Setup::default()
+        },
+    );
+    let watcher = Watcher::new(&trial.run, &trial.launch);
+    let stages = ["capture", "segment", "triangulate", "control", "bridge"];
+    let pids: Vec<(&'static str, u32)> = stages.iter().map(|n| (*n, watcher.ready_pid(n))).collect();
+    watcher.close();
+    std::thread::sleep(Duration::from_secs(2));
+    let flowing = cpu_percent(&pids, Duration::from_secs(5));
+    println!("target out of view, frames flowing: {flowing:?}");
+    // A camera that delivers nothing: capture frozen (shorter than launch's health timeout
+    // of 3 s, which would restart it).
+    kill(pids[0].1, libc::SIGSTOP);
+    let stopped = cpu_percent(&pids[1..], Duration::from_millis(2500));
+    println!("camera stopped: {stopped:?}");
+    kill(pids[0].1, libc::SIGCONT);
+    let f = trial.stop();
+    let _ = std::fs::remove_dir_all(&run_dir);
+    assert!(f.truths.iter().all(|t| !t.is_grasped()));
+    for (name, pct) in flowing.iter().chain(&stopped) {
+        assert!(*pct < 2.0, "{name} used {pct:.2} % CPU with nothing to do");
+    }
 }

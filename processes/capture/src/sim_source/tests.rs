@@ -581,7 +581,7 @@ fn frames_follow_the_period_grid_sleeping_not_spinning() {
     // A call 3.5 periods late takes its frame at once and skips the slots it missed.
     let due = sim.next_due_ns().unwrap();
     std::thread::sleep(Duration::from_nanos(
-        due + 7 * period_ns / 2 - monotonic_now_ns(),
+        (due + 7 * period_ns / 2).saturating_sub(monotonic_now_ns()),
     ));
     let info = sim.next_into(&mut left, &mut right).unwrap().unwrap();
     assert!(info.capture_ns >= due + 7 * period_ns / 2);
