@@ -9,8 +9,8 @@
 mod common;
 
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -323,7 +323,11 @@ fn assert_gripped(f: &Finished, limit_s: f64) -> Outcome {
         speed.abs() < 15.0,
         "platform moving at {speed:.1} mm/s at the grasp"
     );
-    assert_eq!(f.report["run"]["outcome"], "success", "report.json: {}", f.report);
+    assert_eq!(
+        f.report["run"]["outcome"], "success",
+        "report.json: {}",
+        f.report
+    );
     o
 }
 
@@ -342,7 +346,10 @@ fn the_default_scenario_orients_approaches_and_grips() {
     let d = o.grasp_distance_mm.unwrap();
     assert!(d < 620.0, "grasped {d:.0} mm away: beyond the workspace");
     let b = o.grasp_bearing_deg.unwrap();
-    assert!(b.abs() < 5.0, "not oriented: target {b:.1}° off the arm plane");
+    assert!(
+        b.abs() < 5.0,
+        "not oriented: target {b:.1}° off the arm plane"
+    );
     // Every stage reported, and the chain end to end.
     for tag in ["capture", "segment", "triangulate", "control", "bridge.e2e"] {
         let row = report_row(&f.report, tag);
@@ -364,8 +371,16 @@ fn the_thesis_timing_grips() {
     assert_gripped(&f, 60.0);
     // The loops ran at the thesis's periods: 180 ms frames, 60 ms commands.
     let period = |tag: &str| report_p50_ms(&f.report, tag);
-    assert!((period("capture.period") - 180.0).abs() < 5.0, "{}", f.report);
-    assert!((period("control.period") - 60.0).abs() < 3.0, "{}", f.report);
+    assert!(
+        (period("capture.period") - 180.0).abs() < 5.0,
+        "{}",
+        f.report
+    );
+    assert!(
+        (period("control.period") - 60.0).abs() < 3.0,
+        "{}",
+        f.report
+    );
 }
 
 #[test]
@@ -441,7 +456,10 @@ fn an_elongated_target_is_gripped_with_the_gripper_vertical() {
     // Absolute pitch θ1 + θ2 + θ3 at the grasp: pointing down (sim's grasp rule checks it too).
     let t = f.truths.iter().find(|t| t.is_grasped()).unwrap();
     let pitch_deg = (t.joint_rad[0] + t.joint_rad[1] + t.gripper_rad[0]).to_degrees();
-    assert!((pitch_deg + 90.0).abs() < 15.0, "gripper pitch {pitch_deg:.1}°");
+    assert!(
+        (pitch_deg + 90.0).abs() < 15.0,
+        "gripper pitch {pitch_deg:.1}°"
+    );
 }
 
 /// Without prediction, at the thesis's timing and high wheel gains, the heading oscillates
@@ -450,14 +468,9 @@ fn an_elongated_target_is_gripped_with_the_gripper_vertical() {
 /// growing with every swing.
 #[test]
 fn prediction_damps_the_heading_oscillation() {
-    let width = std::env::var("OSC_WIDTH").unwrap_or("40.0".into());
-    let turn = std::env::var("OSC_TURN").unwrap_or("160.0".into());
-    let w = format!("angular_width_px = {width}");
-    let t = format!("max_turn_mm_s = {turn}");
-    let high_gains: &[(&str, &str)] = &[
-        ("angular_width_px = 160.0", w.as_str()),
-        ("max_turn_mm_s = 80.0", t.as_str()),
-    ];
+    // The wheels' velocity PI at Kp 1000/256 (Table 7.2: 400): a fast platform, as the
+    // thesis's fig 7.9 (b) and 7.13 (b).
+    let high_gains: &[(&str, &str)] = &[("kp = 400", "kp = 1000")];
     let figure = |tag: &str, method: &str| {
         let mut edits = high_gains.to_vec();
         let m = format!("method = \"{method}\"           # \"none\"");
@@ -496,14 +509,23 @@ fn kill_9_of_any_stage_mid_run_is_survived_and_still_grips() {
         },
     );
     let watcher = Watcher::new(&trial.run, &trial.launch);
-    let names = ["sim", "bridge", "capture", "segment", "triangulate", "control"];
+    let names = [
+        "sim",
+        "bridge",
+        "capture",
+        "segment",
+        "triangulate",
+        "control",
+    ];
     let mut pids: Vec<(&str, u32)> = names.iter().map(|n| (*n, watcher.ready_pid(n))).collect();
     std::thread::sleep(Duration::from_secs(1));
     for victim in ["capture", "segment", "triangulate", "control", "bridge"] {
         let old = pids.iter().find(|(n, _)| *n == victim).unwrap().1;
         kill(old, libc::SIGKILL);
         let new = watcher
-            .wait(victim, Duration::from_secs(15), |hb| hb.ready != 0 && hb.pid != old)
+            .wait(victim, Duration::from_secs(15), |hb| {
+                hb.ready != 0 && hb.pid != old
+            })
             .pid;
         assert!(!alive(old), "{victim} {old} still alive");
         for (name, pid) in &pids {
@@ -548,22 +570,32 @@ fn the_wheels_stop_when_control_dies() {
     kill(control, libc::SIGKILL);
     std::thread::sleep(Duration::from_secs(2));
     let f = trial.stop();
-    let after: Vec<&WorldTruth> = f.truths.iter().filter(|t| t.stamp_ns >= killed_ns).collect();
+    let after: Vec<&WorldTruth> = f
+        .truths
+        .iter()
+        .filter(|t| t.stamp_ns >= killed_ns)
+        .collect();
     let speed_at_kill = platform_speed_mm_s(after.first().expect("truth after the kill"));
     let rest = after
         .iter()
-        .find(|t| t.wheel_rad_s.iter().all(|w| (w * WHEEL_RADIUS_MM).abs() < 2.0))
+        .find(|t| {
+            t.wheel_rad_s
+                .iter()
+                .all(|w| (w * WHEEL_RADIUS_MM).abs() < 2.0)
+        })
         .unwrap_or_else(|| panic!("the platform never came to rest:\n{}", f.log));
     let rest_ms = (rest.stamp_ns - killed_ns) as f64 / 1e6;
     println!("control killed at {speed_at_kill:.0} mm/s; wheels at rest {rest_ms:.0} ms later");
     let bridge_log = f.process_log("bridge");
     assert!(bridge_log.contains("sent Stop"), "{bridge_log}");
     // 3 control periods of 20 ms until bridge's Stop, then the wheels' own braking.
-    assert!(rest_ms < 60.0 + 250.0, "at rest only {rest_ms:.0} ms after control died");
+    assert!(
+        rest_ms < 60.0 + 250.0,
+        "at rest only {rest_ms:.0} ms after control died"
+    );
     assert!(!alive(control));
     assert_eq!(restarts(&f.report, "control"), 0, "{}", f.report);
 }
-
 
 /// The row of `tag` in report.json (stages, end to end, loop periods, other).
 fn report_row<'a>(report: &'a serde_json::Value, tag: &str) -> &'a serde_json::Value {
@@ -653,7 +685,10 @@ fn an_idle_pipeline_uses_almost_no_cpu() {
     std::fs::create_dir_all(&run_dir).unwrap();
     let text = std::fs::read_to_string(workspace().join("config/scenarios/static-1500-ahead.toml"))
         .unwrap()
-        .replace("position_mm = [1650.0, 39.0, 150.0]", "position_mm = [-1650.0, 39.0, 150.0]");
+        .replace(
+            "position_mm = [1650.0, 39.0, 150.0]",
+            "position_mm = [-1650.0, 39.0, 150.0]",
+        );
     let scenario = run_dir.join("behind.toml");
     std::fs::write(&scenario, text).unwrap();
     let trial = Trial::start(
@@ -665,7 +700,8 @@ fn an_idle_pipeline_uses_almost_no_cpu() {
     );
     let watcher = Watcher::new(&trial.run, &trial.launch);
     let stages = ["capture", "segment", "triangulate", "control", "bridge"];
-    let pids: Vec<(&'static str, u32)> = stages.iter().map(|n| (*n, watcher.ready_pid(n))).collect();
+    let pids: Vec<(&'static str, u32)> =
+        stages.iter().map(|n| (*n, watcher.ready_pid(n))).collect();
     watcher.close();
     std::thread::sleep(Duration::from_secs(2));
     let flowing = cpu_percent(&pids, Duration::from_secs(5));

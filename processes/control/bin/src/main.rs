@@ -5,9 +5,9 @@
 //! arm's inverse kinematics (`momac-control`), stamps `Stage::Control` and publishes the
 //! `control/command`. Measured joint positions from the telemetry gate the grip.
 //!
-//! With `--trigger estimate` it also computes a command the moment a new estimate arrives (the
-//! period then only bounds how long the robot goes without one): the lowest latency from
-//! frame to wheels, for benchmarks and fast rigs.
+//! With `--trigger estimate` it computes a command the moment a new estimate arrives, and
+//! fills silences longer than 1.5 control periods (well inside bridge's 3-period watchdog):
+//! the lowest latency from frame to wheels, for benchmarks and fast rigs.
 //!
 //! Exit codes: 0 clean stop (SIGINT/SIGTERM), 2 bad configuration or arguments, 1 runtime failure.
 
@@ -28,7 +28,7 @@ use tracing::{info, warn};
 enum Trigger {
     /// Every control period (timing.toml `control_period_ms`), as the thesis.
     Period,
-    /// On every new estimate, and at the control period when none arrives.
+    /// On every new estimate, and after 1.5 control periods without one.
     Estimate,
 }
 
@@ -85,7 +85,13 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     let commands = process.publisher::<ActuatorCommand>()?;
     let stats = process.stats();
     let mut lp = process.event_loop();
-    let tick = lp.every(period);
+    // On its period, a periodic timer; on estimates, a one-shot re-armed after every command,
+    // so the period only fills silences and never repeats an estimate just acted on.
+    let fill_in = period + period / 2;
+    let mut tick = match trigger {
+        Trigger::Period => lp.every(period),
+        Trigger::Estimate => lp.after(fill_in),
+    };
     let estimate_token = (trigger == Trigger::Estimate).then(|| lp.watch(&estimates, None));
     let mut state = State {
         controller,
@@ -137,10 +143,17 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
         Ok(())
     };
 
-    let exit = lp.run(|lp, wake| match wake {
-        Wake::Timer(t) if t == tick => one_command(lp, &mut state),
-        Wake::Message(t) if Some(t) == estimate_token => one_command(lp, &mut state),
-        _ => Ok(()),
+    let exit = lp.run(|lp, wake| {
+        match wake {
+            Wake::Timer(t) if t == tick => one_command(lp, &mut state)?,
+            Wake::Message(t) if Some(t) == estimate_token => one_command(lp, &mut state)?,
+            _ => return Ok(()),
+        }
+        if trigger == Trigger::Estimate {
+            lp.unwatch(tick);
+            tick = lp.after(fill_in);
+        }
+        Ok(())
     })?;
     if state.phase != Phase::Gripped {
         warn!("control: stopping in phase {:?}", state.phase);

@@ -862,7 +862,7 @@ fn truth_fills_every_field_with_finite_values() {
     assert_eq!(t.target_axis, [0.0, 0.0, 1.0]);
     assert!(!t.is_grasped());
     assert_eq!(t.trace, momac_types::msg::Trace::default());
-    assert_eq!(t.reserved, [0; 7]);
+    assert_eq!(t.reserved, [0; 6]);
 
     // A sphere reports a zero axis.
     let ball = World::new(&parse(DEFAULT_TEXT).unwrap(), &RobotConfig::default());
