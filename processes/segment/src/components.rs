@@ -47,15 +47,12 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::kernel::{self, CHUNK, Window};
+use crate::kernel::{self, BAND, CHUNK, Window, band_max, max_of};
 use crate::moments::RawMoments;
 
 /// Runs the region table holds unless told otherwise: 8192 runs × 20 bytes = 160 KiB per
 /// camera. An LED frame has a few dozen (one per row of each spot).
 pub const DEFAULT_RUN_CAPACITY: usize = 8192;
-
-/// Rows per band of the band test (as in the kernel).
-const BAND: usize = 8;
 
 /// Which bright pixels the moments are taken over (SPEC §4: the thesis's global moments, or
 /// something smarter that keeps them available).
@@ -431,30 +428,6 @@ impl PartialEq for Labeller {
 
 /// The run table is full.
 struct Full;
-
-/// Brightest value of a band of rows: the chunks of all rows fold element-wise into one
-/// `[u8; CHUNK]` accumulator (packed `max`), reduced once per band — the kernel's band test.
-#[inline]
-fn band_max<'a>(rows: impl Iterator<Item = &'a [u8]>) -> u8 {
-    let mut acc = [0u8; CHUNK];
-    let mut tails = 0u8;
-    for row in rows {
-        let (chunks, tail) = row.as_chunks::<CHUNK>();
-        for chunk in chunks {
-            for (a, &p) in acc.iter_mut().zip(chunk) {
-                *a = (*a).max(p);
-            }
-        }
-        tails = tails.max(max_of(tail));
-    }
-    max_of(&acc).max(tails)
-}
-
-/// Brightest value of `px` (0 for none); a plain fold, so that it vectorises.
-#[inline(always)]
-fn max_of(px: &[u8]) -> u8 {
-    px.iter().fold(0, |m, &p| m.max(p))
-}
 
 /// Bit `k` set when `px[k]` is strictly brighter than `threshold` (at most 64 pixels).
 #[inline(always)]

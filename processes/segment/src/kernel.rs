@@ -137,14 +137,14 @@ pub(crate) fn accumulate(image: &[u8], stride: usize, window: Window, threshold:
 }
 
 /// Rows per band of the band test.
-const BAND: usize = 8;
+pub(crate) const BAND: usize = 8;
 
 /// Brightest value of a band of rows. The chunks of all rows fold element-wise into one
 /// `[u8; CHUNK]` accumulator (packed `max`, no horizontal step), reduced once per band. A
 /// per-row test pays a horizontal reduction and a branch per row; per band they amortise
 /// (1280×720 dark frame on the development VM: 27 µs per-row, 16 µs per band of 8).
 #[inline]
-fn band_max<'a>(rows: impl Iterator<Item = &'a [u8]>) -> u8 {
+pub(crate) fn band_max<'a>(rows: impl Iterator<Item = &'a [u8]>) -> u8 {
     let mut acc = [0u8; CHUNK];
     let mut tails = 0u8;
     for row in rows {
@@ -161,7 +161,7 @@ fn band_max<'a>(rows: impl Iterator<Item = &'a [u8]>) -> u8 {
 
 /// Brightest value of `px` (0 for none). Written as a plain fold so that it vectorises.
 #[inline(always)]
-fn max_of(px: &[u8]) -> u8 {
+pub(crate) fn max_of(px: &[u8]) -> u8 {
     px.iter().fold(0, |m, &p| m.max(p))
 }
 
