@@ -65,15 +65,27 @@ pub enum Selection {
     /// Only the largest 8-connected region of bright pixels (the most pixels; on a tie, the
     /// region reached first in raster order). Distractors smaller than the LED are ignored.
     Largest,
+    /// The largest region to acquire the target, then the largest region inside a window
+    /// around where it was in the previous frame ([`crate::Segmenter::set_tracking_gate`]);
+    /// the whole image again when the window comes up empty. A distractor that images larger
+    /// than the LED later in the approach (a nearer lamp) is then ignored as long as it stays
+    /// outside the window.
+    Tracking,
 }
 
 impl Selection {
-    /// The name used in configuration files: `"global"` or `"largest"`.
+    /// The name used in configuration files: `"global"`, `"largest"` or `"tracking"`.
     pub const fn name(self) -> &'static str {
         match self {
             Self::Global => "global",
             Self::Largest => "largest",
+            Self::Tracking => "tracking",
         }
+    }
+
+    /// Whether this selection labels connected regions (needs the region table).
+    pub const fn labels_regions(self) -> bool {
+        !matches!(self, Self::Global)
     }
 }
 
@@ -83,9 +95,11 @@ impl fmt::Display for Selection {
     }
 }
 
-/// A selection name that is neither `"global"` nor `"largest"`.
+/// A selection name that is not `"global"`, `"largest"` or `"tracking"`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("segment.selection = {value:?} is not one of \"global\" (thesis) or \"largest\"")]
+#[error(
+    "segment.selection = {value:?} is not one of \"global\" (thesis), \"largest\" or \"tracking\""
+)]
 pub struct ParseSelectionError {
     /// The text given.
     pub value: String,
@@ -94,11 +108,13 @@ pub struct ParseSelectionError {
 impl FromStr for Selection {
     type Err = ParseSelectionError;
 
-    /// `"global"` or `"largest"`, exactly (lower case), as in `controller.toml`'s `[segment]`.
+    /// `"global"`, `"largest"` or `"tracking"`, exactly (lower case), as in
+    /// `controller.toml`'s `[segment]`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "global" => Ok(Self::Global),
             "largest" => Ok(Self::Largest),
+            "tracking" => Ok(Self::Tracking),
             _ => Err(ParseSelectionError {
                 value: s.to_owned(),
             }),
@@ -491,14 +507,14 @@ mod tests {
 
     #[test]
     fn selection_names_round_trip() {
-        for s in [Selection::Global, Selection::Largest] {
+        for s in [Selection::Global, Selection::Largest, Selection::Tracking] {
             assert_eq!(s.to_string().parse::<Selection>(), Ok(s));
         }
         assert_eq!(Selection::default(), Selection::Global);
         let err = "Largest".parse::<Selection>().unwrap_err();
         assert_eq!(
             err.to_string(),
-            "segment.selection = \"Largest\" is not one of \"global\" (thesis) or \"largest\""
+            "segment.selection = \"Largest\" is not one of \"global\" (thesis), \"largest\" or \"tracking\""
         );
     }
 }

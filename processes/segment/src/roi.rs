@@ -88,6 +88,23 @@ impl Roi {
         }
     }
 
+    /// The pixels both windows hold (possibly empty, then all zero).
+    pub fn intersect(self, other: Roi) -> Self {
+        let end = |a: u32, n: u32| u64::from(a) + u64::from(n);
+        let (u0, v0) = (self.u0.max(other.u0), self.v0.max(other.v0));
+        let u1 = end(self.u0, self.width).min(end(other.u0, other.width));
+        let v1 = end(self.v0, self.height).min(end(other.v0, other.height));
+        if u64::from(u0) >= u1 || u64::from(v0) >= v1 {
+            return Self::default();
+        }
+        Self {
+            u0,
+            v0,
+            width: (u1 - u64::from(u0)) as u32,
+            height: (v1 - u64::from(v0)) as u32,
+        }
+    }
+
     /// Whether the window holds no pixel.
     pub fn is_empty(&self) -> bool {
         self.width == 0 || self.height == 0
@@ -146,6 +163,21 @@ mod tests {
         assert!(Roi::centred(-30.0, 50.0, 10, 5).is_empty());
         assert!(Roi::centred(f64::NAN, 50.0, 10, 5).is_empty());
         assert!(Roi::centred(1e30, 50.0, 10, 5).is_empty());
+    }
+
+    #[test]
+    fn intersections_are_the_common_pixels() {
+        let a = Roi::new(10, 20, 30, 40);
+        assert_eq!(
+            a.intersect(Roi::new(30, 0, 100, 30)),
+            Roi::new(30, 20, 10, 10)
+        );
+        assert_eq!(a.intersect(a), a);
+        assert!(a.intersect(Roi::new(40, 20, 5, 5)).is_empty());
+        assert_eq!(
+            Roi::new(5, 5, u32::MAX, u32::MAX).intersect(Roi::new(0, 0, 640, 480)),
+            Roi::new(5, 5, 635, 475)
+        );
     }
 
     #[test]

@@ -37,6 +37,35 @@ pub struct Segmenter {
     labeller: Option<Labeller>,
     /// Runs the table holds (or will hold, once allocated).
     run_capacity: usize,
+    /// [`Selection::Tracking`]: where the blob was in the last frame, `None` until acquired
+    /// and after it was lost.
+    track: Option<Track>,
+    /// [`Selection::Tracking`]: the window's reach beyond the blob, px.
+    tracking_gate_px: u32,
+    /// [`Selection::Tracking`]: frames in which the window around a tracked blob came up
+    /// empty (the target moved too far, or left the view) and the whole image was searched.
+    track_losses: u64,
+}
+
+/// The tracked blob of [`Selection::Tracking`]: centroid and extent, px.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Track {
+    u_px: f64,
+    v_px: f64,
+    /// Half the side of the window: the blob's reach (twice its major semi-axis, which covers
+    /// the bright pixels of a blob cut by the image edge too) plus the gate.
+    half_px: u32,
+}
+
+impl Track {
+    fn around(blob: &CameraBlob, gate_px: u32) -> Self {
+        let reach = (2.0 * blob.major_axis_px).ceil().clamp(0.0, 4096.0) as u32;
+        Self {
+            u_px: blob.centroid_u_px,
+            v_px: blob.centroid_v_px,
+            half_px: reach.saturating_add(gate_px),
+        }
+    }
 }
 
 impl Segmenter {
@@ -101,6 +130,9 @@ impl Segmenter {
             selection: Selection::Global,
             labeller: None,
             run_capacity: DEFAULT_RUN_CAPACITY.min(max_runs(width_px, height_px)),
+            track: None,
+            tracking_gate_px: config.tracking_gate_px.max(1),
+            track_losses: 0,
         })
     }
 
@@ -143,15 +175,48 @@ impl Segmenter {
     }
 
     /// Chooses which bright pixels the moments are taken over: [`Selection::Global`] (the
-    /// thesis, eq 3.46–3.47 over all of them; the default) or [`Selection::Largest`] (the
-    /// largest 8-connected region only, issue #5). The first switch to `Largest` allocates the
+    /// thesis, eq 3.46–3.47 over all of them; the default), [`Selection::Largest`] (the
+    /// largest 8-connected region only, issue #5) or [`Selection::Tracking`] (the largest
+    /// near the previous frame's blob). The first switch to a labelling selection allocates the
     /// region table ([`Segmenter::run_capacity`] runs) — here, at configuration time, never in
-    /// [`Segmenter::step`]. The tracking window, if set, applies to both.
+    /// [`Segmenter::step`]. A window set with [`Segmenter::set_roi`] bounds all three.
+    /// Forgets the tracked blob.
     pub fn set_selection(&mut self, selection: Selection) {
         self.selection = selection;
-        if selection == Selection::Largest && self.labeller.is_none() {
+        self.track = None;
+        if selection.labels_regions() && self.labeller.is_none() {
             self.labeller = Some(Labeller::new(self.run_capacity));
         }
+    }
+
+    /// [`Selection::Tracking`]: how far beyond the blob's extent the window around the previous
+    /// frame's blob reaches, px (at least 1; `segment.tracking_gate_px` of the configuration
+    /// unless set here). It bounds how far the target may move in the image between two frames
+    /// — at 30 fps a turn at the platform's fastest yaw rate moves it ~12 px, at the thesis's
+    /// 180 ms ~65 px — and how near a distractor may come before it can be taken for it.
+    pub fn set_tracking_gate(&mut self, gate_px: u32) {
+        self.tracking_gate_px = gate_px.max(1);
+    }
+
+    /// The tracking gate in force, px.
+    pub fn tracking_gate_px(&self) -> u32 {
+        self.tracking_gate_px
+    }
+
+    /// [`Selection::Tracking`]: the window the next frame is searched in first (inside the
+    /// image and [`Segmenter::set_roi`]'s window), or `None` when nothing is tracked.
+    pub fn tracking_window(&self) -> Option<Roi> {
+        let bounds = self
+            .roi
+            .unwrap_or(Roi::new(0, 0, self.width_px, self.height_px));
+        self.track
+            .map(|t| Roi::centred(t.u_px, t.v_px, t.half_px, t.half_px).intersect(bounds))
+    }
+
+    /// [`Selection::Tracking`]: frames in which the tracked blob was not found in its window
+    /// and the whole image (or [`Segmenter::set_roi`]'s window) was searched again.
+    pub fn track_losses(&self) -> u64 {
+        self.track_losses
     }
 
     /// The selection in force.
@@ -202,28 +267,63 @@ impl Segmenter {
     ///
     /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
     pub fn step(&mut self, image: &[u8]) -> Result<CameraBlob, FrameError> {
-        Ok(self
-            .selected_moments(image)?
-            .to_blob(self.config.min_area_px))
+        if self.selection != Selection::Tracking {
+            return Ok(self
+                .selected_moments(image)?
+                .to_blob(self.config.min_area_px));
+        }
+        let search = self.window_for(image)?;
+        let min_area_px = self.config.min_area_px;
+        if let Some(window) = self.tracking_window() {
+            let blob = self.largest_in(image, window.window()).to_blob(min_area_px);
+            if blob.is_seen() {
+                self.track = Some(Track::around(&blob, self.tracking_gate_px));
+                return Ok(blob);
+            }
+            self.track_losses += 1;
+        }
+        let blob = self.largest_in(image, search).to_blob(min_area_px);
+        self.track = blob
+            .is_seen()
+            .then(|| Track::around(&blob, self.tracking_gate_px));
+        Ok(blob)
+    }
+
+    /// The largest region's moments in `window` (the global ones if the run table overflows).
+    fn largest_in(&mut self, image: &[u8], window: Window) -> RawMoments {
+        let (stride, threshold) = (self.stride_bytes as usize, self.config.threshold);
+        match self.labeller.as_mut() {
+            Some(labeller) => match labeller.label(image, stride, window, threshold) {
+                Labelled::Largest(m) | Labelled::Overflow(m) => m,
+            },
+            None => kernel::accumulate(image, stride, window, threshold),
+        }
     }
 
     /// The raw moments [`Segmenter::step`] starts from, under the selection in force (same
     /// checks, same pass). `&mut self`: [`Selection::Largest`] works in the segmenter's region
-    /// table.
+    /// table. For [`Selection::Tracking`] these are the largest region's in the tracking
+    /// window (or the search window when nothing is tracked), and the track is not updated.
     ///
     /// # Errors
     ///
     /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
     pub fn selected_moments(&mut self, image: &[u8]) -> Result<RawMoments, FrameError> {
-        let window = self.window_for(image)?;
-        let (stride, threshold) = (self.stride_bytes as usize, self.config.threshold);
-        Ok(match (self.selection, self.labeller.as_mut()) {
-            (Selection::Largest, Some(labeller)) => {
-                match labeller.label(image, stride, window, threshold) {
-                    Labelled::Largest(m) | Labelled::Overflow(m) => m,
+        let mut window = self.window_for(image)?;
+        Ok(match self.selection {
+            Selection::Global => kernel::accumulate(
+                image,
+                self.stride_bytes as usize,
+                window,
+                self.config.threshold,
+            ),
+            Selection::Largest => self.largest_in(image, window),
+            Selection::Tracking => {
+                if let Some(w) = self.tracking_window() {
+                    window = w.window();
                 }
+                self.largest_in(image, window)
             }
-            _ => kernel::accumulate(image, stride, window, threshold),
         })
     }
 
@@ -330,6 +430,11 @@ impl StereoSegmenter {
     pub fn set_selection(&mut self, selection: Selection) {
         self.left.set_selection(selection);
         self.right.set_selection(selection);
+    }
+
+    /// [`Segmenter::track_losses`] of both cameras together.
+    pub fn track_losses(&self) -> u64 {
+        self.left.track_losses() + self.right.track_losses()
     }
 
     /// The selection in force (both cameras always share it through

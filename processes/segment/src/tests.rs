@@ -1577,3 +1577,87 @@ fn selection_speed() {
         );
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Selection::Tracking: largest to acquire, then the largest near the previous blob (issue #5)
+
+#[test]
+fn tracking_keeps_the_led_when_a_distractor_outgrows_it() {
+    let cfg = SegmentConfig {
+        tracking_gate_px: 40,
+        ..SegmentConfig::default()
+    };
+    let mut tracking = Segmenter::new(&cfg, 640, 480, 640).unwrap();
+    tracking.set_selection(Selection::Tracking);
+    assert_eq!(tracking.tracking_gate_px(), 40);
+    let mut largest = largest_segmenter(cfg.threshold, cfg.min_area_px, 640, 480, 640);
+    assert_eq!(tracking.tracking_window(), None, "nothing tracked yet");
+    // The LED drifts right 6 px a frame and grows slowly; a distractor 200 px away grows fast,
+    // past the LED from frame 4 on.
+    for k in 0..10u32 {
+        let kf = f64::from(k);
+        let led = disc(300.0 + 6.0 * kf, 240.0, 6.0 + 0.2 * kf);
+        let lamp = disc(500.0, 380.0, 3.0 + 1.5 * kf);
+        let image = discs_frame(&[led, lamp], 0x7ac0 + u64::from(k));
+        let blob = tracking.step(&image).unwrap();
+        assert!(blob.is_seen(), "frame {k}");
+        assert!(
+            (blob.centroid_u_px - led.centre_u_px).abs() < 0.2
+                && (blob.centroid_v_px - led.centre_v_px).abs() < 0.2,
+            "frame {k}: tracking took {blob:?}, the LED is at {led:?}"
+        );
+        let window = tracking.tracking_window().unwrap();
+        assert!(window.contains(blob.centroid_u_px as u32, blob.centroid_v_px as u32));
+        assert!(
+            !window.contains(500, 380),
+            "frame {k}: {window:?} reaches the lamp"
+        );
+        let other = largest.step(&image).unwrap();
+        if lamp.a_px > led.a_px + 1.0 {
+            assert!(
+                (other.centroid_u_px - lamp.centre_u_px).abs() < 0.5,
+                "frame {k}: `largest` should have taken the bigger lamp: {other:?}"
+            );
+        }
+    }
+    assert_eq!(tracking.track_losses(), 0);
+
+    // The LED goes out: the window comes up empty, the loss is counted, and the whole image
+    // is searched again — which now finds the lamp (tracking cannot know better).
+    let image = discs_frame(&[disc(500.0, 380.0, 18.0)], 0x7ac1);
+    let blob = tracking.step(&image).unwrap();
+    assert_eq!(tracking.track_losses(), 1);
+    assert!((blob.centroid_u_px - 500.0).abs() < 0.5, "{blob:?}");
+    // Nothing bright: not seen, and nothing tracked any more (no further losses counted).
+    let dark = discs_frame(&[], 0x7ac2);
+    assert!(!tracking.step(&dark).unwrap().is_seen());
+    assert_eq!(tracking.tracking_window(), None);
+    assert!(!tracking.step(&dark).unwrap().is_seen());
+    assert_eq!(tracking.track_losses(), 2);
+}
+
+#[test]
+fn tracking_reacquires_a_target_that_jumped_past_the_gate() {
+    let cfg = SegmentConfig {
+        tracking_gate_px: 10,
+        ..SegmentConfig::default()
+    };
+    let mut seg = Segmenter::new(&cfg, 640, 480, 640).unwrap();
+    seg.set_selection(Selection::Tracking);
+    let a = discs_frame(&[disc(100.0, 100.0, 5.0)], 1);
+    assert!((seg.step(&a).unwrap().centroid_u_px - 100.0).abs() < 0.2);
+    // 200 px away in one frame: outside the window, found again by the full search.
+    let b = discs_frame(&[disc(300.0, 100.0, 5.0)], 2);
+    let blob = seg.step(&b).unwrap();
+    assert!((blob.centroid_u_px - 300.0).abs() < 0.2, "{blob:?}");
+    assert_eq!(seg.track_losses(), 1);
+    let w = seg.tracking_window().unwrap();
+    assert!(w.contains(300, 100) && !w.contains(100, 100), "{w:?}");
+    // A window set with set_roi bounds the search: a target outside it is not seen.
+    seg.set_roi(Some(Roi::new(0, 0, 200, 480)));
+    assert!(!seg.step(&b).unwrap().is_seen());
+    // Switching the selection forgets the track.
+    seg.set_roi(None);
+    seg.set_selection(Selection::Tracking);
+    assert_eq!(seg.tracking_window(), None);
+}

@@ -30,6 +30,7 @@ struct RawSegment {
     min_area_px: i64,
     elongation_ratio: f64,
     selection: BlobSelection,
+    tracking_gate_px: i64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -199,6 +200,11 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
         "segment.min_area_px",
         || format!("must be at least 1 px (got {})", s.min_area_px),
     );
+    c.require(
+        (1..=4096).contains(&s.tracking_gate_px),
+        "segment.tracking_gate_px",
+        || format!("must be 1..=4096 px (got {})", s.tracking_gate_px),
+    );
     c.within(
         "segment.elongation_ratio",
         s.elongation_ratio,
@@ -326,6 +332,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
             min_area_px: s.min_area_px.max(1) as u32,
             elongation_ratio: s.elongation_ratio,
             selection: s.selection,
+            tracking_gate_px: s.tracking_gate_px.clamp(1, 4096) as u32,
         },
         triangulation: raw.triangulation.method,
         prediction: PredictionConfig {

@@ -156,6 +156,10 @@ pub struct SegmentConfig {
     pub elongation_ratio: f64,
     /// Which bright pixels the moments are taken over.
     pub selection: BlobSelection,
+    /// With [`BlobSelection::Tracking`]: how far beyond the blob's own extent the window
+    /// around the previous frame's blob reaches, px — the most the target may move in the
+    /// image from one frame to the next and stay tracked.
+    pub tracking_gate_px: u32,
 }
 
 /// Which bright pixels make the target's blob.
@@ -168,6 +172,9 @@ pub enum BlobSelection {
     Global,
     /// The largest connected bright region only: the LED when smaller distractors are in view.
     Largest,
+    /// The largest region to acquire, then the largest inside a window around the previous
+    /// frame's blob (`tracking_gate_px`): the LED even when a distractor later outgrows it.
+    Tracking,
 }
 
 impl Default for SegmentConfig {
@@ -177,6 +184,7 @@ impl Default for SegmentConfig {
             min_area_px: 12,
             elongation_ratio: 2.0,
             selection: BlobSelection::Global,
+            tracking_gate_px: 64,
         }
     }
 }

@@ -310,7 +310,8 @@ fn background_is_dark_noisy_deterministic_and_moves() {
 
 #[test]
 fn distractors_are_separate_blobs_where_they_project() {
-    // The distractor-1500 scenario: the LED and two distractors.
+    // The LED 1.5 m ahead and two distractors as large, one farther up-left, one nearer
+    // down-right.
     let pose = Pose2::default();
     let mut t = truth(0, pose, Point3::new(1650.0, 39.0, 150.0), 10.0);
     t.distractor_count = 2;
@@ -803,5 +804,71 @@ fn render_time() {
     println!(
         "construction (both ray tables): {:.1} ms",
         start.elapsed().as_secs_f64() * 1e3
+    );
+}
+
+/// The distractor-1500 scenario's geometry along a straight approach: a small lamp on the
+/// floor ahead-right starts smaller than the LED and, nearer, outgrows it mid-approach — so
+/// `Selection::Largest` jumps to it — while `Selection::Tracking` stays on the LED in both
+/// cameras all the way (issue #5; the closed-loop test grips in this scenario).
+#[test]
+fn tracking_stays_on_the_led_where_the_nearer_lamp_outgrows_it() {
+    let led = Point3::new(1650.0, 39.0, 150.0);
+    let mut t = truth(0, Pose2::default(), led, 10.0);
+    t.distractor_count = 2;
+    t.distractors_mm[0] = [1850.0, 450.0, 420.0, 8.0];
+    t.distractors_mm[1] = [1300.0, -100.0, 40.0, 7.0];
+    let config = SegmentConfig {
+        selection: momac_types::config::BlobSelection::Tracking,
+        ..SegmentConfig::default()
+    };
+    let mut tracking = StereoSegmenter::new(&config, 640, 480, 640).unwrap();
+    tracking.set_selection(momac_segment::Selection::Tracking);
+    let mut largest = StereoSegmenter::new(&config, 640, 480, 640).unwrap();
+    largest.set_selection(momac_segment::Selection::Largest);
+    let header = CaptureInfo {
+        sequence: 1,
+        capture_ns: 1,
+        skew_ns: 0,
+    }
+    .header(&FrameGeometry::mono8(640, 480), FrameSource::Simulated);
+    let mut largest_on_the_lamp = 0;
+    // The robot drives from 1.5 m to the stop (arm base 500 mm short of the LED), 10 mm a
+    // frame (100 mm/s at 10 fps: coarser than the pipeline's 3 mm at 30 fps).
+    for (k, x_mm) in (0..=1000).step_by(10).enumerate() {
+        let pose = Pose2 {
+            x_mm: f64::from(x_mm),
+            y_mm: 0.0,
+            theta_rad: 0.0,
+        };
+        t.robot_pose = [pose.x_mm, 0.0, 0.0];
+        let iso = left_from_world(rig(), &ArmMount::THESIS_ASSUMED, pose);
+        let scene = Scene::from_truth(&t, &iso);
+        let target = projections(&scene.target().unwrap().centre_mm());
+        let mut payload = vec![0u8; 2 * LEN];
+        let (left, right) = payload.split_at_mut(LEN);
+        shared().render(&scene, k as u64, left, right).unwrap();
+        let tracked = tracking.step(&header, &payload).unwrap();
+        let big = largest.step(&header, &payload).unwrap();
+        for (side, blob, other) in [
+            (0, &tracked.left, &big.left),
+            (1, &tracked.right, &big.right),
+        ] {
+            let expected = target[side].unwrap();
+            assert!(
+                blob.is_seen() && distance(blob, expected) < 1.0,
+                "x {x_mm} mm, camera {side}: tracking took {blob:?}, the LED is at {expected:?}"
+            );
+            if distance(other, expected) > 50.0 {
+                largest_on_the_lamp += 1;
+            }
+        }
+    }
+    assert_eq!(tracking.track_losses(), 0);
+    // The scenario does what it is for: the largest region is the lamp for a good part of
+    // the approach (about robot x 300–650 mm, both cameras).
+    assert!(
+        largest_on_the_lamp > 40,
+        "`largest` left the LED in only {largest_on_the_lamp} images"
     );
 }

@@ -13,9 +13,9 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Parser;
 use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
-use momac_segment::{Selection, StereoSegmenter};
+use momac_segment::{Roi, Selection, StereoSegmenter};
 use momac_types::config::{self, BlobSelection, ConfigError, SegmentConfig};
-use momac_types::msg::{BlobPair, Stage, StereoFrameHeader};
+use momac_types::msg::{BlobPair, CameraBlob, Stage, StereoFrameHeader};
 use tracing::{info, warn};
 
 /// Threshold + moments on every stereo frame.
@@ -50,17 +50,37 @@ fn segmenter_for(
     s.set_selection(match cfg.selection {
         BlobSelection::Global => Selection::Global,
         BlobSelection::Largest => Selection::Largest,
+        BlobSelection::Tracking => Selection::Tracking,
     });
+    s.left_mut().set_tracking_gate(cfg.tracking_gate_px);
+    s.right_mut().set_tracking_gate(cfg.tracking_gate_px);
     info!(
-        "segment: frames {}x{} (stride {}), threshold {}, min area {} px, selection {}",
+        "segment: frames {}x{} (stride {}), threshold {}, min area {} px, selection {} (tracking gate {} px)",
         header.width_px,
         header.height_px,
         header.stride_bytes,
         cfg.threshold,
         cfg.min_area_px,
         s.selection(),
+        cfg.tracking_gate_px,
     );
     Ok(s)
+}
+
+/// Both cameras' tracking windows, for the log.
+fn tracking_windows(s: &StereoSegmenter) -> (Option<Roi>, Option<Roi>) {
+    (s.left().tracking_window(), s.right().tracking_window())
+}
+
+/// A blob's centroid and area for the log (`None` when not seen).
+fn centre(blob: &CameraBlob) -> Option<(i64, i64, u64)> {
+    blob.is_seen().then(|| {
+        (
+            blob.centroid_u_px.round() as i64,
+            blob.centroid_v_px.round() as i64,
+            blob.m00 as u64,
+        )
+    })
 }
 
 /// Whether `s` was built for frames of `header`'s size.
@@ -100,8 +120,25 @@ fn run(opts: ProcessOptions, cfg: SegmentConfig) -> Result<()> {
                 continue;
             };
             let overflows = s.run_overflows();
+            let (losses, windows) = (s.track_losses(), tracking_windows(s));
             let result = s.step(&header, frame.payload());
+            let brightest = if s.track_losses() > losses {
+                frame.payload().iter().copied().max().unwrap_or(0)
+            } else {
+                0
+            };
             drop(frame);
+            if s.track_losses() > losses {
+                info!(
+                    "segment: frame {}: the tracked blob left its window (left {:?}, right {:?}); searched the whole image: {:?}, brightest pixel {} (losses so far {})",
+                    header.sequence(),
+                    windows.0,
+                    windows.1,
+                    result.as_ref().map(|p| [centre(&p.left), centre(&p.right)]),
+                    brightest,
+                    s.track_losses()
+                );
+            }
             if s.run_overflows() > overflows && overflows == 0 {
                 warn!(
                     "segment: frame {} has more bright runs than the region table holds: its moments are global (counted; logged once)",

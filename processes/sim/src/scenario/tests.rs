@@ -496,10 +496,9 @@ fn sphere_and_elongated_keys_are_checked() {
 fn distractor_problems_name_their_table_in_the_array() {
     let text = std::fs::read_to_string(config_dir().join("scenarios/distractor-1500.toml"))
         .unwrap()
-        .replace("radius_mm = 10.0\n", "radius_mm = 0.0\n");
-    // The target's radius is also 10.0 in that file: only the last occurrence is the
-    // second distractor's; put the target's back.
-    let text = text.replacen("radius_mm = 0.0\n", "radius_mm = 10.0\n", 1);
+        .replace("radius_mm = 7.0\n", "radius_mm = 0.0\n");
+    // 7.0 is the second distractor's radius only.
+    assert_eq!(text.matches("radius_mm = 0.0\n").count(), 1);
     let err = parse(&text).unwrap_err();
     assert!(err.mentions("distractors[1].radius_mm"), "{err}");
     let last = text
