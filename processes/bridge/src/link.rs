@@ -404,6 +404,12 @@ impl Link {
         }
     }
 
+    /// Bytes still to come for the robot's frame in progress, as its kind announces
+    /// ([`momac_protocol::Decoder::bytes_to_frame_end`]); `None` between frames.
+    pub fn bytes_to_frame_end(&self) -> Option<usize> {
+        self.decoder.bytes_to_frame_end()
+    }
+
     /// Bytes read from the port at `now_ns`.
     pub fn received(&mut self, bytes: &[u8], now_ns: u64, events: &mut impl FnMut(LinkEvent)) {
         for &b in bytes {

@@ -4,7 +4,7 @@
 //! the port and reopen it with backoff — a USB unplug, a robot reset or a restarted `sim` is
 //! not a crash.
 
-use std::io::{ErrorKind, Read, Write};
+use std::io::{ErrorKind, Write};
 use std::os::fd::{AsRawFd, RawFd};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -84,7 +84,8 @@ impl Port {
     }
 
     /// Reads what is available now into `buf` (0 if nothing). Never blocks: call it when the
-    /// descriptor is readable.
+    /// descriptor is readable. Fewer bytes than `buf` holds means the driver's queue was
+    /// drained: no need to call again before the next readable wake.
     pub fn read_available(&mut self, buf: &mut [u8]) -> Result<usize, PortError> {
         let available = self.tty.bytes_to_read().map_err(|e| self.io(e.into()))? as usize;
         if available == 0 {
@@ -98,13 +99,24 @@ impl Port {
             };
         }
         let n = available.min(buf.len());
-        match self.tty.read(&mut buf[..n]) {
-            Ok(0) => Err(PortError::HungUp {
+        // Straight read(2): the bytes are there (FIONREAD said so), so it returns at once;
+        // `serialport`'s `Read` would first poll(2) for them with its timeout — a syscall per
+        // wake for nothing, on a path that runs hundreds of times a second.
+        // SAFETY: `buf[..n]` is valid writable memory of `n` bytes for the duration of the
+        // call, and the descriptor is the open tty this `Port` owns.
+        let got = unsafe { libc::read(self.raw_fd(), buf.as_mut_ptr().cast(), n) };
+        match got {
+            0 => Err(PortError::HungUp {
                 path: self.path.clone(),
             }),
-            Ok(n) => Ok(n),
-            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => Ok(0),
-            Err(e) => Err(self.io(e)),
+            n if n > 0 => Ok(n as usize),
+            _ => {
+                let e = std::io::Error::last_os_error();
+                match e.kind() {
+                    ErrorKind::Interrupted | ErrorKind::WouldBlock => Ok(0),
+                    _ => Err(self.io(e)),
+                }
+            }
         }
     }
 

@@ -384,6 +384,20 @@ impl<M: Message> Decoder<M> {
         self.encoded_len != 0
     }
 
+    /// Bytes still to come for the frame in progress, its delimiter included, as its kind
+    /// byte announces (bodies are fixed per kind, so the wire length follows from the kind).
+    /// A receiver uses it to sleep until a frame can be complete instead of waking for every
+    /// few bytes of it. `None` between frames, before the kind byte, for a kind not of this
+    /// direction, and once a frame is longer than its kind allows (only a delimiter can end
+    /// it then).
+    pub fn bytes_to_frame_end(&self) -> Option<usize> {
+        if self.encoded_len == 0 || self.len == 0 || self.overlong {
+            return None;
+        }
+        let wire = encoded_len_for_body(M::body_len_for_kind(self.buf[0])?);
+        wire.checked_sub(self.encoded_len).filter(|&k| k > 0)
+    }
+
     fn start_frame(&mut self) {
         self.len = 0;
         self.encoded_len = 0;
@@ -705,6 +719,44 @@ mod tests {
             results(&mut d, &zeros)[0],
             Err(DecodeError::Overlong { .. })
         ));
+    }
+
+    #[test]
+    fn the_kind_byte_announces_how_many_bytes_the_frame_still_needs() {
+        let mut d = Decoder::<FromRobot>::new();
+        let wire = Packet {
+            seq: 3,
+            msg: telemetry(),
+        }
+        .to_frame();
+        let bytes = wire.as_bytes();
+        assert_eq!(d.bytes_to_frame_end(), None, "between frames");
+        assert!(results(&mut d, &bytes[..1]).is_empty());
+        assert_eq!(
+            d.bytes_to_frame_end(),
+            None,
+            "only the COBS code byte so far"
+        );
+        for k in 2..bytes.len() {
+            assert!(results(&mut d, &bytes[k - 1..k]).is_empty());
+            assert_eq!(
+                d.bytes_to_frame_end(),
+                Some(bytes.len() - k),
+                "after {k} bytes"
+            );
+        }
+        assert_eq!(results(&mut d, &bytes[bytes.len() - 1..]).len(), 1);
+        assert_eq!(d.bytes_to_frame_end(), None, "after the delimiter");
+        // A kind of the other direction announces nothing.
+        let mut d = Decoder::<FromRobot>::new();
+        assert!(results(&mut d, &stop(1).to_frame().as_bytes()[..3]).is_empty());
+        assert_eq!(d.bytes_to_frame_end(), None);
+        // Noise past the announced length: only the delimiter can end it.
+        let mut d = Decoder::<FromRobot>::new();
+        let mut long = bytes[..bytes.len() - 1].to_vec();
+        long.extend([0x11, 0x22]);
+        assert!(results(&mut d, &long).is_empty());
+        assert_eq!(d.bytes_to_frame_end(), None);
     }
 
     #[test]

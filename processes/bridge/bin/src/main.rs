@@ -75,7 +75,35 @@ impl CommandLatency {
 /// The open port and its registration in the event loop.
 struct OpenPort {
     port: Port,
+    /// The port's readability watch (not watched while `resume` is pending).
     token: Token,
+    /// While a frame is arriving: the timer at which its last byte can have arrived, the port
+    /// unwatched until then ([`pause_for_frame`]).
+    resume: Option<Token>,
+}
+
+/// A frame in progress needs at least this many more bytes for the bridge to stop watching
+/// the port until they can have arrived (4 bytes: ~1 ms at 38400 baud); fewer, and it simply
+/// waits for the next readable wake.
+const PAUSE_MIN_BYTES: usize = 4;
+
+/// Sleeps through the rest of a frame in progress: the line brings a byte every 260 µs and a
+/// pty or USB adapter hands them over in small chunks, so watching the port would wake the
+/// bridge for every few bytes of each 53-byte telemetry frame (measured ~800 wakes/s, 3.8 %
+/// of a core). The kind byte gives the frame's length ([`Link::bytes_to_frame_end`]); the port
+/// is watched again when the last byte can have arrived, and whatever is there is read at
+/// once. A frame cannot arrive sooner than its bytes' line time, so nothing is received later
+/// than it could be used.
+fn pause_for_frame(
+    lp: &mut momac_harness::EventLoop<'_>,
+    p: &mut OpenPort,
+    link: &Link,
+    byte_ns: u64,
+) {
+    if let Some(bytes) = link.bytes_to_frame_end().filter(|&b| b >= PAUSE_MIN_BYTES) {
+        lp.unwatch(p.token);
+        p.resume = Some(lp.after(Duration::from_nanos(bytes as u64 * byte_ns)));
+    }
 }
 
 fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
@@ -140,7 +168,11 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 if let Err(e) = p.write_frame(&[0]) {
                     debug!("bridge: {e}");
                 }
-                *port = Some(OpenPort { port: p, token });
+                *port = Some(OpenPort {
+                    port: p,
+                    token,
+                    resume: None,
+                });
             }
             Err(e) => {
                 let wait = backoff.failed();
@@ -220,18 +252,31 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                     link.command(&cmd, now, &mut on_event);
                 }
             }
-            Wake::Readable(t) if port.as_ref().is_some_and(|p| p.token == t) => {
+            Wake::Readable(t) if port.as_ref().is_some_and(|p| p.token == t && p.resume.is_none()) => {
                 let p = port.as_mut().expect("checked above");
                 loop {
                     match p.port.read_available(&mut buf) {
                         Ok(0) => break,
-                        Ok(n) => link.received(&buf[..n], lp.now_ns(), &mut on_event),
+                        Ok(n) => {
+                            link.received(&buf[..n], lp.now_ns(), &mut on_event);
+                            if n < buf.len() {
+                                break; // drained
+                            }
+                        }
                         Err(e) => {
                             lost = Some(e.to_string());
                             break;
                         }
                     }
                 }
+                if lost.is_none() {
+                    pause_for_frame(lp, p, &link, byte_ns);
+                }
+            }
+            Wake::Timer(t) if port.as_ref().is_some_and(|p| p.resume == Some(t)) => {
+                let p = port.as_mut().expect("checked above");
+                p.resume = None;
+                p.token = lp.watch_fd(p.port.raw_fd(), Interest::Readable);
             }
             Wake::Hangup(t) if port.as_ref().is_some_and(|p| p.token == t) => {
                 lost = Some(format!("{}: hung up", path.display()));
@@ -281,6 +326,9 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         if let Some(why) = lost {
             if let Some(p) = port.take() {
                 lp.unwatch(p.token);
+                if let Some(t) = p.resume {
+                    lp.unwatch(t);
+                }
             }
             link.port_lost();
             stats.count_error();
