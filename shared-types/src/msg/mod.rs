@@ -133,17 +133,22 @@ mod tests {
 
     #[test]
     fn messages_stay_small() {
-        // The shared-memory budget of docs/ARCHITECTURE.md counts ≤ 256 B a state sample.
-        for (name, size) in [
-            ("BlobPair", std::mem::size_of::<BlobPair>()),
-            ("TargetEstimate", std::mem::size_of::<TargetEstimate>()),
-            ("ActuatorCommand", std::mem::size_of::<ActuatorCommand>()),
-            ("RobotTelemetry", std::mem::size_of::<RobotTelemetry>()),
-            ("WorldTruth", std::mem::size_of::<WorldTruth>()),
-            ("ProcessStats", std::mem::size_of::<ProcessStats>()),
-            ("Heartbeat", std::mem::size_of::<Heartbeat>()),
+        // The shared-memory budget of docs/ARCHITECTURE.md counts ≤ 256 B a state sample, and
+        // 368 B for the world truth (sim's whole scene: the target and up to 4 distractors).
+        for (name, size, budget) in [
+            ("BlobPair", std::mem::size_of::<BlobPair>(), 256),
+            ("TargetEstimate", std::mem::size_of::<TargetEstimate>(), 256),
+            (
+                "ActuatorCommand",
+                std::mem::size_of::<ActuatorCommand>(),
+                256,
+            ),
+            ("RobotTelemetry", std::mem::size_of::<RobotTelemetry>(), 256),
+            ("WorldTruth", std::mem::size_of::<WorldTruth>(), 368),
+            ("ProcessStats", std::mem::size_of::<ProcessStats>(), 256),
+            ("Heartbeat", std::mem::size_of::<Heartbeat>(), 256),
         ] {
-            assert!(size <= 256, "{name} is {size} B");
+            assert!(size <= budget, "{name} is {size} B, budget {budget} B");
         }
     }
 }
