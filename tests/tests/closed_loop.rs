@@ -605,14 +605,7 @@ fn kill_9_of_any_stage_mid_run_is_survived_and_still_grips() {
         },
     );
     let watcher = Watcher::new(&trial.run, &trial.launch);
-    let names = [
-        "sim",
-        "bridge",
-        "capture",
-        "segment",
-        "triangulate",
-        "control",
-    ];
+    let names = common::PROCESS_BINARIES;
     let mut pids: Vec<(&str, u32)> = names.iter().map(|n| (*n, watcher.ready_pid(n))).collect();
     std::thread::sleep(Duration::from_secs(1));
     for victim in ["capture", "segment", "triangulate", "control", "bridge"] {
