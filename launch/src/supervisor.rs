@@ -515,18 +515,6 @@ impl Supervisor<'_> {
         slot.child = None; // closes the pidfd
         let death = slot.killed_for.take().unwrap_or(death);
         let name = slot.spec.name.clone();
-        // Its node died with it: remove the node's iceoryx2 resources now (its peers' ports
-        // stop counting a dead subscriber, the restarted process starts clean), during the
-        // restart delay rather than on the new process's start.
-        let t = std::time::Instant::now();
-        match momac_harness::remove_dead_nodes(&self.config) {
-            Ok(0) => {}
-            Ok(n) => info!(
-                "{name}: removed the resources of {n} dead iceoryx2 node(s) in {:?}",
-                t.elapsed()
-            ),
-            Err(e) => warn!("{name}: removing dead iceoryx2 nodes: {e:#}"),
-        }
         let slot = &mut self.slots[i];
         let ran = Duration::from_nanos(lp.now_ns() - slot.started_ns);
         // What a process said last explains an exit it chose (a config error, a failure);
@@ -548,6 +536,20 @@ impl Supervisor<'_> {
             info!("{msg}");
         }
         self.after_death(lp, i, death);
+        // Its node died with it: remove the node's iceoryx2 resources now (its peers' ports
+        // stop counting a dead subscriber, the restarted process starts clean). After the
+        // restart timer is armed, so the cleanup (tens of ms in a debug build) runs during the
+        // restart delay instead of adding to it; the loop is single-threaded, so the new process
+        // still starts only after it.
+        let t = std::time::Instant::now();
+        match momac_harness::remove_dead_nodes(&self.config) {
+            Ok(0) => {}
+            Ok(n) => info!(
+                "{name}: removed the resources of {n} dead iceoryx2 node(s) in {:?}",
+                t.elapsed()
+            ),
+            Err(e) => warn!("{name}: removing dead iceoryx2 nodes: {e:#}"),
+        }
     }
 
     fn after_death(&mut self, lp: &mut EventLoop<'_>, i: usize, death: Death) {

@@ -6,17 +6,17 @@
 //! Each test has its own iceoryx2 prefix and root, pty, config copy and session folder, so they
 //! run in parallel. They run in real time; the scenarios grip in well under a minute. A
 //! measurement that the other trials' load would spoil (the heading oscillation: a figure
-//! made of timing) runs its trials alone ([`alone`]).
+//! made of timing) runs its trials alone ([`common::machine::alone`]).
 
 mod common;
 
-use std::cell::Cell;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use common::machine::alone;
 use common::{Launch, Run, Watcher, alive, kill, session, wait_until, workspace};
 use momac_types::msg::WorldTruth;
 
@@ -41,53 +41,11 @@ struct Setup<'a> {
     pinned: bool,
 }
 
-/// Trials share the machine (a read guard each); [`alone`] takes it whole.
-static MACHINE: RwLock<()> = RwLock::new(());
-
-thread_local! {
-    /// This test holds [`MACHINE`] exclusively: its trials take no read guard.
-    static ALONE: Cell<bool> = const { Cell::new(false) };
-}
-
-/// A trial's share of the machine.
-enum Share {
-    Shared(#[allow(dead_code)] RwLockReadGuard<'static, ()>),
-    Alone,
-}
-
-impl Share {
-    fn take() -> Share {
-        if ALONE.get() {
-            Share::Alone
-        } else {
-            Share::Shared(MACHINE.read().unwrap_or_else(PoisonError::into_inner))
-        }
-    }
-}
-
-/// The machine to this test alone: waits for the running trials to end and holds off new
-/// ones (std's RwLock lets no new reader in while a writer waits) until dropped.
-struct Alone(#[allow(dead_code)] RwLockWriteGuard<'static, ()>);
-
-impl Drop for Alone {
-    fn drop(&mut self) {
-        ALONE.set(false);
-    }
-}
-
-fn alone() -> Alone {
-    let guard = MACHINE.write().unwrap_or_else(PoisonError::into_inner);
-    ALONE.set(true);
-    Alone(guard)
-}
-
 /// A running trial: launch, and the test's recording of world truth.
 struct Trial {
     run: Run,
     launch: Launch,
     recorder: TruthRecorder,
-    /// Dropped when the trial has ended.
-    _share: Share,
 }
 
 /// Records every `sim/world` message from a thread of its own (iceoryx2 ports are `!Send`).
@@ -256,7 +214,6 @@ args = [{control_args}]
 
 impl Trial {
     fn start(tag: &str, setup: &Setup<'_>) -> Trial {
-        let share = Share::take();
         let run = Run::new(tag);
         let file = pipeline_launch_file(&run, setup);
         let recorder = TruthRecorder::start(&run);
@@ -265,7 +222,6 @@ impl Trial {
             run,
             launch,
             recorder,
-            _share: share,
         }
     }
 

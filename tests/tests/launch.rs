@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use common::machine::alone;
 use common::{Launch, Run, Watcher, alive, binary, kill, session, workspace, zombies_of};
 use momac_harness::monotonic_ns;
 
@@ -149,9 +150,11 @@ fn kill_9_restarts_only_the_dead_process_and_ctrl_c_cleans_up() {
 }
 
 /// A process that stops heartbeating (SIGSTOP: alive, silent) is killed and restarted within
-/// health_timeout + 100 ms.
+/// health_timeout + 100 ms. Measured alone: the 100 ms include the new process's start (a debug
+/// build), which nine other launches starting and stopping beside it on 2 cores would stretch.
 #[test]
 fn a_hung_process_is_killed_and_restarted_within_the_health_timeout() {
+    let _alone = alone();
     let run = Run::new("launch-hang");
     let file = launch_file(
         &run,
@@ -175,7 +178,8 @@ fn a_hung_process_is_killed_and_restarted_within_the_health_timeout() {
     );
     assert!(
         ms <= 700.0,
-        "restarted {ms:.1} ms after the hang (limit 600 + 100 ms)"
+        "restarted {ms:.1} ms after the hang (limit 600 + 100 ms)\n{}",
+        launch.log()
     );
     assert!(
         ms >= 400.0,

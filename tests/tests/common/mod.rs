@@ -4,6 +4,8 @@
 
 #![allow(dead_code)] // each test binary uses a different part
 
+pub mod machine;
+
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -81,7 +83,13 @@ impl Run {
         let prefix = format!("t{}_{tag}_", std::process::id());
         let dir = std::env::temp_dir().join(format!("momac-e2e-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let iox_root = dir.join("iox");
+        std::fs::create_dir_all(&dir).unwrap();
+        // iceoryx2's root holds small files it writes and fsyncs at every node and service
+        // creation (~20 per process start); on tmpfs that costs nothing, on this VM's ext4 an
+        // fsync now and then stalls for tens of ms, and a restart test would time the disk.
+        let iox_root =
+            Path::new("/dev/shm").join(format!("momac-iox-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&iox_root);
         std::fs::create_dir_all(&iox_root).unwrap();
         Self {
             prefix,
@@ -154,6 +162,7 @@ impl Drop for Run {
     fn drop(&mut self) {
         momac_harness::remove_prefix_files(&self.prefix);
         let _ = std::fs::remove_dir_all(&self.dir);
+        let _ = std::fs::remove_dir_all(&self.iox_root);
     }
 }
 
@@ -278,10 +287,13 @@ pub fn wait_until<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Optio
 pub struct Launch {
     pub proc: Proc,
     pub stdout: PathBuf,
+    /// Its share of the machine, released when the launch is dropped.
+    _share: machine::Share,
 }
 
 impl Launch {
     pub fn start(run: &Run, file: &Path, extra: &[&str]) -> Launch {
+        let share = machine::Share::take();
         let stdout = run.dir.join("launch.stdout");
         let stderr = run.dir.join("launch.stderr");
         let mut cmd = Command::new(binary("launch"));
@@ -306,6 +318,7 @@ impl Launch {
         Launch {
             proc: Proc::new(child, stderr),
             stdout,
+            _share: share,
         }
     }
 
