@@ -75,7 +75,9 @@ pub use iox::{
 pub use options::{
     ConfigArgs, DEFAULT_PREFIX, MAX_NAME_BYTES, ProcessOptions, SerialArgs, init_logging,
 };
-pub use ports::{FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSample, FrameSub, Pub, Sub, Watchable};
+pub use ports::{
+    FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSample, FrameSub, PUBLISHER_LINGER, Pub, Sub, Watchable,
+};
 pub use process::Process;
 pub use sched::{current_policy, monotonic_ns};
 pub use signals::{

@@ -10,6 +10,7 @@
 
 use std::cell::Cell;
 use std::fmt::Debug;
+use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
 use iceoryx2::port::listener::Listener;
@@ -26,6 +27,55 @@ use crate::stats::Stats;
 /// Bytes of the largest stereo frame payload a frame publisher accepts by default: two mono8
 /// 640×480 images.
 pub const FRAME_MAX_PAYLOAD_BYTES: usize = 2 * 640 * 480;
+
+/// How long a publisher that has just sent stays open when dropped. iceoryx2 removes a dropped
+/// publisher's data segment, and with it the samples its subscribers have not read yet: the
+/// last command before a stop, the final stats of a process that shuts down. 50 ms is many
+/// wake-ups of any reader (the recorder reads within a millisecond), and only a publisher that
+/// sent in the last 50 ms waits at all.
+pub const PUBLISHER_LINGER: Duration = Duration::from_millis(50);
+
+/// The publisher's side of [`momac_types::msg::Trace::publish_seq`]: its own count of samples
+/// sent, and when it last sent (for [`PUBLISHER_LINGER`]).
+#[derive(Debug)]
+struct PublishCount {
+    sent: Cell<u32>,
+    pid: u32,
+    last_send: Cell<Option<Instant>>,
+}
+
+impl PublishCount {
+    fn new() -> Self {
+        Self {
+            sent: Cell::new(0),
+            pid: std::process::id(),
+            last_send: Cell::new(None),
+        }
+    }
+
+    /// Stamps the next publish sequence and this process's pid into `trace`.
+    fn stamp(&self, trace: &mut msg::Trace) {
+        let seq = self.sent.get().wrapping_add(1);
+        self.sent.set(seq);
+        trace.publish_seq = seq;
+        trace.publisher_pid = self.pid;
+    }
+
+    /// A sample went out (after [`PublishCount::stamp`]).
+    fn sent(&self) {
+        self.last_send.set(Some(Instant::now()));
+    }
+
+    /// Blocks for what is left of [`PUBLISHER_LINGER`] since the last send.
+    fn linger(&self) {
+        if let Some(t) = self.last_send.get() {
+            let since = t.elapsed();
+            if since < PUBLISHER_LINGER {
+                std::thread::sleep(PUBLISHER_LINGER - since);
+            }
+        }
+    }
+}
 
 pub(crate) fn service_name(name: &str) -> Result<ServiceName> {
     name.try_into()
@@ -167,8 +217,15 @@ pub struct Pub<M: Message + 'static> {
     notifier: Notifier<ipc::Service>,
     stats: Stats,
     counted: bool,
+    count: PublishCount,
     _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
     _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
+
+impl<M: Message + 'static> Drop for Pub<M> {
+    fn drop(&mut self) {
+        self.count.linger();
+    }
 }
 
 impl<M: Message + 'static> Debug for Pub<M> {
@@ -202,20 +259,33 @@ impl<M: Message + 'static> Pub<M> {
             notifier,
             stats,
             counted,
+            count: PublishCount::new(),
             _service: service,
             _event: event,
         })
     }
 
-    /// Publishes a copy of `msg` (≤ 256 B, so copying into the loaned sample costs less than a
+    /// Publishes a copy of `msg` (≤ 384 B, so copying into the loaned sample costs less than a
     /// cache miss) and wakes the subscribers. Returns how many subscribers received it.
+    ///
+    /// The copy's trace carries this publisher's next `publish_seq` and this process's pid
+    /// (whatever `msg` held there, e.g. copied from its input, is replaced).
     pub fn publish(&self, msg: &M) -> Result<usize> {
+        let mut m = *msg;
+        self.publish_stamped(&mut m)
+    }
+
+    /// [`Pub::publish`] that leaves the stamped trace in `msg`: the caller keeps exactly what
+    /// went out (the process's `last_stats`).
+    pub fn publish_stamped(&self, msg: &mut M) -> Result<usize> {
+        self.count.stamp(msg.trace_mut());
         let delivered = self
             .publisher
             .send_copy(*msg)
             .map_err(|e| anyhow!("{}: send: {e:?}", M::CHANNEL.service))?;
+        self.count.sent();
         if self.counted {
-            self.stats.count_out(1);
+            self.stats.count_published(1);
         }
         notify(&self.notifier, M::CHANNEL.event, &self.stats);
         Ok(delivered)
@@ -340,8 +410,15 @@ pub struct FramePub {
     notifier: Notifier<ipc::Service>,
     max_payload_bytes: usize,
     stats: Stats,
+    count: PublishCount,
     _service: FrameService,
     _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
+
+impl Drop for FramePub {
+    fn drop(&mut self) {
+        self.count.linger();
+    }
 }
 
 impl Debug for FramePub {
@@ -370,6 +447,7 @@ impl FramePub {
             notifier,
             max_payload_bytes,
             stats,
+            count: PublishCount::new(),
             _service: service,
             _event: event,
         })
@@ -454,13 +532,15 @@ impl FramePub {
                 h.stride_bytes
             );
         }
+        self.count.stamp(&mut h.trace);
         *sample.user_header_mut() = h;
         // SAFETY: every byte of the payload is initialized (see above).
         let sample = unsafe { sample.assume_init() };
         sample
             .send()
             .map_err(|e| anyhow!("{service}: send: {e:?}"))?;
-        self.stats.count_out(1);
+        self.count.sent();
+        self.stats.count_published(1);
         notify(&self.notifier, msg::frame::CHANNEL.event, &self.stats);
         Ok(Some(result))
     }

@@ -246,15 +246,14 @@ impl Process {
         &self.node
     }
 
-    /// Writes the last, partial stats interval to the interval log (nothing recorded is lost
-    /// on a clean stop), drops the process (its ports, then the node) and returns how long
-    /// the drop took.
+    /// Ends the last, partial stats period (its histograms to the interval log, a final
+    /// `ProcessStats` and heartbeat out: nothing recorded is lost on a clean stop), drops the
+    /// process (its ports, then the node) and returns how long the drop took.
     pub fn shutdown(self) -> Duration {
-        let now_ns = monotonic_ns();
-        self.stats.take_interval_with(&mut |kind, h| {
-            self.log_interval(&hlog_tag(&self.name, kind), h, now_ns)
-        });
-        self.flush_hlog();
+        // A last stats period: the interval log gets the tail, and the final `ProcessStats`
+        // (counters since start, so `messages_out` is the process's whole count) goes out for
+        // launch and the recorder. The publishers linger on drop so it is read.
+        self.report(monotonic_ns());
         if let Some(w) = self.hlog.borrow_mut().take() {
             tracing::info!("{}: interval log {} closed", self.name, w.path().display());
         }
@@ -307,7 +306,7 @@ impl Process {
         self.flush_hlog();
         self.interval_start_ns.set(now_ns);
         let c = self.stats.counters();
-        let s = ProcessStats {
+        let mut s = ProcessStats {
             process: self.process_name,
             pid: self.pid,
             cpu_core: self.core.map_or(-1, |c| c as i32),
@@ -315,6 +314,7 @@ impl Process {
             uptime_ns: now_ns.saturating_sub(self.start_ns),
             messages_in: c.messages_in,
             messages_out: c.messages_out,
+            messages_published: c.published,
             dropped: c.dropped,
             deadline_misses: c.deadline_misses,
             errors: c.errors,
@@ -323,7 +323,7 @@ impl Process {
             cpu_permille: self.cpu.borrow_mut().permille(now_ns),
             ..ProcessStats::default()
         };
-        if let Err(e) = self.stats_pub.publish(&s) {
+        if let Err(e) = self.stats_pub.publish_stamped(&mut s) {
             self.stats.count_error();
             tracing::warn!("{}: stats: {e:#}", self.name);
         }

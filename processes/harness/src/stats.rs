@@ -119,8 +119,12 @@ impl NamedHistogram {
 pub struct Counters {
     /// Messages received.
     pub messages_in: u64,
-    /// Messages published.
+    /// Messages out: published, plus what a process counts as its own output (bridge: the
+    /// commands written to the serial line).
     pub messages_out: u64,
+    /// Samples published on the process's counted ports (its pipeline channel): the number a
+    /// subscriber that missed nothing received.
+    pub published: u64,
     /// Messages lost to overflow or skipped as stale.
     pub dropped: u64,
     /// Deadlines missed.
@@ -133,6 +137,7 @@ pub struct Counters {
 struct Inner {
     messages_in: Cell<u64>,
     messages_out: Cell<u64>,
+    published: Cell<u64>,
     dropped: Cell<u64>,
     deadline_misses: Cell<u64>,
     errors: Cell<u64>,
@@ -187,9 +192,16 @@ impl Stats {
         bump(&self.inner.messages_in, n);
     }
 
-    /// Counts `n` messages published (ports do this themselves).
+    /// Counts `n` messages out (ports count what they publish themselves, with
+    /// [`Stats::count_published`]).
     pub fn count_out(&self, n: u64) {
         bump(&self.inner.messages_out, n);
+    }
+
+    /// Counts `n` samples published on a counted port (also messages out).
+    pub(crate) fn count_published(&self, n: u64) {
+        bump(&self.inner.messages_out, n);
+        bump(&self.inner.published, n);
     }
 
     /// Counts one missed deadline (the event loop does this itself).
@@ -227,6 +239,7 @@ impl Stats {
         Counters {
             messages_in: i.messages_in.get(),
             messages_out: i.messages_out.get(),
+            published: i.published.get(),
             dropped: i.dropped.get(),
             deadline_misses: i.deadline_misses.get(),
             errors: i.errors.get(),

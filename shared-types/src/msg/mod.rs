@@ -51,6 +51,8 @@ pub trait Message:
     const CHANNEL: Channel;
     /// The trace header every message carries.
     fn trace(&self) -> &Trace;
+    /// The trace header, to stamp (the harness sets the publish sequence at publish time).
+    fn trace_mut(&mut self) -> &mut Trace;
 }
 
 macro_rules! impl_message {
@@ -59,6 +61,9 @@ macro_rules! impl_message {
             const CHANNEL: Channel = $channel;
             fn trace(&self) -> &Trace {
                 &self.trace
+            }
+            fn trace_mut(&mut self) -> &mut Trace {
+                &mut self.trace
             }
         })+
     };
@@ -134,7 +139,7 @@ mod tests {
     #[test]
     fn messages_stay_small() {
         // The shared-memory budget of docs/ARCHITECTURE.md counts ≤ 256 B a state sample, and
-        // 368 B for the world truth (sim's whole scene: the target and up to 4 distractors).
+        // 384 B for the world truth (sim's whole scene: the target and up to 4 distractors).
         for (name, size, budget) in [
             ("BlobPair", std::mem::size_of::<BlobPair>(), 256),
             ("TargetEstimate", std::mem::size_of::<TargetEstimate>(), 256),
@@ -144,7 +149,7 @@ mod tests {
                 256,
             ),
             ("RobotTelemetry", std::mem::size_of::<RobotTelemetry>(), 256),
-            ("WorldTruth", std::mem::size_of::<WorldTruth>(), 368),
+            ("WorldTruth", std::mem::size_of::<WorldTruth>(), 384),
             ("ProcessStats", std::mem::size_of::<ProcessStats>(), 256),
             ("Heartbeat", std::mem::size_of::<Heartbeat>(), 256),
         ] {

@@ -125,8 +125,12 @@ pub struct ProcessStats {
     pub uptime_ns: u64,
     /// Messages received since start.
     pub messages_in: u64,
-    /// Messages published since start.
+    /// Messages out since start: published, plus a process's own output elsewhere (bridge:
+    /// commands written to the serial line).
     pub messages_out: u64,
+    /// Samples published on the process's pipeline channel since start (what a subscriber
+    /// that missed nothing received; the recorder's count is checked against it).
+    pub messages_published: u64,
     /// Messages lost to overflow or skipped as stale since start.
     pub dropped: u64,
     /// Deadlines missed (an upstream went silent) since start.

@@ -50,6 +50,14 @@ pub struct Trace {
     pub frame_seq: u64,
     /// Monotonic time per [`Stage`] (index = `Stage::code()`), ns; 0 = not stamped.
     pub stamps_ns: [u64; STAGE_COUNT],
+    /// The publisher's own count of the samples it sent on this channel, this one included
+    /// (from 1), stamped by the process harness at publish time: a reader that sees 5 after 3
+    /// from the same [`Trace::publisher_pid`] missed one (the recorder counts what it missed
+    /// this way). 0 = not published through the harness.
+    pub publish_seq: u32,
+    /// OS process id of the publisher that stamped `publish_seq` (a restarted process counts
+    /// from 1 again under its new pid).
+    pub publisher_pid: u32,
 }
 
 impl Trace {
