@@ -44,6 +44,9 @@ struct Args {
     /// Under `cargo run`, do not build the process binaries first.
     #[arg(long)]
     no_build: bool,
+    /// Do not record the session: leaves out the launch file's `recorder` process(es).
+    #[arg(long)]
+    no_record: bool,
 }
 
 fn main() -> ExitCode {
@@ -93,6 +96,9 @@ fn prepare(args: &Args) -> Result<(LaunchFile, Vec<PathBuf>)> {
     }
     if let Some(p) = &args.iox_prefix {
         file.run.iox_prefix = p.clone();
+    }
+    if args.no_record {
+        file.processes.retain(|p| p.binary != "recorder");
     }
     let exe = std::env::current_exe().context("finding launch's own binary")?;
     let beside = exe.parent().map(Path::to_path_buf);
