@@ -15,6 +15,9 @@
 //! - [`sim_source`]: the simulated stereo camera — the [`SimRenderer`] drawing the
 //!   simulator's LED and distractors through the full rig model, and the [`SimSource`]
 //!   rendering the world truth at each frame's capture instant.
+//! - [`replay_source`]: the [`ReplaySource`] republishing a recording's frames (issue #6), at
+//!   the recorded pace (scaled) or as fast as segment takes them, with the recorded stamps
+//!   shifted to now or fresh ones.
 //!
 //! This crate does not depend on iceoryx2 (docs/ARCHITECTURE.md): the capture process owns the
 //! ports and hands the loaned payload to [`StereoSource::next_into_payload`].
@@ -36,7 +39,9 @@
 
 pub mod camera;
 pub mod camera_file;
+pub mod replay_source;
 pub mod sim_source;
 pub mod source;
 
+pub use replay_source::{ReplayOptions, ReplaySource};
 pub use sim_source::{SimOptions, SimRenderer, SimSource};

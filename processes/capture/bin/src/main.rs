@@ -8,31 +8,61 @@
 //!   timing.toml's frame period.
 //! - `camera`: the two cameras of cameras.toml through OpenCV (a build with `--features
 //!   opencv`); paced by the cameras themselves.
+//! - `replay:PATH`: the frames of a recording (a `.mcap` file or a session folder) republished
+//!   with their original timing (`--rate 1`, or scaled) or as fast as segment takes them
+//!   (`--rate max`), with the recorded stamps shifted to now (`--stamps recorded`) or fresh
+//!   ones (`--stamps replay`); `--frames processed` republishes only the frames segment
+//!   processed live. With `--frames processed --rate max --stamps recorded` and the run's
+//!   configuration, triangulate reproduces the recorded estimates bit for bit. At the end of
+//!   the recording capture announces the run done (success).
 //!
 //! Exit codes: 0 clean stop (SIGINT/SIGTERM) or the source ended, 2 bad configuration or
-//! arguments, 1 runtime failure (a camera vanished: launch restarts capture).
+//! arguments (a recording that cannot be replayed included), 1 runtime failure (a camera
+//! vanished: launch restarts capture).
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::str::FromStr;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use momac_capture::camera::CameraSource;
 use momac_capture::camera_file::load_cameras;
+use momac_capture::replay_source::{FrameSelection, Rate, ReplayOptions, ReplaySource, Stamps};
 use momac_capture::sim_source::{SimOptions, SimSource};
 use momac_capture::source::{CaptureInfo, FrameGeometry, SourceError, StereoSource};
-use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
+use momac_harness::{ConfigArgs, FRAME_MAX_PAYLOAD_BYTES, Process, ProcessOptions, Wake};
 use momac_types::config::{Config, ConfigError};
-use momac_types::msg::{FrameSource, RunOutcome, StereoFrameHeader, WorldTruth};
+use momac_types::msg::{BlobPair, FrameSource, RunOutcome, StereoFrameHeader, WorldTruth};
 use tracing::{info, warn};
 
-/// Where frames come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+/// Where frames come from: `sim`, `camera` or `replay:PATH`.
+#[derive(Debug, Clone, PartialEq, Eq)]
 enum SourceKind {
     /// Rendered from the simulator's world truth through the rig model.
     Sim,
     /// The stereo pair of cameras.toml (needs a build with `--features opencv`).
     Camera,
+    /// The frames of a recording (a `.mcap` file or a session folder).
+    Replay(PathBuf),
+}
+
+impl FromStr for SourceKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "sim" => Ok(SourceKind::Sim),
+            "camera" => Ok(SourceKind::Camera),
+            _ => match s.strip_prefix("replay:") {
+                Some(path) if !path.is_empty() => Ok(SourceKind::Replay(path.into())),
+                _ => Err(format!(
+                    "`{s}`: a source is `sim`, `camera` or `replay:PATH` (a .mcap file or a session folder)"
+                )),
+            },
+        }
+    }
 }
 
 /// Stereo frames into shared memory.
@@ -45,18 +75,41 @@ struct Args {
     /// `--source camera`, cameras.toml.
     #[command(flatten)]
     config: ConfigArgs,
-    /// Where frames come from.
-    #[arg(long, value_enum, default_value_t = SourceKind::Sim)]
+    /// Where frames come from: `sim` (rendered from the simulator's world truth), `camera`
+    /// (cameras.toml, needs `--features opencv`) or `replay:PATH` (a recording: a `.mcap` file
+    /// or a session folder).
+    #[arg(long, default_value = "sim")]
     source: SourceKind,
     /// `--source sim`: seed of the rendered images' noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// `--source replay:…`: the pace. A factor of the recorded timing (`1` the original,
+    /// `2` twice as fast, `0.5` half as fast), or `max`: the next frame as soon as segment's
+    /// blob pair for the previous one arrived (or after `--stall-ms` without one).
+    #[arg(long, default_value = "1")]
+    rate: Rate,
+    /// `--source replay:…`: `all` recorded frames, or only those segment `processed` live
+    /// (their frame_seq is on /vision/blobs): with `--rate max` triangulate then sees the
+    /// same measurements as live, and reproduces its estimates bit for bit.
+    #[arg(long, default_value = "all")]
+    frames: FrameSelection,
+    /// `--source replay:…`: `recorded`: each frame keeps its recorded frame_seq and capture
+    /// instant shifted by one constant (the first frame is stamped now; every difference is
+    /// the recorded one, so triangulate's estimates are bit-identical); `replay`: each frame
+    /// is stamped when it is republished (the replay run's latency figures are its own).
+    #[arg(long, default_value = "recorded")]
+    stamps: Stamps,
+    /// `--source replay:… --rate max`: how long to wait for segment's blob pair before
+    /// sending the next frame anyway (counted as a stall), ms.
+    #[arg(long, default_value_t = 500)]
+    stall_ms: u64,
 }
 
 /// The configured source.
 enum Source {
     Sim(Box<SimSource>),
     Camera(Box<CameraSource>),
+    Replay(Box<ReplaySource>),
 }
 
 impl Source {
@@ -64,6 +117,7 @@ impl Source {
         match self {
             Source::Sim(s) => s.as_mut(),
             Source::Camera(c) => c.as_mut(),
+            Source::Replay(r) => r.as_mut(),
         }
     }
 
@@ -73,13 +127,14 @@ impl Source {
         match self {
             Source::Sim(s) => s.next_due_ns(),
             Source::Camera(_) => None,
+            Source::Replay(r) => r.next_due_ns(),
         }
     }
 }
 
 fn load(args: &Args) -> Result<Source, ConfigError> {
     let config = Config::load(&args.config.paths())?;
-    Ok(match args.source {
+    Ok(match &args.source {
         SourceKind::Sim => {
             let options = SimOptions {
                 seed: args.seed,
@@ -107,6 +162,27 @@ fn load(args: &Args) -> Result<Source, ConfigError> {
                 .map_err(|e| ConfigError::whole_file(&path, e.to_string()))?;
             Source::Camera(Box::new(camera))
         }
+        SourceKind::Replay(path) => {
+            let options = ReplayOptions {
+                rate: args.rate,
+                frames: args.frames,
+                stamps: args.stamps,
+                stall: Duration::from_millis(args.stall_ms),
+            };
+            let replay = ReplaySource::open(path, &options)
+                .map_err(|e| ConfigError::whole_file(path, e.to_string()))?;
+            info!(
+                "capture: replaying {} of {} recorded frames of {} ({} incomplete skipped): rate {}, frames {}, stamps {}",
+                replay.frame_count(),
+                replay.recorded_frame_count(),
+                path.display(),
+                replay.incomplete_frame_count(),
+                options.rate,
+                options.frames,
+                options.stamps
+            );
+            Source::Replay(Box::new(replay))
+        }
     })
 }
 
@@ -119,13 +195,25 @@ fn main() -> ExitCode {
 
 fn run(opts: ProcessOptions, mut source: Source) -> Result<()> {
     let process = Process::start(opts)?;
-    let frames = process.frame_publisher()?;
+    let geometry: FrameGeometry = source.as_dyn().geometry();
+    let frames = match source {
+        Source::Replay(_) => {
+            process.frame_publisher_with_max(geometry.payload_len().max(FRAME_MAX_PAYLOAD_BYTES))?
+        }
+        _ => process.frame_publisher()?,
+    };
     let truth = match source {
         Source::Sim(_) => Some(process.subscriber::<WorldTruth>()?),
-        Source::Camera(_) => None,
+        Source::Camera(_) | Source::Replay(_) => None,
+    };
+    // `--rate max`: segment's answers pace the replay.
+    let answers = match &source {
+        Source::Replay(r) if r.options().rate == Rate::Max => {
+            Some(process.subscriber::<BlobPair>()?)
+        }
+        _ => None,
     };
     let stats = process.stats();
-    let geometry: FrameGeometry = source.as_dyn().geometry();
     let kind: FrameSource = source.as_dyn().kind();
     source
         .as_dyn()
@@ -146,17 +234,32 @@ fn run(opts: ProcessOptions, mut source: Source) -> Result<()> {
     let delay_to = |lp: &momac_harness::EventLoop<'_>, due: Option<u64>| {
         Duration::from_nanos(due.map_or(0, |d| d.saturating_sub(lp.now_ns())))
     };
+    let answers_token = answers.as_ref().map(|a| lp.watch(a, None));
     let mut next = lp.after(delay_to(&lp, source.next_due_ns()));
     let mut without_truth_warned = false;
     process.ready()?;
 
     let exit = lp.run(|lp, wake| {
+        if let (Some(answers), Source::Replay(replay)) = (&answers, &mut source)
+            && Some(wake) == answers_token.map(Wake::Message)
+        {
+            let mut release = false;
+            answers.drain(|pair| release |= replay.acknowledge(pair.trace.frame_seq));
+            if release {
+                next = lp.after(Duration::ZERO);
+            }
+            return Ok(());
+        }
         let Wake::Timer(t) = wake else {
             return Ok(());
         };
         if t != next {
             return Ok(());
         }
+        let stalls = match &source {
+            Source::Replay(r) => r.stalls(),
+            _ => 0,
+        };
         if let (Some(truth), Source::Sim(sim)) = (&truth, &mut source) {
             truth.drain(|w| {
                 sim.observe(w);
@@ -193,10 +296,29 @@ fn run(opts: ProcessOptions, mut source: Source) -> Result<()> {
                 let now = lp.now_ns();
                 stats.record_stage_latency_ns(now.saturating_sub(info.capture_ns));
                 stats.loop_tick(info.capture_ns);
+                if let Source::Replay(r) = &source
+                    && r.stalls() > stalls
+                {
+                    if stalls == 0 {
+                        warn!(
+                            "capture: replay: no blob pair from segment within {} ms of a frame: frame {} sent anyway (stalls are counted; logged once)",
+                            r.options().stall.as_millis(),
+                            info.sequence
+                        );
+                    }
+                    stats.count_deadline_miss();
+                }
                 next = lp.after(delay_to(lp, source.next_due_ns()));
             }
             None => {
-                info!("capture: the source has ended");
+                match &source {
+                    Source::Replay(r) => info!(
+                        "capture: the replay has ended: {} frames republished, {} stalls",
+                        r.frames_sent(),
+                        r.stalls()
+                    ),
+                    _ => info!("capture: the source has ended"),
+                }
                 lp.process().announce_done(RunOutcome::Success)?;
             }
         }
@@ -205,7 +327,7 @@ fn run(opts: ProcessOptions, mut source: Source) -> Result<()> {
     info!("capture: stopping ({exit:?})");
     source.as_dyn().stop();
     drop(lp);
-    drop((frames, truth));
+    drop((frames, truth, answers));
     process.shutdown();
     Ok(())
 }

@@ -1,0 +1,586 @@
+//! Replay: the frames of a recording (issue #6) republished as if the cameras delivered them,
+//! so segment, triangulate and control run on real recorded data.
+//!
+//! [`ReplaySource::open`] reads the recording once (a `.mcap` file or a session folder, through
+//! [`momac_recording::Session`]) and builds the frame list: each `/stereo/frame` header paired
+//! with the `/camera/left/image` and `/camera/right/image` messages the recorder wrote just
+//! before it, every image checked to be the mono8 image of its header's size, and all frames of
+//! the first frame's size. It keeps positions, not pixels: while replaying, the files stay
+//! mapped and each image is decompressed by MCAP's reader into a buffer it reuses and copied
+//! from there straight into the caller's buffers (the halves of the loaned shared-memory
+//! sample), once.
+//!
+//! Three choices ([`ReplayOptions`]):
+//!
+//! - **which frames** ([`FrameSelection`]): all of them, or only those segment processed live
+//!   (their `frame_seq` is on `/vision/blobs`). Segment skips a frame when a newer one arrives
+//!   before it is done, so the live triangulate filtered velocity over the processed frames only;
+//!   replaying exactly those (at a pace segment keeps up with) gives triangulate the same
+//!   sequence of measurements, hence bit-identical estimates.
+//! - **which stamps** ([`Stamps`]): the recorded `frame_seq` and capture instants shifted by one
+//!   constant, so the first replayed frame is stamped "now" and every difference between capture
+//!   instants is exactly the recorded one (triangulate's velocity filter only uses differences:
+//!   its estimates are bit-identical); or each frame stamped at the instant it is republished,
+//!   so the replay run's latency figures are its own.
+//! - **what pace** ([`Rate`]): the original timing scaled by a factor (frame `k` is due
+//!   `(capture_k − capture_0) / rate` after the first), or as fast as the pipeline takes them
+//!   (`max`): the next frame once segment's blob pair of the previous one arrived
+//!   ([`ReplaySource::acknowledge`]), or after [`ReplayOptions::stall`] without one (a stall,
+//!   counted).
+//!
+//! [`ReplaySource::next_due_ns`] says when the next frame is due, for the capture process's
+//! timer; [`StereoSource::next_into`] also waits for it when called early. At the end of the
+//! recording `next_into` returns `Ok(None)`.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Duration;
+
+use momac_recording::Session;
+use momac_types::msg::{FrameSource, StereoFrameHeader};
+
+use crate::source::{
+    CaptureInfo, FrameGeometry, Side, SourceError, StereoSource, monotonic_now_ns,
+};
+
+mod index;
+mod stream;
+
+#[cfg(test)]
+mod tests;
+
+use index::{Frame, ImageRef, Index};
+use stream::FileStream;
+
+/// How fast frames are republished.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rate {
+    /// The recorded timing scaled: 1 the original pace, 2 twice as fast, 0.5 half as fast.
+    Factor(f64),
+    /// As fast as the pipeline takes them: the next frame when segment answered the previous
+    /// one (or after the stall timeout).
+    Max,
+}
+
+impl Default for Rate {
+    fn default() -> Self {
+        Rate::Factor(1.0)
+    }
+}
+
+impl FromStr for Rate {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.eq_ignore_ascii_case("max") {
+            return Ok(Rate::Max);
+        }
+        match s.parse::<f64>() {
+            Ok(r) if r.is_finite() && r > 0.0 => Ok(Rate::Factor(r)),
+            _ => Err(format!(
+                "`{s}`: a rate is `max` or a positive factor of the recorded pace (1, 0.5, 2)"
+            )),
+        }
+    }
+}
+
+impl fmt::Display for Rate {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Rate::Factor(r) => write!(f, "{r}"),
+            Rate::Max => f.write_str("max"),
+        }
+    }
+}
+
+/// Which recorded frames are republished.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FrameSelection {
+    /// Every frame with both images.
+    #[default]
+    All,
+    /// Only the frames segment processed live (their `frame_seq` is on `/vision/blobs`).
+    Processed,
+}
+
+impl FromStr for FrameSelection {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "all" => Ok(FrameSelection::All),
+            "processed" => Ok(FrameSelection::Processed),
+            _ => Err(format!("`{s}`: frames are `all` or `processed`")),
+        }
+    }
+}
+
+impl fmt::Display for FrameSelection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            FrameSelection::All => "all",
+            FrameSelection::Processed => "processed",
+        })
+    }
+}
+
+/// How replayed frames are stamped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Stamps {
+    /// The recorded `frame_seq`, and the recorded capture instant shifted by one constant (the
+    /// first replayed frame is stamped when it is republished): differences are exact.
+    #[default]
+    Recorded,
+    /// The recorded `frame_seq`, and the instant the frame is republished as its capture
+    /// instant: the replay run's latency figures are its own.
+    Replay,
+}
+
+impl FromStr for Stamps {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "recorded" => Ok(Stamps::Recorded),
+            "replay" => Ok(Stamps::Replay),
+            _ => Err(format!("`{s}`: stamps are `recorded` or `replay`")),
+        }
+    }
+}
+
+impl fmt::Display for Stamps {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Stamps::Recorded => "recorded",
+            Stamps::Replay => "replay",
+        })
+    }
+}
+
+/// How a recording is replayed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplayOptions {
+    /// The pace.
+    pub rate: Rate,
+    /// Which frames.
+    pub frames: FrameSelection,
+    /// Which stamps.
+    pub stamps: Stamps,
+    /// With [`Rate::Max`]: how long to wait for segment's answer before sending the next frame
+    /// anyway (a stall).
+    pub stall: Duration,
+}
+
+impl Default for ReplayOptions {
+    fn default() -> Self {
+        Self {
+            rate: Rate::default(),
+            frames: FrameSelection::default(),
+            stamps: Stamps::default(),
+            stall: Duration::from_millis(500),
+        }
+    }
+}
+
+impl ReplayOptions {
+    /// Checks the options.
+    ///
+    /// # Errors
+    ///
+    /// [`ReplayError::Option`] for a rate that is not a positive finite factor, or a zero stall.
+    pub fn validate(&self) -> Result<(), ReplayError> {
+        if let Rate::Factor(r) = self.rate
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(ReplayError::Option {
+                key: "rate",
+                message: format!("{r}: must be a positive factor or `max`"),
+            });
+        }
+        if self.stall.is_zero() {
+            return Err(ReplayError::Option {
+                key: "stall-ms",
+                message: "0: must be at least 1 ms".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Why a recording cannot be replayed. Each names the file, and the topic and message index
+/// (its position among the file's messages, from 0) where it applies.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReplayError {
+    /// The recording cannot be opened (no such file, no `.mcap` in the folder, unreadable).
+    #[error("replay: {message}")]
+    Open {
+        /// The recording as given.
+        path: PathBuf,
+        /// Why (`momac-recording`'s message, which names the file).
+        message: String,
+    },
+    /// A file is damaged or cut short.
+    #[error("replay: {}: {message} (a file a crash cut short: run `momac recover` on it)", file.display())]
+    Damaged {
+        /// The file.
+        file: PathBuf,
+        /// What the MCAP reader said, and where.
+        message: String,
+    },
+    /// A topic replay needs is absent.
+    #[error("replay: {}: no `{topic}` messages: {why}", path.display())]
+    MissingTopic {
+        /// The recording.
+        path: PathBuf,
+        /// The topic.
+        topic: &'static str,
+        /// What follows.
+        why: &'static str,
+    },
+    /// Nothing to replay.
+    #[error("replay: {}: no frame to replay ({why})", path.display())]
+    NoFrames {
+        /// The recording.
+        path: PathBuf,
+        /// What was found.
+        why: String,
+    },
+    /// A message cannot be read (bad JSON, undecodable or wrongly sized image).
+    #[error("replay: {}: {topic} message {index}: {message}", file.display())]
+    BadMessage {
+        /// The file.
+        file: PathBuf,
+        /// The message's topic.
+        topic: &'static str,
+        /// Its index in the file.
+        index: u64,
+        /// What is wrong.
+        message: String,
+    },
+    /// A frame of another size than the first: one replay has one size.
+    #[error(
+        "replay: {}: frame {frame_seq} (/stereo/frame message {index}) is {}x{} stride {}, frame {first_seq} was {}x{} stride {}: a replay keeps one frame size",
+        file.display(), size.0, size.1, size.2, first_size.0, first_size.1, first_size.2
+    )]
+    SizeChanged {
+        /// The file.
+        file: PathBuf,
+        /// The header message's index in the file.
+        index: u64,
+        /// The frame.
+        frame_seq: u64,
+        /// Its width, height and stride.
+        size: (u32, u32, u32),
+        /// The first frame.
+        first_seq: u64,
+        /// The first frame's width, height and stride.
+        first_size: (u32, u32, u32),
+    },
+    /// A replay option is unusable.
+    #[error("replay: --{key}: {message}")]
+    Option {
+        /// The option.
+        key: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The reading position while replaying: a file of the session and a cursor in it.
+struct Cursor {
+    file: usize,
+    stream: FileStream,
+}
+
+/// The first replayed frame: when it was republished and its recorded capture instant.
+#[derive(Debug, Clone, Copy)]
+struct Anchor {
+    start_ns: u64,
+    capture0_ns: u64,
+}
+
+/// A [`StereoSource`] replaying a recording (see the module docs).
+pub struct ReplaySource {
+    path: PathBuf,
+    session: Session,
+    options: ReplayOptions,
+    index: Index,
+    cursor: Option<Cursor>,
+    next: usize,
+    anchor: Option<Anchor>,
+    /// With [`Rate::Max`]: the frame sent last whose blob pair has not arrived, and when it was
+    /// sent.
+    awaiting: Option<(u64, u64)>,
+    stalls: u64,
+}
+
+impl fmt::Debug for ReplaySource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("ReplaySource")
+            .field("path", &self.path)
+            .field("options", &self.options)
+            .field("frames", &self.index.frames.len())
+            .field("next", &self.next)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ReplaySource {
+    /// Opens the recording at `path` (a `.mcap` file, or a session folder) and builds its frame
+    /// list. Reads every file once; holds no pixels.
+    ///
+    /// # Errors
+    ///
+    /// [`ReplayError`]: bad options, a recording that cannot be opened or is damaged, missing
+    /// topics, bad JSON, an undecodable image or one of another size than its header, frames
+    /// changing size, no frame to replay.
+    pub fn open(path: &Path, options: &ReplayOptions) -> Result<Self, ReplayError> {
+        options.validate()?;
+        let session = Session::open(path).map_err(|e| ReplayError::Open {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let index = index::build(&session, path, options.frames)?;
+        Ok(Self {
+            path: path.to_owned(),
+            session,
+            options: *options,
+            index,
+            cursor: None,
+            next: 0,
+            anchor: None,
+            awaiting: None,
+            stalls: 0,
+        })
+    }
+
+    /// The recording as given.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The options.
+    pub fn options(&self) -> &ReplayOptions {
+        &self.options
+    }
+
+    /// Frames to replay.
+    pub fn frame_count(&self) -> usize {
+        self.index.frames.len()
+    }
+
+    /// Frames in the recording with both images (before [`FrameSelection::Processed`]).
+    pub fn recorded_frame_count(&self) -> u64 {
+        self.index.recorded
+    }
+
+    /// Frame headers in the recording without their two images just before them (the recorder
+    /// missed an image): skipped.
+    pub fn incomplete_frame_count(&self) -> u64 {
+        self.index.incomplete
+    }
+
+    /// The recorded headers of the frames to replay, in order.
+    pub fn recorded_headers(&self) -> impl Iterator<Item = &StereoFrameHeader> {
+        self.index.frames.iter().map(|f| &f.header)
+    }
+
+    /// Frames republished since [`StereoSource::start`].
+    pub fn frames_sent(&self) -> usize {
+        self.next
+    }
+
+    /// Every frame has been republished.
+    pub fn is_finished(&self) -> bool {
+        self.next >= self.index.frames.len()
+    }
+
+    /// With [`Rate::Max`]: frames sent after the stall timeout without segment's answer to the
+    /// previous one.
+    pub fn stalls(&self) -> u64 {
+        self.stalls
+    }
+
+    /// When the next frame is due, `CLOCK_MONOTONIC` ns (0: now); `None` at the end.
+    pub fn next_due_ns(&self) -> Option<u64> {
+        self.index.frames.get(self.next).map(|f| self.due_ns(f))
+    }
+
+    fn due_ns(&self, frame: &Frame) -> u64 {
+        match self.options.rate {
+            Rate::Factor(rate) => self.anchor.map_or(0, |a| {
+                let dt_ns = frame.header.capture_ns().saturating_sub(a.capture0_ns);
+                a.start_ns.saturating_add(scale_ns(dt_ns, rate))
+            }),
+            Rate::Max => self.awaiting.map_or(0, |(_, sent_ns)| {
+                sent_ns.saturating_add(self.options.stall.as_nanos() as u64)
+            }),
+        }
+    }
+
+    /// With [`Rate::Max`]: segment's blob pair of frame `frame_seq` arrived. `true` when that
+    /// was the answer awaited and a next frame exists: it is due now.
+    pub fn acknowledge(&mut self, frame_seq: u64) -> bool {
+        match self.awaiting {
+            Some((seq, _)) if seq == frame_seq && self.options.rate == Rate::Max => {
+                self.awaiting = None;
+                !self.is_finished()
+            }
+            _ => false,
+        }
+    }
+
+    fn vanished(&self, which: Side, reason: String) -> SourceError {
+        SourceError::Vanished {
+            which,
+            device: self.path.display().to_string(),
+            last_sequence: self
+                .next
+                .checked_sub(1)
+                .map_or(0, |k| self.index.frames[k].header.sequence()),
+            reason,
+        }
+    }
+
+    /// Copies the pixels of `at` into `dst`, moving the cursor forward to it.
+    fn copy_image(&mut self, at: ImageRef, dst: &mut [u8]) -> Result<(), String> {
+        let files = self.session.files();
+        let cursor = self.cursor.as_mut().ok_or("not started")?;
+        while cursor.file < at.file {
+            *cursor = Cursor {
+                file: cursor.file + 1,
+                stream: FileStream::new(),
+            };
+        }
+        let file = files
+            .get(at.file)
+            .ok_or("the frame list names a missing file")?;
+        loop {
+            let found = cursor
+                .stream
+                .next(file.bytes(), |m| {
+                    if m.index < at.index {
+                        return Ok(false);
+                    }
+                    if m.index > at.index {
+                        return Err(format!("message {} was passed", at.index));
+                    }
+                    let px = m
+                        .data
+                        .get(at.start..at.end)
+                        .filter(|px| px.len() == dst.len())
+                        .ok_or_else(|| {
+                            format!("message {} changed since it was indexed", m.index)
+                        })?;
+                    dst.copy_from_slice(px);
+                    Ok(true)
+                })
+                .map_err(|e| format!("{}: {e}", file.path().display()))?;
+            match found {
+                Some(Ok(true)) => return Ok(()),
+                Some(Ok(false)) => {}
+                Some(Err(e)) => return Err(format!("{}: {e}", file.path().display())),
+                None => {
+                    return Err(format!(
+                        "{}: ended before message {}",
+                        file.path().display(),
+                        at.index
+                    ));
+                }
+            }
+        }
+    }
+}
+
+/// `dt_ns / rate`, rounded; exact for the rate 1.
+fn scale_ns(dt_ns: u64, rate: f64) -> u64 {
+    if rate == 1.0 {
+        dt_ns
+    } else {
+        (dt_ns as f64 / rate).round() as u64
+    }
+}
+
+/// `capture_ns` moved by `start_ns − capture0_ns` (kept at least 1: 0 means "not stamped").
+fn shifted_ns(capture_ns: u64, capture0_ns: u64, start_ns: u64) -> u64 {
+    let v = i128::from(capture_ns) - i128::from(capture0_ns) + i128::from(start_ns);
+    v.clamp(1, i128::from(u64::MAX)) as u64
+}
+
+impl StereoSource for ReplaySource {
+    fn kind(&self) -> FrameSource {
+        FrameSource::Replay
+    }
+
+    fn geometry(&self) -> FrameGeometry {
+        self.index.geometry
+    }
+
+    /// Rewinds to the first frame.
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.cursor = Some(Cursor {
+            file: 0,
+            stream: FileStream::new(),
+        });
+        self.next = 0;
+        self.anchor = None;
+        self.awaiting = None;
+        self.stalls = 0;
+        Ok(())
+    }
+
+    /// Waits until the next frame is due, copies its images, and says its sequence (the
+    /// recorded `frame_seq`) and capture instant (see [`Stamps`]).
+    fn next_into(
+        &mut self,
+        left: &mut [u8],
+        right: &mut [u8],
+    ) -> Result<Option<CaptureInfo>, SourceError> {
+        if self.cursor.is_none() {
+            return Err(SourceError::NotStarted);
+        }
+        self.index.geometry.check_buffers(left, right)?;
+        let Some(&frame) = self.index.frames.get(self.next) else {
+            return Ok(None);
+        };
+        let due_ns = self.due_ns(&frame);
+        let mut now_ns = monotonic_now_ns();
+        if now_ns < due_ns {
+            std::thread::sleep(Duration::from_nanos(due_ns - now_ns));
+            now_ns = monotonic_now_ns();
+        }
+        if self.awaiting.is_some() {
+            self.stalls += 1;
+        }
+        self.copy_image(frame.left, left)
+            .map_err(|e| self.vanished(Side::Left, e))?;
+        self.copy_image(frame.right, right)
+            .map_err(|e| self.vanished(Side::Right, e))?;
+        let recorded_ns = frame.header.capture_ns();
+        let anchor = *self.anchor.get_or_insert(Anchor {
+            start_ns: now_ns,
+            capture0_ns: recorded_ns,
+        });
+        let capture_ns = match self.options.stamps {
+            Stamps::Recorded => shifted_ns(recorded_ns, anchor.capture0_ns, anchor.start_ns),
+            Stamps::Replay => now_ns,
+        };
+        let sequence = frame.header.sequence();
+        if self.options.rate == Rate::Max {
+            self.awaiting = Some((sequence, now_ns));
+        }
+        self.next += 1;
+        Ok(Some(CaptureInfo {
+            sequence,
+            capture_ns,
+            skew_ns: frame.header.left_right_skew_ns,
+        }))
+    }
+
+    /// Releases the reader's buffers (the files stay mapped for a restart).
+    fn stop(&mut self) {
+        self.cursor = None;
+    }
+}
