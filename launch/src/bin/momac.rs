@@ -1,7 +1,11 @@
 //! `momac`: the project's command-line tool. Subcommands:
 //!
 //! - `momac calibrate`: stereo calibration from checkerboard pairs, written as the rig file
-//!   (needs the `opencv` feature; see `scripts/install-opencv.sh`).
+//!   (needs the `opencv` feature; see `scripts/install-opencv.sh`);
+//! - `momac recover`: makes recordings a crash cut short whole again;
+//! - `momac report`: a recorded session's HTML report;
+//! - `momac replay --check`: re-runs the vision stages on a recording and diffs their
+//!   estimates against the recorded ones.
 //!
 //! Exit codes (STYLE.md §4): 0 done, 2 bad arguments or input that cannot calibrate (too few
 //! usable pairs, no images, a build without OpenCV), 1 a failure while running.
@@ -12,6 +16,12 @@ use clap::{Parser, Subcommand};
 
 #[path = "momac/calibrate.rs"]
 mod calibrate;
+#[path = "momac/recover.rs"]
+mod recover;
+#[path = "momac/replay.rs"]
+mod replay;
+#[path = "momac/report.rs"]
+mod report;
 
 /// momac — the supervisory computer of a vision-guided mobile manipulator.
 #[derive(Debug, Parser)]
@@ -26,6 +36,14 @@ enum Command {
     /// Calibrate the stereo rig from checkerboard image pairs and write the rig file
     /// (Bouguet's convention, as config/rig.toml).
     Calibrate(calibrate::Args),
+    /// Make recordings a crash cut short (no summary, half a chunk) whole again.
+    Recover(recover::Args),
+    /// Write a recorded session's HTML report (trajectories, errors, wheels and joints,
+    /// latency and period histograms).
+    Report(report::Args),
+    /// Check a recording: re-run segment and triangulate on its frames and diff the
+    /// estimates against the recorded ones.
+    Replay(replay::Args),
 }
 
 /// A failure and the exit code it deserves.
@@ -40,6 +58,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse(); // clap prints usage errors itself and exits with 2
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(&args),
+        Command::Recover(args) => recover::run(&args),
+        Command::Report(args) => report::run(&args),
+        Command::Replay(args) => replay::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

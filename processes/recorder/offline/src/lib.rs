@@ -1,0 +1,13 @@
+//! # momac-offline
+//!
+//! Studying a recorded session after the run (issue #6):
+//!
+//! - [`report`]: `momac report SESSION` — a self-contained HTML page with the thesis's figures
+//!   (trajectories, error dynamics, wheel and joint reference/actual/effort, latency and
+//!   period histograms) and a summary table;
+//! - [`replay_check`]: `momac replay --check FILE` — re-runs the vision stages (segment,
+//!   triangulate) on the recorded frames and diffs their estimates against the recorded ones.
+#![warn(missing_docs)]
+
+pub mod replay_check;
+pub mod report;
