@@ -561,8 +561,12 @@ fn kill_9_of_any_stage_mid_run_is_survived_and_still_grips() {
         },
     );
     let watcher = Watcher::new(&trial.run, &trial.launch);
-    let names = common::PROCESS_BINARIES;
-    let mut pids: Vec<(&str, u32)> = names.iter().map(|n| (*n, watcher.ready_pid(n))).collect();
+    // This launch file runs the loop without the recorder (tests/recorder.rs kills that).
+    let mut pids: Vec<(&str, u32)> = common::PROCESS_BINARIES
+        .iter()
+        .filter(|n| **n != "recorder")
+        .map(|n| (*n, watcher.ready_pid(n)))
+        .collect();
     std::thread::sleep(Duration::from_secs(1));
     for victim in ["capture", "segment", "triangulate", "control", "bridge"] {
         let old = pids.iter().find(|(n, _)| *n == victim).unwrap().1;

@@ -21,7 +21,8 @@ pub fn workspace() -> PathBuf {
 }
 
 /// Every process binary (each is also its package's name).
-pub const PROCESS_BINARIES: [&str; 6] = [
+pub const PROCESS_BINARIES: [&str; 7] = [
+    "recorder",
     "sim",
     "bridge",
     "capture",
@@ -51,7 +52,7 @@ pub fn binary(name: &str) -> PathBuf {
             .args(PROCESS_BINARIES.iter().flat_map(|b| ["-p", b]))
             .args(["-p", "momac-launch"])
             .args(PROCESS_BINARIES.iter().flat_map(|b| ["--bin", b]))
-            .args(["--bin", "launch"])
+            .args(["--bin", "launch", "--bin", "momac"])
             .env("CARGO_TARGET_DIR", &target_dir);
         if release {
             cmd.arg("--release");
@@ -61,7 +62,7 @@ pub fn binary(name: &str) -> PathBuf {
             .expect("running cargo build for the process binaries");
         assert!(
             status.success(),
-            "cargo build of {PROCESS_BINARIES:?} and launch failed"
+            "cargo build of {PROCESS_BINARIES:?}, launch and momac failed"
         );
         profile_dir
     });
