@@ -177,6 +177,26 @@ impl From<&CameraBlob> for CameraBlobJson {
     }
 }
 
+impl From<&CameraBlobJson> for CameraBlob {
+    fn from(b: &CameraBlobJson) -> Self {
+        Self {
+            seen: u8::from(b.seen),
+            m00: b.m00,
+            m10: b.m10,
+            m01: b.m01,
+            m20: b.m20,
+            m11: b.m11,
+            m02: b.m02,
+            centroid_u_px: b.centroid_u_px,
+            centroid_v_px: b.centroid_v_px,
+            orientation_rad: b.orientation_rad,
+            major_axis_px: b.major_axis_px,
+            minor_axis_px: b.minor_axis_px,
+            ..CameraBlob::default()
+        }
+    }
+}
+
 /// `/vision/blobs`: both cameras' blobs of one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 pub struct BlobPairJson {
@@ -194,6 +214,17 @@ impl From<&BlobPair> for BlobPairJson {
             trace: (&b.trace).into(),
             left: (&b.left).into(),
             right: (&b.right).into(),
+        }
+    }
+}
+
+/// A recorded blob pair back as the message (the replay check feeds it to triangulate).
+impl From<&BlobPairJson> for BlobPair {
+    fn from(j: &BlobPairJson) -> Self {
+        Self {
+            trace: (&j.trace).into(),
+            left: (&j.left).into(),
+            right: (&j.right).into(),
         }
     }
 }

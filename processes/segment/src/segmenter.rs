@@ -426,6 +426,29 @@ impl StereoSegmenter {
         )
     }
 
+    /// Segmenters for `header`'s geometry set up as `config` says: its blob selection
+    /// (`global`, `largest`, `tracking`) and tracking gate. The `segment` process and the
+    /// offline replay check both build theirs here, so a replayed recording is segmented
+    /// exactly as it was live.
+    ///
+    /// # Errors
+    ///
+    /// As [`StereoSegmenter::for_header`].
+    pub fn configured(
+        config: &SegmentConfig,
+        header: &StereoFrameHeader,
+    ) -> Result<Self, CreateError> {
+        let mut s = Self::for_header(config, header)?;
+        s.set_selection(match config.selection {
+            momac_types::config::BlobSelection::Global => Selection::Global,
+            momac_types::config::BlobSelection::Largest => Selection::Largest,
+            momac_types::config::BlobSelection::Tracking => Selection::Tracking,
+        });
+        s.left_mut().set_tracking_gate(config.tracking_gate_px);
+        s.right_mut().set_tracking_gate(config.tracking_gate_px);
+        Ok(s)
+    }
+
     /// Sets the selection of both cameras (see [`Segmenter::set_selection`]).
     pub fn set_selection(&mut self, selection: Selection) {
         self.left.set_selection(selection);

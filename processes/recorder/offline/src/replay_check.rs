@@ -42,10 +42,10 @@ use momac_recorder::json::{
 };
 use momac_recorder::topics;
 use momac_recording::{RecordingError, Session};
-use momac_segment::{Selection, StereoSegmenter};
+use momac_segment::StereoSegmenter;
 use momac_triangulate::Triangulate;
-use momac_types::config::{BlobSelection, Config, SegmentConfig};
-use momac_types::msg::{BlobPair, CameraBlob, Encoding, StereoFrameHeader, Trace};
+use momac_types::config::{Config, SegmentConfig};
+use momac_types::msg::{BlobPair, Encoding, StereoFrameHeader, Trace};
 
 #[cfg(test)]
 mod tests;
@@ -490,22 +490,6 @@ struct Rerun {
     report: CheckReport,
 }
 
-/// The segmenter the segment process builds for frames shaped like `header`.
-fn segmenter_for(
-    cfg: &SegmentConfig,
-    header: &StereoFrameHeader,
-) -> Result<StereoSegmenter, momac_segment::CreateError> {
-    let mut s = StereoSegmenter::for_header(cfg, header)?;
-    s.set_selection(match cfg.selection {
-        BlobSelection::Global => Selection::Global,
-        BlobSelection::Largest => Selection::Largest,
-        BlobSelection::Tracking => Selection::Tracking,
-    });
-    s.left_mut().set_tracking_gate(cfg.tracking_gate_px);
-    s.right_mut().set_tracking_gate(cfg.tracking_gate_px);
-    Ok(s)
-}
-
 impl Rerun {
     fn recorded_frame(&mut self) {
         self.report.recorded_frames += 1;
@@ -569,12 +553,14 @@ impl Rerun {
                 == (header.width_px, header.height_px, header.stride_bytes)
         };
         if !self.segmenter.as_ref().is_some_and(fits) {
-            self.segmenter = Some(segmenter_for(&self.segment_config, header).map_err(|e| {
-                CheckError::Segment {
-                    frame_seq: seq,
-                    message: e.to_string(),
-                }
-            })?);
+            self.segmenter = Some(
+                StereoSegmenter::configured(&self.segment_config, header).map_err(|e| {
+                    CheckError::Segment {
+                        frame_seq: seq,
+                        message: e.to_string(),
+                    }
+                })?,
+            );
         }
         let Some(segmenter) = self.segmenter.as_mut() else {
             return Ok(());
@@ -602,7 +588,7 @@ impl Rerun {
                         recomputed: format!("error: {e}"),
                     }],
                 );
-                blob_pair_from(&recorded)
+                BlobPair::from(&recorded)
             }
         };
         self.triangulate_pair(&pair);
@@ -613,7 +599,7 @@ impl Rerun {
     /// processed live whose images are not in the recording).
     fn catch_up(&mut self, k: usize) {
         while self.next_blob < k {
-            let pair = blob_pair_from(&self.recorded.blobs[self.next_blob]);
+            let pair = BlobPair::from(&self.recorded.blobs[self.next_blob]);
             self.next_blob += 1;
             self.report.frames_without_images += 1;
             self.triangulate_pair(&pair);
@@ -653,30 +639,6 @@ impl Rerun {
             self.report
                 .push(recorded.trace.frame_seq, topics::BLOBS.name, d.fields);
         }
-    }
-}
-
-/// A recorded blob pair as the message triangulate received.
-fn blob_pair_from(j: &BlobPairJson) -> BlobPair {
-    let blob = |b: &CameraBlobJson| CameraBlob {
-        seen: u8::from(b.seen),
-        m00: b.m00,
-        m10: b.m10,
-        m01: b.m01,
-        m20: b.m20,
-        m11: b.m11,
-        m02: b.m02,
-        centroid_u_px: b.centroid_u_px,
-        centroid_v_px: b.centroid_v_px,
-        orientation_rad: b.orientation_rad,
-        major_axis_px: b.major_axis_px,
-        minor_axis_px: b.minor_axis_px,
-        ..CameraBlob::default()
-    };
-    BlobPair {
-        trace: Trace::from(&j.trace),
-        left: blob(&j.left),
-        right: blob(&j.right),
     }
 }
 

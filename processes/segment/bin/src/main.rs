@@ -13,8 +13,8 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Parser;
 use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
-use momac_segment::{Roi, Selection, StereoSegmenter};
-use momac_types::config::{self, BlobSelection, ConfigError, SegmentConfig};
+use momac_segment::{Roi, StereoSegmenter};
+use momac_types::config::{self, ConfigError, SegmentConfig};
 use momac_types::msg::{BlobPair, CameraBlob, Stage, StereoFrameHeader};
 use tracing::{info, warn};
 
@@ -46,14 +46,7 @@ fn segmenter_for(
     cfg: &SegmentConfig,
     header: &StereoFrameHeader,
 ) -> Result<StereoSegmenter, momac_segment::CreateError> {
-    let mut s = StereoSegmenter::for_header(cfg, header)?;
-    s.set_selection(match cfg.selection {
-        BlobSelection::Global => Selection::Global,
-        BlobSelection::Largest => Selection::Largest,
-        BlobSelection::Tracking => Selection::Tracking,
-    });
-    s.left_mut().set_tracking_gate(cfg.tracking_gate_px);
-    s.right_mut().set_tracking_gate(cfg.tracking_gate_px);
+    let s = StereoSegmenter::configured(cfg, header)?;
     info!(
         "segment: frames {}x{} (stride {}), threshold {}, min area {} px, selection {} (tracking gate {} px)",
         header.width_px,

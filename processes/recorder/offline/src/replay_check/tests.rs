@@ -95,8 +95,9 @@ fn live_run(config: &Config) -> Vec<Item> {
         if SKIPPED.contains(&seq) {
             continue;
         }
-        let s = segmenter
-            .get_or_insert_with(|| segmenter_for(&config.controller.segment, &header).unwrap());
+        let s = segmenter.get_or_insert_with(|| {
+            StereoSegmenter::configured(&config.controller.segment, &header).unwrap()
+        });
         let payload = [left, right].concat();
         let mut pair = s.step(&header, &payload).unwrap();
         assert!(pair.left.is_seen() && pair.right.is_seen(), "frame {seq}");
