@@ -192,8 +192,8 @@ impl Stats {
         bump(&self.inner.messages_in, n);
     }
 
-    /// Counts `n` messages out (ports count what they publish themselves, with
-    /// [`Stats::count_published`]).
+    /// Counts `n` messages out that are not samples on a port (bridge's serial commands);
+    /// ports count what they publish themselves, in `published` too.
     pub fn count_out(&self, n: u64) {
         bump(&self.inner.messages_out, n);
     }

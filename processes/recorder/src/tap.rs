@@ -87,6 +87,7 @@ pub struct Tap {
     missed: MissedCounter,
     world: Option<WorldTruth>,
     estimate: Option<TargetEstimate>,
+    telemetry: Option<RobotTelemetry>,
     tf_period_ns: u64,
     last_tf_ns: Option<u64>,
 }
@@ -102,6 +103,7 @@ impl Tap {
             missed: MissedCounter::new(),
             world: None,
             estimate: None,
+            telemetry: None,
             tf_period_ns,
             last_tf_ns: None,
         }
@@ -185,6 +187,9 @@ impl Tap {
         } else if let Some(e) = any.downcast_ref::<TargetEstimate>() {
             self.estimate = Some(*e);
         } else {
+            if let Some(t) = any.downcast_ref::<RobotTelemetry>() {
+                self.telemetry = Some(*t);
+            }
             return;
         }
         let due = self
@@ -192,9 +197,18 @@ impl Tap {
             .is_none_or(|t| now_ns.saturating_sub(t) >= self.tf_period_ns);
         if due {
             self.last_tf_ns = Some(now_ns);
-            let tf: FrameTransforms =
-                self.scene
-                    .transforms(self.world.as_ref(), self.estimate.as_ref(), log);
+            // The arm as sim says it is; on a real robot (no world truth) as its potentiometers
+            // and servo pulses say.
+            let arm = match (&self.world, &self.telemetry) {
+                (None, Some(t)) => Some(self.scene.arm_pose_from_telemetry(t)),
+                _ => None,
+            };
+            let tf: FrameTransforms = self.scene.transforms_with_arm(
+                self.world.as_ref(),
+                arm.as_ref(),
+                self.estimate.as_ref(),
+                log,
+            );
             let scene: SceneUpdate =
                 self.scene
                     .scene(self.world.as_ref(), self.estimate.as_ref(), log);
@@ -315,6 +329,35 @@ mod tests {
         );
         let j: json::StereoFrameJson = serde_json::from_slice(&head.data).unwrap();
         assert_eq!(StereoFrameHeader::from(&j), h);
+    }
+
+    #[test]
+    fn without_a_world_the_arm_in_the_frame_tree_follows_the_telemetry() {
+        let config = config();
+        let mut tap = Tap::new(EpochClock::from_pair(0, 0), &config, 0);
+        let mut t = RobotTelemetry::default();
+        t.nodes[momac_types::msg::telemetry::node::LINK1].measured_counts = 300;
+        t.nodes[momac_types::msg::telemetry::node::LINK2].measured_counts = 700;
+        let mut out = Vec::new();
+        tap.message(&t, 1, &mut out);
+        tap.message(&TargetEstimate::default(), 2, &mut out);
+        let tf = out
+            .iter()
+            .find(|e| e.topic == topics::TF)
+            .expect("a frame tree");
+        let tf: FrameTransforms = prost::Message::decode(tf.data.as_slice()).unwrap();
+        let model = SceneModel::new(&config);
+        let want =
+            model.transforms_with_arm(None, Some(&model.arm_pose_from_telemetry(&t)), None, 0);
+        let root = foxglove_msgs::frame::ROBOT;
+        let got = foxglove_msgs::compose_mm(&tf, root, foxglove_msgs::frame::GRIPPER).unwrap();
+        let expected =
+            foxglove_msgs::compose_mm(&want, root, foxglove_msgs::frame::GRIPPER).unwrap();
+        assert!((got.translation.vector - expected.translation.vector).norm() < 1e-6);
+        let straight = model.transforms(None, None, 0);
+        let straight =
+            foxglove_msgs::compose_mm(&straight, root, foxglove_msgs::frame::GRIPPER).unwrap();
+        assert!((got.translation.vector - straight.translation.vector).norm() > 1.0);
     }
 
     #[test]

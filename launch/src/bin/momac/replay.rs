@@ -6,8 +6,8 @@
 //! metadata, so "the same configuration" is the default; `--config DIR` checks what another
 //! configuration would have computed.
 //!
-//! Live replay into the running pipeline is capture's `--source replay:FILE`
-//! (`launch/replay.toml`); this command is the offline half.
+//! Live replay into the running pipeline is capture's `--source replay:FILE` in a launch file
+//! (README, "Recordings"); this command is the offline half.
 
 use std::path::{Path, PathBuf};
 

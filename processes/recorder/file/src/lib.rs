@@ -6,7 +6,7 @@
 //! - [`read`]: a session folder's files in order, memory-mapped, their messages and metadata;
 //! - [`writer`]: chunked, compressed (lz4 by default, zstd or none) files flushed at least every
 //!   second, rotated by size or duration, locked while written;
-//! - [`recover`]: a file a crash cut short (no summary, half a chunk) rewritten whole, with
+//! - [`mod@recover`]: a file a crash cut short (no summary, half a chunk) rewritten whole, with
 //!   every message that reached the disk.
 //!
 //! Nothing here knows the pipeline's messages: topics, schemas and payloads are bytes from

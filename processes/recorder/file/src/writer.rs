@@ -5,7 +5,7 @@
 //!
 //! Files are only ever appended to: chunks are built in memory and written whole when they end
 //! (the MCAP writer's `disable_seeking` mode), so what a crash leaves on disk is a run of whole
-//! records followed by at most one cut one, which [`crate::recover`] drops.
+//! records followed by at most one cut one, which [`crate::recover()`] drops.
 
 use std::collections::BTreeMap;
 use std::fmt;
