@@ -1,1 +1,5 @@
-//! Benchmarks of momac live in `benches/`.
+//! Benchmarks of momac live in `benches/`. This library holds what the bench targets share:
+//! the result tables each one writes for `BENCHMARKS.md` ([`results`]).
+#![warn(missing_docs)]
+
+pub mod results;
