@@ -260,7 +260,7 @@ fn text_row(label: String, text: &str, columns: usize) -> Vec<String> {
 
 fn main() -> Result<()> {
     momac_harness::init_logging();
-    let test_mode = std::env::args().any(|a| a == "--test");
+    let test_mode = momac_benches::results::test_mode();
     let ticks_per_config: u64 = if test_mode { 300 } else { 5000 };
     let ticks_per_block = ticks_per_config / BLOCKS;
     let core = last_core()?;

@@ -1,126 +1,305 @@
-//! End-to-end latency of the whole pipeline in simulation at 30 fps: `launch` runs sim,
-//! bridge, capture, segment, triangulate and control (release build), and the session's
-//! report gives each stage's latency and the chain from the frame's capture instant to the
-//! command's last byte handed to the serial port (`bridge.e2e`).
+//! The whole pipeline end to end (issue #8 items 3 and 5): `launch` runs the simulated closed
+//! loop — sim, bridge, capture, segment, triangulate, control, and the recorder — from the
+//! release binaries, and each run's session report gives every stage's latency, the chain from
+//! a frame's capture instant to the command's last byte handed to the serial port
+//! (`bridge.e2e`), and what each process used and did (`report.json`'s `usage`: CPU time read
+//! from `/proc` when it ended, its final counters).
 //!
-//! Two runs: control triggered by each estimate (`--trigger estimate`, fill-ins only after
-//! 50 ms of silence: the pipeline's own latency) and control on its 20 ms period (the default: adds the
-//! wait for the next tick).
+//! The runs, one after another:
+//! - **30 fps in simulation** (`capture --source sim`), 15 s each: recorder on (lz4) and off,
+//!   pinned as `launch/sim.toml` pins (pipeline on core 0, sim/capture/recorder on core 1) and
+//!   not pinned (same real-time priorities, any core);
+//! - **where the time goes**: pinned, no recorder, control answering each estimate
+//!   (`--trigger estimate`) instead of on its 20 ms tick;
+//! - **the recorder** with `--compression none` and `zstd` (lz4 is the first run);
+//! - **max rate**: the first run's recording replayed (`capture --source replay:… --rate max`:
+//!   the next frame goes out when segment has answered the last), recorder on and off, pinned
+//!   and not.
 //!
-//! `cargo bench -p momac-benches --bench pipeline` (a full run until the grip, ≈ 20 s each);
-//! with `-- --test` one short run, to check that it works.
+//! It writes two result files, `pipeline.json` and `recorder.json` (`momac_benches::results`).
+//!
+//! `cargo bench -p momac-benches --bench pipeline` (≈ 3 min); `cargo test -p momac-benches
+//! --benches` (or `-- --test`) does one short run of each kind with the debug binaries, to
+//! check that it works.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+use anyhow::{Context, Result, bail, ensure};
+use momac_benches::results::{
+    self, Results, THESIS_CONTROL_PERIOD_NS, THESIS_VISION_PERIOD_NS, Table, share_of, thesis_row,
+};
+use momac_recording::Session;
+use serde_json::Value;
+
+/// The stages in pipeline order, with their tags in the session report.
+const STAGES: [(&str, &str); 6] = [
+    ("capture", "capture"),
+    ("segment", "segment"),
+    ("triangulate", "triangulate"),
+    ("control", "control"),
+    ("bridge", "bridge"),
+    ("e2e: capture instant → command on the wire", "bridge.e2e"),
+];
+
+/// The processes whose CPU the tables show, in launch order.
+const PROCESSES: [&str; 7] = [
+    "recorder",
+    "sim",
+    "bridge",
+    "segment",
+    "triangulate",
+    "control",
+    "capture",
+];
+
+/// Runs started so far: each gets its own iceoryx2 prefix.
+static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// Bytes of one stereo pair at 640×480 mono8: what the recorder's MB/s is compared with.
+const PAIR_BYTES: f64 = 2.0 * 640.0 * 480.0;
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// Builds the process binaries in this bench's profile directory; returns it.
-fn build() -> PathBuf {
-    let exe = std::env::current_exe().expect("bench path");
+/// Builds launch and the process binaries in this bench's own profile (release under
+/// `cargo bench`, debug under `cargo test --benches`); returns their folder.
+fn build() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("bench path")?;
     let profile_dir = exe
         .parent()
         .and_then(Path::parent)
-        .expect("target/<profile>");
-    let target_dir = profile_dir.parent().expect("target dir");
+        .context("target/<profile>")?;
+    let target_dir = profile_dir.parent().context("target dir")?;
+    let release = profile_dir.file_name().is_some_and(|n| n == "release");
     let mut cmd = Command::new(env!("CARGO"));
     cmd.current_dir(workspace())
-        .args(["build", "--quiet", "--release"])
+        .args(["build", "--quiet"])
         .env("CARGO_TARGET_DIR", target_dir);
-    for p in [
-        "sim",
-        "bridge",
-        "capture",
-        "segment",
-        "triangulate",
-        "control",
-    ] {
+    if release {
+        cmd.arg("--release");
+    }
+    for p in PROCESSES {
         cmd.args(["-p", p, "--bin", p]);
     }
     cmd.args(["-p", "momac-launch", "--bin", "launch"]);
-    assert!(
-        cmd.status().expect("cargo build").success(),
-        "cargo build failed"
+    let status = cmd.status().context("running cargo build")?;
+    ensure!(
+        status.success(),
+        "cargo build of the process binaries failed"
     );
-    target_dir.join("release")
+    Ok(profile_dir.to_path_buf())
 }
 
-/// One run; the report.json of its session.
-/// `control_period_ms` of the run's timing file (frames at 30 fps either way).
-fn run(
-    bin: &Path,
-    name: &str,
-    control_args: &str,
-    control_period_ms: f64,
+/// Where the frames come from.
+#[derive(Clone)]
+enum Source {
+    /// Rendered from sim's world truth at the timing file's 30 fps.
+    Sim,
+    /// A recorded session, as fast as segment takes it.
+    ReplayMax(PathBuf),
+}
+
+/// One run's configuration.
+#[derive(Clone)]
+struct Variant {
+    /// Its name (session and iceoryx2 prefix).
+    name: &'static str,
+    /// What the tables call it.
+    label: &'static str,
+    source: Source,
+    /// Pinned as `launch/sim.toml` (else no `cpu` key: the scheduler places them).
+    pinned: bool,
+    /// The recorder's `--compression`, or no recorder.
+    recorder: Option<&'static str>,
+    /// Control answers each estimate (`--trigger estimate`) instead of its 20 ms tick.
+    on_estimate: bool,
+    /// Run length (sim source; a replay ends when the recording does).
     duration_s: u32,
-) -> serde_json::Value {
-    let dir = std::env::temp_dir().join(format!("momac-bench-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(dir.join("iox")).unwrap();
-    let timing = dir.join("timing.toml");
-    let text = std::fs::read_to_string(workspace().join("config/timing.toml"))
-        .unwrap()
-        .replace(
-            "control_period_ms = 20.0",
-            &format!("control_period_ms = {control_period_ms}"),
-        );
-    std::fs::write(&timing, text).unwrap();
+}
+
+/// What one run gave.
+struct RunResult {
+    variant: Variant,
+    report: Value,
+    session: PathBuf,
+}
+
+impl RunResult {
+    fn latency(&self, tag: &str) -> Option<&Value> {
+        ["stages", "end_to_end"]
+            .iter()
+            .filter_map(|g| self.report[*g].as_array())
+            .flatten()
+            .find(|r| r["tag"] == tag)
+    }
+
+    fn usage(&self, process: &str) -> Option<&Value> {
+        self.report["run"]["processes"]
+            .as_array()
+            .or_else(|| self.report["processes"].as_array())?
+            .iter()
+            .find(|p| p["name"] == process)
+            .map(|p| &p["usage"])
+    }
+
+    fn count(&self, process: &str, field: &str) -> Option<u64> {
+        self.usage(process)?[field].as_u64()
+    }
+
+    /// Capture's frame interval (its loop period): count and mean, ns.
+    fn frame_interval(&self) -> Option<(u64, f64)> {
+        let row = self.report["loop_periods"]
+            .as_array()?
+            .iter()
+            .find(|r| r["tag"] == "capture.period")?;
+        Some((row["count"].as_u64()?, row["mean_ns"].as_f64()?))
+    }
+
+    /// Frames per second the capture sustained: 1 / its mean frame interval.
+    fn fps(&self) -> Option<f64> {
+        let (_, mean_ns) = self.frame_interval()?;
+        (mean_ns > 0.0).then(|| 1e9 / mean_ns)
+    }
+
+    /// The wall time the frames took (first to last frame): what a replay's CPU share is
+    /// measured over (the processes are idle, at ~0 CPU, before the first frame and after the
+    /// last).
+    fn frame_span_s(&self) -> Option<f64> {
+        let (count, mean_ns) = self.frame_interval()?;
+        Some(count as f64 * mean_ns / 1e9).filter(|s| *s > 0.0)
+    }
+
+    /// CPU of `process` in % of one core: over its life for a sim run, over the frames'
+    /// span for a replay.
+    fn cpu_percent(&self, process: &str) -> Option<f64> {
+        let u = self.usage(process)?;
+        match self.variant.source {
+            Source::Sim => u["cpu_percent"].as_f64(),
+            Source::ReplayMax(_) => Some(100.0 * u["cpu_s"].as_f64()? / self.frame_span_s()?),
+        }
+    }
+
+    /// Messages the vision stages lost to overflow or skipped as stale.
+    fn vision_dropped(&self) -> u64 {
+        ["segment", "triangulate"]
+            .iter()
+            .filter_map(|p| self.count(p, "dropped"))
+            .sum()
+    }
+}
+
+fn launch_file(v: &Variant, dir: &Path, timing: &Path) -> String {
     let port = dir.join("robot.tty");
-    let text = format!(
+    let cpu = |core: u32| {
+        if v.pinned {
+            format!("cpu = {core}\n")
+        } else {
+            String::new()
+        }
+    };
+    // Short: the iceoryx2 event sockets' paths (root + prefix + name) must fit sun_path.
+    let prefix = format!(
+        "mb{}_{}_",
+        std::process::id(),
+        RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+    );
+    let duration_s = match v.source {
+        Source::Sim => v.duration_s,
+        Source::ReplayMax(_) => 120,
+    };
+    let mut text = format!(
         r#"[run]
 name = "{name}"
-duration_s = {duration_s}
 session_dir = "{sessions}"
-iox_prefix = "bench{pid}_{name}_"
-heartbeat_period_ms = 500
+iox_prefix = "{prefix}"
+heartbeat_period_ms = 250
+end_on_done = {end_on_done}
+duration_s = {duration_s}
 
 [defaults]
 config = "config"
 timing = "{timing}"
 restart = "never"
-
-[[process]]
-name = "sim"
-binary = "sim"
-args = ["--port", "{port}", "--scenario", "config/scenarios/static-1500-ahead.toml"]
-cpu = 1
-
-[[process]]
-name = "bridge"
-binary = "bridge"
-args = ["--port", "{port}"]
-cpu = 0
-
-[[process]]
-name = "capture"
-binary = "capture"
-cpu = 1
-
-[[process]]
-name = "segment"
-binary = "segment"
-cpu = 0
-
-[[process]]
-name = "triangulate"
-binary = "triangulate"
-cpu = 0
-
-[[process]]
-name = "control"
-binary = "control"
-args = [{control_args}]
-cpu = 0
 "#,
+        name = v.name,
         sessions = dir.join("sessions").display(),
-        pid = std::process::id(),
-        port = port.display(),
         timing = timing.display(),
+        // A sim run goes its full length (the grip at ~8 s does not end it); a replay ends
+        // when capture says the recording is done.
+        end_on_done = matches!(v.source, Source::ReplayMax(_)),
     );
-    let file = dir.join("bench.toml");
-    std::fs::write(&file, text).unwrap();
+    if let Some(compression) = v.recorder {
+        text += &format!(
+            "\n[[process]]\nname = \"recorder\"\nbinary = \"recorder\"\nargs = [\"--compression\", \"{compression}\"]\n{}",
+            cpu(1)
+        );
+    }
+    text += &format!(
+        "\n[[process]]\nname = \"sim\"\nbinary = \"sim\"\nargs = [\"--port\", \"{port}\", \"--scenario\", \"config/scenarios/static-1500-ahead.toml\"]\n{}",
+        cpu(1),
+        port = port.display()
+    );
+    text += &format!(
+        "\n[[process]]\nname = \"bridge\"\nbinary = \"bridge\"\nargs = [\"--port\", \"{port}\"]\npriority = 80\n{}",
+        cpu(0),
+        port = port.display()
+    );
+    text += &format!(
+        "\n[[process]]\nname = \"segment\"\nbinary = \"segment\"\n{}",
+        cpu(0)
+    );
+    text += &format!(
+        "\n[[process]]\nname = \"triangulate\"\nbinary = \"triangulate\"\n{}",
+        cpu(0)
+    );
+    let capture_args = match &v.source {
+        Source::Sim => r#"["--source", "sim"]"#.to_owned(),
+        Source::ReplayMax(session) => format!(
+            r#"["--source", "replay:{}", "--rate", "max", "--frames", "all", "--stamps", "replay"]"#,
+            session.display()
+        ),
+    };
+    text += &format!(
+        "\n[[process]]\nname = \"capture\"\nbinary = \"capture\"\nargs = {capture_args}\n{}",
+        cpu(1)
+    );
+    // Control after capture, so launch (which stops in reverse order) stops it first: a
+    // control still ticking after the last frame would send commands on an ever older
+    // estimate (a fill-in every 20 ms until it is stopped), and their e2e — 60, 80, 100 ms —
+    // would be the run's tail, a measure of the shutdown rather than of the pipeline.
+    let control_args = if v.on_estimate {
+        r#"args = ["--trigger", "estimate"]"#
+    } else {
+        ""
+    };
+    text += &format!(
+        "\n[[process]]\nname = \"control\"\nbinary = \"control\"\n{control_args}\npriority = 70\n{}",
+        cpu(0)
+    );
+    text
+}
+
+/// Runs `v` under launch; its session folder stays in `root` until the bench ends.
+fn run(bin: &Path, root: &Path, v: &Variant) -> Result<RunResult> {
+    let dir = root.join(v.name);
+    std::fs::create_dir_all(dir.join("iox")).with_context(|| format!("{}", dir.display()))?;
+    // momac's timing; with control on each estimate its period is the frame period, so a
+    // fill-in command comes only after 50 ms without an estimate.
+    let timing = dir.join("timing.toml");
+    let base = std::fs::read_to_string(workspace().join("config/timing.toml"))
+        .context("config/timing.toml")?;
+    let text = if v.on_estimate {
+        base.replace("control_period_ms = 20.0", "control_period_ms = 33.333333")
+    } else {
+        base
+    };
+    std::fs::write(&timing, text)?;
+    let file = dir.join(format!("{}.toml", v.name));
+    std::fs::write(&file, launch_file(v, &dir, &timing))?;
+    eprintln!("pipeline: {} ({})", v.label, v.name);
     let status = Command::new(bin.join("launch"))
         .current_dir(workspace())
         .arg(&file)
@@ -129,87 +308,558 @@ cpu = 0
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::null())
         .status()
-        .expect("launch");
-    assert!(status.success(), "launch failed: {status}");
+        .context("running launch")?;
     let session = std::fs::read_dir(dir.join("sessions"))
-        .unwrap()
+        .context("no session folder")?
         .flatten()
         .next()
-        .expect("a session")
+        .context("no session")?
         .path();
-    let report = std::fs::read_to_string(session.join("report.json")).unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
-    serde_json::from_str(&report).unwrap()
+    ensure!(
+        status.success(),
+        "{}: launch failed ({status}); logs in {}",
+        v.name,
+        session.join("logs").display()
+    );
+    let path = session.join("report.json");
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?,
+    )
+    .with_context(|| format!("{}: not JSON", path.display()))?;
+    Ok(RunResult {
+        variant: v.clone(),
+        report,
+        session,
+    })
 }
 
-fn row<'a>(report: &'a serde_json::Value, tag: &str) -> Option<&'a serde_json::Value> {
-    ["stages", "end_to_end"]
-        .iter()
-        .filter_map(|g| report[*g].as_array())
-        .flatten()
-        .find(|r| r["tag"] == tag)
+fn ms(ns: Option<u64>) -> String {
+    ns.map_or("–".to_owned(), |ns| format!("{:.2}", ns as f64 / 1e6))
 }
 
-fn print(title: &str, report: &serde_json::Value) {
-    println!(
-        "\n{title} ({} s, {})",
-        report["run"]["duration_s"], report["run"]["end_reason"]
+fn field_ns(row: Option<&Value>, key: &str) -> Option<u64> {
+    row?[key].as_u64()
+}
+
+fn opt<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
+    v.map_or("–".to_owned(), f)
+}
+
+/// e2e latency, throughput and losses: one row per run.
+fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
+    let columns: Vec<String> = [
+        "configuration",
+        "e2e p50 ms",
+        "e2e p99 ms",
+        "e2e p99.9 ms",
+        "e2e max ms",
+        "fps sustained",
+        "frames",
+        "frames without an estimate",
+        "dropped by segment + triangulate",
+        "estimates superseded before control's tick",
+        "recorder missed",
+        "e2e p99 / 180 ms",
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    let mut rows = Vec::new();
+    for r in runs {
+        let e2e = r.latency("bridge.e2e");
+        let frames = r.count("capture", "messages_published");
+        let estimates = r.count("triangulate", "messages_published");
+        rows.push(vec![
+            r.variant.label.to_owned(),
+            ms(field_ns(e2e, "p50_ns")),
+            ms(field_ns(e2e, "p99_ns")),
+            ms(field_ns(e2e, "p999_ns")),
+            ms(field_ns(e2e, "max_ns")),
+            opt(r.fps(), |f| format!("{f:.1}")),
+            opt(frames, |f| f.to_string()),
+            match (frames, estimates) {
+                (Some(f), Some(e)) => f.saturating_sub(e).to_string(),
+                _ => "–".to_owned(),
+            },
+            r.vision_dropped().to_string(),
+            opt(r.count("control", "dropped"), |d| d.to_string()),
+            match r.variant.recorder {
+                None => "no recorder".to_owned(),
+                Some(_) => {
+                    recorded(&r.session).map_or_else(|e| format!("{e:#}"), |x| x.missed.to_string())
+                }
+            },
+            opt(field_ns(e2e, "p99_ns"), |ns| {
+                share_of(ns as f64, THESIS_VISION_PERIOD_NS)
+            }),
+        ]);
+    }
+    rows.push(thesis_row(
+        "thesis: vision period 180 ms (one stereo pair processed per period)",
+        columns.len(),
+        "100 %",
+    ));
+    Table {
+        title: title.to_owned(),
+        columns,
+        rows,
+        notes: vec![
+            "e2e = bridge.e2e: from the frame's capture instant (its trace stamp) to the last byte of the command it led to handed to the serial port; percentiles from the merged HdrHistogram interval logs of the whole run (launch's report.json)".into(),
+            "frames without an estimate: in flight when the run ended (launch stops the processes in reverse start order, triangulate before segment); frames and estimates: capture's and triangulate's own final counts of samples published (their last stats, sent at shutdown); dropped: what segment and triangulate counted as lost to overflow or skipped as stale; superseded: estimates control skipped because a newer one had arrived by its tick (it acts on the newest); fps: 1 / capture's mean frame interval (its loop period histogram)".into(),
+            "ratio: e2e p99 against the thesis's vision period (180 ms)".into(),
+        ],
+    }
+}
+
+/// Per-stage latency: one row per stage, one column per run.
+fn stage_table(title: &str, runs: &[&RunResult]) -> Table {
+    let mut columns = vec!["stage".to_owned()];
+    columns.extend(
+        runs.iter()
+            .map(|r| format!("{}: p50 / p99 / p99.9 / max ms", r.variant.label)),
     );
-    println!(
-        "  {:<12} {:>7} {:>9} {:>9} {:>9}",
-        "stage", "count", "p50 ms", "p99 ms", "max ms"
-    );
-    for tag in [
-        "capture",
+    columns.push("first run's p99 / 180 ms".into());
+    let mut rows = Vec::new();
+    for (label, tag) in STAGES {
+        let mut row = vec![label.to_owned()];
+        for r in runs {
+            let l = r.latency(tag);
+            row.push(format!(
+                "{} / {} / {} / {}",
+                ms(field_ns(l, "p50_ns")),
+                ms(field_ns(l, "p99_ns")),
+                ms(field_ns(l, "p999_ns")),
+                ms(field_ns(l, "max_ns"))
+            ));
+        }
+        row.push(opt(
+            runs.first()
+                .and_then(|r| field_ns(r.latency(tag), "p99_ns")),
+            |ns| share_of(ns as f64, THESIS_VISION_PERIOD_NS),
+        ));
+        rows.push(row);
+    }
+    rows.push(thesis_row(
+        "thesis: vision period 180 ms",
+        columns.len(),
+        "100 %",
+    ));
+    Table {
+        title: title.to_owned(),
+        columns,
+        rows,
+        notes: vec![
+            "a stage's latency is from its input's trace stamp to its output published (capture: from the capture instant to the frame published; bridge: from the command's stamp to its last byte written); control's includes waiting for its tick when it runs on its period".into(),
+        ],
+    }
+}
+
+/// CPU per process: one row per process, one column per run.
+fn cpu_table(title: &str, runs: &[&RunResult], over: &str) -> Table {
+    let mut columns = vec!["process".to_owned()];
+    columns.extend(runs.iter().map(|r| format!("{} %", r.variant.label)));
+    columns.push("first run: CPU per frame / 180 ms".into());
+    let mut rows = Vec::new();
+    for p in PROCESSES {
+        let mut row = vec![p.to_owned()];
+        for r in runs {
+            row.push(opt(r.cpu_percent(p), |c| format!("{c:.1}")));
+        }
+        let per_frame_ns = runs.first().and_then(|r| {
+            let cpu_s = r.usage(p)?["cpu_s"].as_f64()?;
+            let frames = r.count("capture", "messages_published")? as f64;
+            (frames > 0.0).then(|| cpu_s / frames * 1e9)
+        });
+        row.push(opt(per_frame_ns, |ns| {
+            share_of(ns, THESIS_VISION_PERIOD_NS)
+        }));
+        rows.push(row);
+    }
+    rows.push(thesis_row(
+        "thesis: vision period 180 ms",
+        columns.len(),
+        "100 %",
+    ));
+    Table {
+        title: title.to_owned(),
+        columns,
+        rows,
+        notes: vec![
+            format!("CPU: user + system time of every thread, read from /proc/<pid>/stat as the process ended (launch's report.json `usage`), in % of one core {over}; – where the run has no such process"),
+            "last column: the first run's CPU time per stereo pair, as a share of the thesis's vision period".into(),
+        ],
+    }
+}
+
+/// The hops of a command's trace, in order: each stage's latency is its stamp minus the
+/// previous stage's (`Trace::stage_latency_ns`), so they add up to e2e exactly per message.
+/// Capture's own (capture instant → frame published) is inside the first hop.
+const HOPS: [(&str, &str); 4] = [
+    (
+        "capture instant → blobs published (render, publish, transport, segment)",
         "segment",
-        "triangulate",
+    ),
+    ("→ estimate published (triangulate)", "triangulate"),
+    (
+        "→ command published (control: the estimate's wait for the tick, the laws)",
         "control",
+    ),
+    (
+        "→ its last byte written to the serial port (bridge)",
         "bridge",
-        "bridge.e2e",
-    ] {
-        if let Some(r) = row(report, tag) {
-            let ms = |k: &str| r[k].as_f64().unwrap_or(f64::NAN) / 1e6;
-            println!(
-                "  {:<12} {:>7} {:>9.3} {:>9.3} {:>9.3}",
-                tag,
-                r["count"],
-                ms("p50_ns"),
-                ms("p99_ns"),
-                ms("max_ns")
-            );
+    ),
+];
+
+/// Where e2e time goes: each hop's median beside the e2e median, control on its tick and
+/// control on each estimate.
+fn budget_table(period: &RunResult, on_estimate: &RunResult) -> Table {
+    let columns: Vec<String> = [
+        "hop of the trace",
+        "control every 20 ms: p50 ms",
+        "control on each estimate: p50 ms",
+        "on each estimate: share of e2e p50",
+        "on each estimate / 60 ms",
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    let e2e_est = field_ns(on_estimate.latency("bridge.e2e"), "p50_ns").unwrap_or(0);
+    let share = |ns: u64| {
+        if e2e_est > 0 {
+            format!("{:.0} %", 100.0 * ns as f64 / e2e_est as f64)
+        } else {
+            "–".to_owned()
+        }
+    };
+    let mut rows = Vec::new();
+    let (mut sum_p, mut sum_e) = (0u64, 0u64);
+    for (label, tag) in HOPS {
+        let p = field_ns(period.latency(tag), "p50_ns");
+        let e = field_ns(on_estimate.latency(tag), "p50_ns");
+        sum_p += p.unwrap_or(0);
+        sum_e += e.unwrap_or(0);
+        rows.push(vec![
+            label.to_owned(),
+            ms(p),
+            ms(e),
+            opt(e, share),
+            opt(e, |e| share_of(e as f64, THESIS_CONTROL_PERIOD_NS)),
+        ]);
+        if tag == "segment" {
+            let p = field_ns(period.latency("capture"), "p50_ns");
+            let e = field_ns(on_estimate.latency("capture"), "p50_ns");
+            rows.push(vec![
+                "  of which capture: render + publish".into(),
+                ms(p),
+                ms(e),
+                opt(e, share),
+                opt(e, |e| share_of(e as f64, THESIS_CONTROL_PERIOD_NS)),
+            ]);
         }
     }
-    if let Some(e2e) = row(report, "bridge.e2e") {
-        let p99_ms = e2e["p99_ns"].as_f64().unwrap() / 1e6;
-        println!(
-            "  e2e p99 {p99_ms:.3} ms = {:.4} of the thesis's vision period (180 ms); goal < 1 ms",
-            p99_ms / 180.0
-        );
+    rows.push(vec![
+        "sum of the hops' medians".into(),
+        ms(Some(sum_p)),
+        ms(Some(sum_e)),
+        share(sum_e),
+        share_of(sum_e as f64, THESIS_CONTROL_PERIOD_NS),
+    ]);
+    rows.push(vec![
+        "e2e median (measured as one chain)".into(),
+        ms(field_ns(period.latency("bridge.e2e"), "p50_ns")),
+        ms(Some(e2e_est)),
+        share(e2e_est),
+        share_of(e2e_est as f64, THESIS_CONTROL_PERIOD_NS),
+    ]);
+    rows.push(thesis_row(
+        "thesis: control period 60 ms",
+        columns.len(),
+        "100 %",
+    ));
+    Table {
+        title: "where the e2e time goes: 30 fps, pinned, no recorder, medians of each hop, ms"
+            .into(),
+        columns,
+        rows,
+        notes: vec![
+            "a hop is one stage's stamp minus the previous stage's on the same message, so per message the hops add up to e2e; medians do not add exactly, so the sum is close to, not equal to, the e2e median".into(),
+            "on its 20 ms period, control acts on the newest estimate, which arrives every 33 ms: its age at the tick is spread over 0–33 ms, and that wait is most of e2e; answering each estimate (`--trigger estimate`) removes it".into(),
+            "ratio: against the thesis's control period (60 ms)".into(),
+        ],
     }
 }
 
-fn main() {
-    let test_mode = std::env::args().any(|a| a == "--test");
-    let bin = build();
-    if test_mode {
-        let r = run(&bin, "smoke", "\"--trigger\", \"estimate\"", 33.333333, 4);
-        print("pipeline smoke run, control on each estimate", &r);
-        assert!(row(&r, "bridge.e2e").is_some(), "no e2e figures");
-        return;
+/// What the recorder wrote: bytes on disk over the recording's span, its misses, its CPU.
+struct Recorded {
+    file_bytes: u64,
+    span_s: f64,
+    frames: u64,
+    missed: u64,
+}
+
+fn recorded(session: &Path) -> Result<Recorded> {
+    let rec = Session::open(session).with_context(|| format!("{}", session.display()))?;
+    let file_bytes = rec.files().iter().map(|f| f.bytes().len() as u64).sum();
+    let (mut first, mut last, mut frames, mut missed) = (u64::MAX, 0u64, 0u64, 0u64);
+    rec.for_each_message(|m| {
+        first = first.min(m.log_time_ns);
+        last = last.max(m.log_time_ns);
+        if m.topic == "/stereo/frame" {
+            frames += 1;
+        }
+        if m.topic == "/recorder/missed"
+            && let Ok(v) = serde_json::from_slice::<Value>(m.data)
+        {
+            // Each report holds the counts since start: the last one is the total.
+            missed = v["missed"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(|t| t["missed"].as_u64())
+                .sum();
+        }
+        Ok(())
+    })
+    .with_context(|| format!("reading {}", session.display()))?;
+    ensure!(last > first, "{}: an empty recording", session.display());
+    Ok(Recorded {
+        file_bytes,
+        span_s: (last - first) as f64 / 1e9,
+        frames,
+        missed,
+    })
+}
+
+fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
+    let columns: Vec<String> = [
+        "compression",
+        "on disk MB/s",
+        "of the raw frame rate",
+        "recorder CPU %",
+        "CPU per stereo pair ms",
+        "frames recorded",
+        "missed",
+        "CPU per pair / 180 ms",
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    let mut rows = Vec::new();
+    for r in runs {
+        let rec = recorded(&r.session)?;
+        let raw_mb_s = rec.frames as f64 * PAIR_BYTES / rec.span_s / 1e6;
+        let mb_s = rec.file_bytes as f64 / rec.span_s / 1e6;
+        let cpu_s = r.usage("recorder").and_then(|u| u["cpu_s"].as_f64());
+        let per_pair_ns = cpu_s
+            .filter(|_| rec.frames > 0)
+            .map(|c| c / rec.frames as f64 * 1e9);
+        rows.push(vec![
+            r.variant.recorder.unwrap_or("?").to_owned(),
+            format!("{mb_s:.1}"),
+            format!("{:.0} %", 100.0 * mb_s / raw_mb_s),
+            opt(r.cpu_percent("recorder"), |c| format!("{c:.1}")),
+            opt(per_pair_ns, |ns| format!("{:.2}", ns / 1e6)),
+            rec.frames.to_string(),
+            rec.missed.to_string(),
+            opt(per_pair_ns, |ns| share_of(ns, THESIS_VISION_PERIOD_NS)),
+        ]);
     }
-    // The control period equal to the frame period: a fill-in comes only after 50 ms without
-    // an estimate, so every command answers a fresh one.
-    let on_estimate = run(
-        &bin,
-        "estimate",
-        "\"--trigger\", \"estimate\"",
-        33.333333,
-        40,
-    );
-    print(
-        "30 fps, control on each estimate (--trigger estimate)",
-        &on_estimate,
-    );
-    let on_period = run(&bin, "period", "", 20.0, 40);
-    print("30 fps, control every 20 ms (the default)", &on_period);
+    rows.push(thesis_row(
+        "thesis: vision period 180 ms",
+        columns.len(),
+        "100 %",
+    ));
+    Ok(Table {
+        title: "recorder at 2 × 30 fps (640×480 mono8): sustained write rate and CPU".into(),
+        columns,
+        rows,
+        notes: vec![
+            "each row a 30 fps simulated run, pinned, recorder on core 1 with sim and capture; MB/s = bytes of the session's .mcap files / span of their messages' log times; raw frame rate = frames recorded × 2 × 307200 B over the same span (images only, so the states' JSON can make a file exceed 100 %)".into(),
+            "recorder CPU: its user + system time over its life (launch's report.json); missed: the last /recorder/missed report's total (messages it could not queue)".into(),
+            "ratio: the recorder's CPU time per stereo pair against the thesis's vision period (180 ms)".into(),
+        ],
+    })
+}
+
+fn variants(test_mode: bool) -> Vec<Variant> {
+    let d = if test_mode { 4 } else { 15 };
+    let sim = |name, label, pinned, recorder, on_estimate| Variant {
+        name,
+        label,
+        source: Source::Sim,
+        pinned,
+        recorder,
+        on_estimate,
+        duration_s: d,
+    };
+    if test_mode {
+        return vec![sim(
+            "pin_rec",
+            "pinned, recorder lz4",
+            true,
+            Some("lz4"),
+            false,
+        )];
+    }
+    // The first run's recording is what the max-rate runs replay: long enough that the
+    // replay's CPU time (10 ms clock ticks) and tail percentiles mean something.
+    let source = Variant {
+        duration_s: 40,
+        ..sim("pin_rec", "pinned, recorder lz4", true, Some("lz4"), false)
+    };
+    vec![
+        source,
+        sim("pin", "pinned, no recorder", true, None, false),
+        sim(
+            "unpin_rec",
+            "not pinned, recorder lz4",
+            false,
+            Some("lz4"),
+            false,
+        ),
+        sim("unpin", "not pinned, no recorder", false, None, false),
+        sim(
+            "pin_on_estimate",
+            "pinned, no recorder, control on each estimate",
+            true,
+            None,
+            true,
+        ),
+        sim(
+            "rec_none",
+            "pinned, recorder none",
+            true,
+            Some("none"),
+            false,
+        ),
+        sim(
+            "rec_zstd",
+            "pinned, recorder zstd",
+            true,
+            Some("zstd"),
+            false,
+        ),
+    ]
+}
+
+fn replays(source: &Path, test_mode: bool) -> Vec<Variant> {
+    let replay = |name, label, pinned, recorder| Variant {
+        name,
+        label,
+        source: Source::ReplayMax(source.to_path_buf()),
+        pinned,
+        recorder,
+        on_estimate: false,
+        duration_s: 0,
+    };
+    if test_mode {
+        return vec![replay(
+            "max_pin",
+            "max rate, pinned, no recorder",
+            true,
+            None,
+        )];
+    }
+    vec![
+        replay(
+            "max_pin_rec",
+            "max rate, pinned, recorder lz4",
+            true,
+            Some("lz4"),
+        ),
+        replay("max_pin", "max rate, pinned, no recorder", true, None),
+        replay(
+            "max_unpin_rec",
+            "max rate, not pinned, recorder lz4",
+            false,
+            Some("lz4"),
+        ),
+        replay(
+            "max_unpin",
+            "max rate, not pinned, no recorder",
+            false,
+            None,
+        ),
+    ]
+}
+
+fn main() -> Result<()> {
+    let test_mode = results::test_mode();
+    let bin = build()?;
+    // Short (`/tmp/mbp-<pid>/<run>/iox` is iceoryx2's root): see the prefix in `launch_file`.
+    let root = std::env::temp_dir().join(format!("mbp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root)?;
+    let outcome = measure(&bin, &root, test_mode);
+    if outcome.is_ok() {
+        let _ = std::fs::remove_dir_all(&root);
+    } else {
+        eprintln!("pipeline: sessions kept in {}", root.display());
+    }
+    outcome
+}
+
+fn measure(bin: &Path, root: &Path, test_mode: bool) -> Result<()> {
+    let mut sim_runs = Vec::new();
+    for v in variants(test_mode) {
+        sim_runs.push(run(bin, root, &v)?);
+    }
+    let source = sim_runs[0].session.clone();
+    let mut max_runs = Vec::new();
+    for v in replays(&source, test_mode) {
+        max_runs.push(run(bin, root, &v)?);
+    }
+    for r in sim_runs.iter().chain(&max_runs) {
+        if r.latency("bridge.e2e").is_none() {
+            bail!("{}: the report has no e2e figures", r.variant.name);
+        }
+    }
+    let by_name: BTreeMap<&str, &RunResult> =
+        sim_runs.iter().map(|r| (r.variant.name, r)).collect();
+    let pick = |names: &[&str]| -> Vec<&RunResult> {
+        names
+            .iter()
+            .filter_map(|n| by_name.get(n).copied())
+            .collect()
+    };
+    let fps30 = pick(&["pin_rec", "pin", "unpin_rec", "unpin", "pin_on_estimate"]);
+    let max: Vec<&RunResult> = max_runs.iter().collect();
+    let mut tables = vec![
+        summary_table(
+            "pipeline at 30 fps in simulation: end to end, throughput, losses",
+            &fps30,
+        ),
+        stage_table(
+            "pipeline at 30 fps: latency per stage, ms",
+            &fps30[..fps30.len().min(4)],
+        ),
+        cpu_table(
+            "pipeline at 30 fps: CPU per process",
+            &fps30[..fps30.len().min(4)],
+            "over its life",
+        ),
+        summary_table(
+            "pipeline at max rate (a 30 fps recording replayed with --rate max): end to end, throughput, losses",
+            &max,
+        ),
+        stage_table("pipeline at max rate: latency per stage, ms", &max),
+        cpu_table(
+            "pipeline at max rate: CPU per process",
+            &max,
+            "over the span of the replayed frames (capture's figure includes its indexing pass over the whole recording before the first frame: one more decompression of every chunk)",
+        ),
+    ];
+    if let (Some(period), Some(on_estimate)) = (by_name.get("pin"), by_name.get("pin_on_estimate"))
+    {
+        tables.push(budget_table(period, on_estimate));
+    }
+    results::write(&Results {
+        benchmark: "pipeline".into(),
+        test_mode,
+        tables,
+    })?;
+    let recorder_runs = pick(&["rec_none", "pin_rec", "rec_zstd"]);
+    results::write(&Results {
+        benchmark: "recorder".into(),
+        test_mode,
+        tables: vec![recorder_table(&recorder_runs)?],
+    })?;
+    Ok(())
 }

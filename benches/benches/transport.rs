@@ -78,7 +78,7 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
     let result = match args.iter().position(|a| a == CHILD_ARG) {
         Some(at) => receiver(&args[at + 1..]),
-        None => sender(args.iter().any(|a| a == "--test")),
+        None => sender(results::test_mode()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -377,9 +377,16 @@ fn table(size_bytes: usize, sorted_ns: &[Vec<u64>; 3], warmup: usize, test_mode:
                 format!("{:.1}", us(p50)),
                 format!("{:.1}", us(p99)),
                 format!("{:.2}", p50 as f64 / reference_p50_ns as f64),
+                results::share_of(p50 as f64, results::THESIS_VISION_PERIOD_NS),
             ]
         })
-        .collect();
+        .collect::<Vec<_>>();
+    let mut rows = rows;
+    rows.push(results::thesis_row(
+        "thesis: vision period 180 ms (for scale)",
+        5,
+        "100 %",
+    ));
     let measured = sorted_ns[0].len();
     let mut notes = vec![
         format!(
@@ -395,7 +402,8 @@ fn table(size_bytes: usize, sorted_ns: &[Vec<u64>; 3], warmup: usize, test_mode:
          buffer (kernel default buffer sizes), then sums. Writing the frame's content is not \
          timed (the same producer work for all three)"
             .to_string(),
-        "ratio: p50 / iceoryx2's p50".to_string(),
+        "ratios: p50 / iceoryx2's p50, and p50 against the thesis's vision period (180 ms)"
+            .to_string(),
     ];
     if test_mode {
         notes.push("--test run: a few messages, the figures mean nothing".to_string());
@@ -405,9 +413,15 @@ fn table(size_bytes: usize, sorted_ns: &[Vec<u64>; 3], warmup: usize, test_mode:
             "frame transport, {}: one-way latency, µs",
             size_label(size_bytes)
         ),
-        columns: ["transport", "p50 µs", "p99 µs", "ratio to iceoryx2 (p50)"]
-            .map(String::from)
-            .to_vec(),
+        columns: [
+            "transport",
+            "p50 µs",
+            "p99 µs",
+            "ratio to iceoryx2 (p50)",
+            "p50 / 180 ms",
+        ]
+        .map(String::from)
+        .to_vec(),
         rows,
         notes,
     }

@@ -2,4 +2,5 @@
 //! the result tables each one writes for `BENCHMARKS.md` ([`results`]).
 #![warn(missing_docs)]
 
+pub mod criterion_estimates;
 pub mod results;

@@ -8,6 +8,48 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
+/// The thesis's vision period (one stereo pair processed every 180 ms, thesis ch. 7): the
+/// figure every latency table ends with, for scale (issue #8 item 7).
+pub const THESIS_VISION_PERIOD_NS: u64 = 180_000_000;
+
+/// The thesis's control period (60 ms, thesis ch. 7, fig 7.11).
+pub const THESIS_CONTROL_PERIOD_NS: u64 = 60_000_000;
+
+/// Whether the bench target runs as a smoke test: `--test` (`cargo bench -- --test`), or
+/// no `--bench` flag at all (`cargo test --benches`, which is how CI runs them). Criterion
+/// decides the same way for its own benches.
+pub fn test_mode() -> bool {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter().any(|a| a == "--test") || !args.iter().any(|a| a == "--bench")
+}
+
+/// `value_ns` as a share of `period_ns`, for the thesis rows: "0.047 %".
+pub fn share_of(value_ns: f64, period_ns: u64) -> String {
+    let pct = 100.0 * value_ns / period_ns as f64;
+    if pct >= 10.0 {
+        format!("{pct:.0} %")
+    } else if pct >= 0.01 {
+        format!("{pct:.3} %")
+    } else {
+        format!("{pct:.2e} %")
+    }
+}
+
+/// The row a table ends with (issue #8 item 7): the thesis's figure in the first column's
+/// label, dashes in every measured column, and `ratio` (what the table's ratio column says
+/// for the thesis itself, usually "100 %") in the last.
+pub fn thesis_row(label: &str, columns: usize, ratio: &str) -> Vec<String> {
+    let mut row = vec![label.to_owned()];
+    row.extend(std::iter::repeat_n(
+        "–".to_owned(),
+        columns.saturating_sub(2),
+    ));
+    if columns >= 2 {
+        row.push(ratio.to_owned());
+    }
+    row
+}
+
 /// One table of a benchmark.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Table {
@@ -87,5 +129,13 @@ mod tests {
         assert_eq!(percentile(&v, 0.99), 99);
         assert_eq!(percentile(&v, 1.0), 100);
         assert_eq!(percentile(&[], 0.5), 0);
+    }
+
+    #[test]
+    fn thesis_rows_fill_every_column() {
+        let r = thesis_row("thesis: vision 180 ms", 4, "100 %");
+        assert_eq!(r, ["thesis: vision 180 ms", "–", "–", "100 %"]);
+        assert_eq!(share_of(90e6, THESIS_VISION_PERIOD_NS), "50 %");
+        assert_eq!(share_of(180e3, THESIS_VISION_PERIOD_NS), "0.100 %");
     }
 }

@@ -31,6 +31,7 @@ pub struct SpawnSpec {
 pub struct Child {
     child: std::process::Child,
     pidfd: OwnedFd,
+    cpu_at_exit: Option<std::time::Duration>,
 }
 
 fn pidfd_open(pid: u32) -> io::Result<OwnedFd> {
@@ -100,7 +101,11 @@ impl Child {
                 return Err(e);
             }
         };
-        Ok(Child { child, pidfd })
+        Ok(Child {
+            child,
+            pidfd,
+            cpu_at_exit: None,
+        })
     }
 
     /// Its pid (also its process group id).
@@ -113,8 +118,13 @@ impl Child {
         self.pidfd.as_raw_fd()
     }
 
-    /// Reaps the child if it ended: how it ended, or `None` while it runs.
+    /// Reaps the child if it ended: how it ended, or `None` while it runs. Before reaping, reads
+    /// the CPU time it used ([`Child::cpu_at_exit`]): a zombie's `/proc/<pid>/stat` still
+    /// holds its final figures, which are gone once it is reaped.
     pub fn try_reap(&mut self) -> io::Result<Option<Death>> {
+        if self.cpu_at_exit.is_none() && self.has_exited() {
+            self.cpu_at_exit = cpu_time(self.pid());
+        }
         Ok(self
             .child
             .try_wait()?
@@ -125,12 +135,54 @@ impl Child {
             }))
     }
 
+    /// The CPU time (user + system, all threads) it used, once [`Child::try_reap`] has seen
+    /// it end; `None` before, or if `/proc` could not be read.
+    pub fn cpu_at_exit(&self) -> Option<std::time::Duration> {
+        self.cpu_at_exit
+    }
+
+    /// Whether it has ended, without reaping it (`waitid` with `WNOWAIT`).
+    fn has_exited(&self) -> bool {
+        // SAFETY: siginfo_t is plain data; waitid writes it and leaves the child waitable.
+        unsafe {
+            let mut info: libc::siginfo_t = std::mem::zeroed();
+            libc::waitid(
+                libc::P_PID,
+                self.pid() as libc::id_t,
+                &mut info,
+                libc::WEXITED | libc::WNOHANG | libc::WNOWAIT,
+            ) == 0
+                && info.si_pid() != 0
+        }
+    }
+
     /// Sends `sig` to the child's whole process group (helpers it started go too). A group
     /// already gone is not an error.
     pub fn signal(&self, sig: i32) {
         // SAFETY: kill with a negative pid signals that process group; no memory involved.
         unsafe { libc::kill(-(self.pid() as libc::pid_t), sig) };
     }
+}
+
+/// CPU time of process `pid` (utime + stime of `/proc/<pid>/stat`, fields 14 and 15).
+pub fn cpu_time(pid: u32) -> Option<std::time::Duration> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    parse_cpu_ticks(&stat).map(|ticks| {
+        // SAFETY: sysconf only reads a configuration value.
+        let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
+        std::time::Duration::from_nanos(ticks.saturating_mul(1_000_000_000) / hz)
+    })
+}
+
+/// utime + stime in clock ticks from a `/proc/<pid>/stat` line. The command name (field 2)
+/// is in parentheses and may itself hold spaces or ')', so fields are counted after the last
+/// ')': field 3 (state) is the first there, utime (14) the 12th.
+fn parse_cpu_ticks(stat: &str) -> Option<u64> {
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: u64 = fields.next()?.parse().ok()?;
+    let stime: u64 = fields.next()?.parse().ok()?;
+    Some(utime + stime)
 }
 
 /// Appends a marker line to a child's log before each start, so one file tells every
@@ -237,6 +289,38 @@ mod tests {
         assert!(log.contains("hello 42"), "{log}");
         assert_eq!(last_line(&s.log).as_deref(), Some("it broke"));
         std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn the_cpu_a_child_used_is_read_before_it_is_reaped() {
+        let d = dir("cpu");
+        // A shell loop burns CPU for ~0.3 s of wall time, then exits.
+        let s = spec(
+            &d,
+            "end=$(($(date +%s%N) + 300000000)); while [ $(date +%s%N) -lt $end ]; do :; done",
+        );
+        let mut c = Child::spawn(&s).unwrap();
+        assert_eq!(c.cpu_at_exit(), None);
+        wait_readable(&[c.pidfd()], Duration::from_secs(10)).unwrap();
+        assert_eq!(c.try_reap().unwrap(), Some(Death::Exited(0)));
+        let cpu = c.cpu_at_exit().expect("read before reaping");
+        // The shell itself spends part of the time forking `date`, whose CPU is its
+        // children's (not counted): at least some tens of ms are its own, never more than
+        // the wall time.
+        assert!(
+            cpu >= Duration::from_millis(20) && cpu <= Duration::from_millis(1000),
+            "{cpu:?}"
+        );
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn cpu_ticks_are_counted_after_the_command_name() {
+        // A command name with a space and a ')' must not shift the fields.
+        let stat = "4242 (we) ird) S 1 4242 4242 0 -1 4194560 100 0 0 0 37 5 0 0 20 0 1 0 99";
+        assert_eq!(parse_cpu_ticks(stat), Some(42));
+        assert_eq!(parse_cpu_ticks("garbage"), None);
+        assert_eq!(parse_cpu_ticks("1 (x) S 1 2"), None);
     }
 
     #[test]

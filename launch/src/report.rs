@@ -54,7 +54,7 @@ pub const CONTROL_PERIOD_NS: u64 = 60_000_000;
 pub const E2E_SUFFIX: &str = "e2e";
 
 /// One supervised process over the whole run (launch's supervisor fills it in).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProcessSummary {
     /// Its name in the launch file.
     pub name: String,
@@ -69,6 +69,32 @@ pub struct ProcessSummary {
     pub final_state: String,
     /// Whether launch stopped restarting it (restart budget spent).
     pub gave_up: bool,
+    /// What it used and did (CPU over every incarnation, counters of the last one).
+    #[serde(default)]
+    pub usage: ProcessUsage,
+}
+
+/// A process's resource use and message counts over the run: what `BENCHMARKS.md` and a user
+/// comparing runs want per process beyond latency.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ProcessUsage {
+    /// CPU time (user + system, every thread) over all its incarnations, s: read from
+    /// `/proc/<pid>/stat` when it ended, before launch reaped it (clock-tick resolution).
+    pub cpu_s: f64,
+    /// Wall time it was alive over all its incarnations, s.
+    pub alive_s: f64,
+    /// `cpu_s / alive_s`, in percent of one core (`None` if it never ran).
+    pub cpu_percent: Option<f64>,
+    /// From its last stats report (the last incarnation): samples published on its pipeline
+    /// channel since it started.
+    pub messages_published: Option<u64>,
+    /// From its last stats report: messages received since it started.
+    pub messages_in: Option<u64>,
+    /// From its last stats report: messages lost to overflow or skipped as stale.
+    pub dropped: Option<u64>,
+    /// Pipeline samples per second between its first and last stats reports (the last
+    /// incarnation's steady rate: start-up is left out).
+    pub published_per_s: Option<f64>,
 }
 
 /// The run the report is about.
@@ -193,6 +219,10 @@ pub struct LatencyRow {
     pub p999_ns: Option<u64>,
     /// Largest value, ns.
     pub max_ns: Option<u64>,
+    /// Mean, ns (for a loop period: count × mean is the time the loop ran, so 1 / mean is
+    /// the rate it sustained).
+    #[serde(default)]
+    pub mean_ns: Option<u64>,
     /// Median, ms.
     pub p50_ms: Option<f64>,
     /// 99th percentile, ms.
@@ -445,6 +475,7 @@ fn row(tag: &str, h: &Histogram<u64>, intervals: u64, known: &[String]) -> Laten
         p99_ns: p99,
         p999_ns: p999,
         max_ns: max,
+        mean_ns: (!h.is_empty()).then(|| h.mean().round() as u64),
         p50_ms: p50.map(ms),
         p99_ms: p99.map(ms),
         p999_ms: p999.map(ms),
@@ -634,8 +665,8 @@ impl Report {
                 .max(11);
             let _ = writeln!(
                 t,
-                "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  exits",
-                "process", "starts", "restarts", "final state", "gave up"
+                "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  {:>6}  exits",
+                "process", "starts", "restarts", "final state", "gave up", "cpu"
             );
             for p in &self.processes {
                 let exits = if p.exits.is_empty() {
@@ -643,9 +674,13 @@ impl Report {
                 } else {
                     p.exits.join("; ")
                 };
+                let cpu = p
+                    .usage
+                    .cpu_percent
+                    .map_or_else(|| "\u{2014}".to_string(), |c| format!("{c:.1} %"));
                 let _ = writeln!(
                     t,
-                    "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  {exits}",
+                    "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  {cpu:>6}  {exits}",
                     p.name,
                     p.starts,
                     p.restarts,
@@ -734,6 +769,7 @@ mod tests {
                 .collect(),
             final_state: "stopped".to_string(),
             gave_up: false,
+            usage: ProcessUsage::default(),
         }
     }
 

@@ -10,14 +10,14 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
-use momac_harness::{EventLoop, ExitReason, Interest, Process, ProcessOptions, Token, Wake};
+use momac_harness::{EventLoop, ExitReason, Interest, Process, ProcessOptions, Sub, Token, Wake};
 use momac_types::msg::{Heartbeat, ProcessStats, RunOutcome};
 use tracing::{error, info, warn};
 
 use crate::child::{Child, SpawnSpec, last_line, mark_log, wait_readable};
 use crate::launch_file::{LaunchFile, ProcessSpec};
 use crate::policy::{Death, Decision, RestartHistory, signal_name};
-use crate::report::{ProcessSummary, RunInfo};
+use crate::report::{ProcessSummary, ProcessUsage, RunInfo};
 use crate::status::{Console, Header, Row};
 
 /// What [`run`] needs beyond the launch file.
@@ -73,11 +73,47 @@ struct Slot {
     restarts: u32,
     exits: Vec<String>,
     last_stats: Option<ProcessStats>,
+    /// The first stats report of the incarnation `last_stats` is from (its pid).
+    first_stats: Option<ProcessStats>,
     msgs_per_s: Option<f64>,
     note: String,
+    /// The pid of its latest incarnation, alive or not (its final stats arrive after it ended).
+    last_pid: Option<u32>,
+    /// CPU used by its ended incarnations.
+    cpu: Duration,
+    /// Wall time its ended incarnations were alive.
+    alive: Duration,
 }
 
 impl Slot {
+    /// Its usage for the report.
+    fn usage(&self) -> ProcessUsage {
+        let alive_s = self.alive.as_secs_f64();
+        let last = self.last_stats;
+        let published_per_s = match (self.first_stats, last) {
+            (Some(a), Some(b)) if a.pid == b.pid && b.stamp_ns > a.stamp_ns => Some(
+                b.messages_published.saturating_sub(a.messages_published) as f64
+                    / ((b.stamp_ns - a.stamp_ns) as f64 / 1e9),
+            ),
+            _ => None,
+        };
+        ProcessUsage {
+            cpu_s: self.cpu.as_secs_f64(),
+            alive_s,
+            cpu_percent: (alive_s > 0.0).then(|| 100.0 * self.cpu.as_secs_f64() / alive_s),
+            messages_published: last.map(|s| s.messages_published),
+            messages_in: last.map(|s| s.messages_in),
+            dropped: last.map(|s| s.dropped),
+            published_per_s,
+        }
+    }
+
+    /// Counts an ended incarnation's CPU and lifetime.
+    fn count_ended(&mut self, child: &Child, now_ns: u64) {
+        self.cpu += child.cpu_at_exit().unwrap_or_default();
+        self.alive += Duration::from_nanos(now_ns.saturating_sub(self.started_ns));
+    }
+
     fn pid(&self) -> Option<u32> {
         self.child.as_ref().map(Child::pid)
     }
@@ -182,7 +218,11 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
             restarts: 0,
             exits: Vec::new(),
             last_stats: None,
+            first_stats: None,
             msgs_per_s: None,
+            last_pid: None,
+            cpu: Duration::ZERO,
+            alive: Duration::ZERO,
             note: String::new(),
         })
         .collect();
@@ -253,7 +293,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
     };
     drop(lp);
     info!("launch: stopping ({end_reason})");
-    sup.stop_all();
+    sup.stop_all(&stats);
     // On a terminal the block ends showing how each process ended; plain lines already said
     // everything the last time they were printed.
     if opts.status && console.is_tty() {
@@ -290,6 +330,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
             exits: s.exits.clone(),
             final_state: format!("{:?}", s.state).to_lowercase(),
             gave_up: s.state == State::GaveUp,
+            usage: s.usage(),
         })
         .collect();
     Ok(Outcome {
@@ -402,6 +443,7 @@ impl Supervisor<'_> {
                     slot.log.display()
                 );
                 slot.pid_token = Some(lp.watch_fd(child.pidfd(), Interest::Readable));
+                slot.last_pid = Some(child.pid());
                 slot.child = Some(child);
                 if spec.heartbeat {
                     slot.state = State::Starting;
@@ -481,7 +523,8 @@ impl Supervisor<'_> {
     }
 
     fn on_stats(&mut self, s: &ProcessStats) {
-        let Some(i) = self.slot_of_pid(s.pid) else {
+        // Its latest incarnation's, also once it ended: the final report comes at its shutdown.
+        let Some(i) = self.slots.iter().position(|x| x.last_pid == Some(s.pid)) else {
             return;
         };
         let slot = &mut self.slots[i];
@@ -491,6 +534,9 @@ impl Supervisor<'_> {
             let msgs = (s.messages_in + s.messages_out)
                 .saturating_sub(prev.messages_in + prev.messages_out);
             slot.msgs_per_s = Some(msgs as f64 / ((s.stamp_ns - prev.stamp_ns) as f64 / 1e9));
+        }
+        if slot.first_stats.is_none_or(|f| f.pid != s.pid) {
+            slot.first_stats = Some(*s);
         }
         slot.last_stats = Some(*s);
     }
@@ -512,7 +558,9 @@ impl Supervisor<'_> {
         lp.unwatch(t);
         slot.pid_token = None;
         let pid = slot.pid().unwrap_or(0);
-        slot.child = None; // closes the pidfd
+        if let Some(c) = slot.child.take() {
+            slot.count_ended(&c, lp.now_ns());
+        } // dropping it closes the pidfd
         let death = slot.killed_for.take().unwrap_or(death);
         let name = slot.spec.name.clone();
         let slot = &mut self.slots[i];
@@ -706,7 +754,7 @@ impl Supervisor<'_> {
 
     /// Stops every running child in reverse start order: SIGTERM to its group, SIGKILL after
     /// the grace period. A second Ctrl-C/SIGTERM meanwhile SIGKILLs all of them at once.
-    fn stop_all(&mut self) {
+    fn stop_all(&mut self, stats: &Sub<ProcessStats>) {
         let grace = self.opts.file.run.stop_grace;
         momac_harness::drain_termination_fd();
         let signals_before = momac_harness::termination_count();
@@ -787,9 +835,14 @@ impl Supervisor<'_> {
                 );
                 slot.exits.push(format!("stopped by launch: {d}"));
             }
-            slot.child = None;
+            if let Some(c) = slot.child.take() {
+                slot.count_ended(&c, momac_harness::monotonic_ns());
+            }
             slot.pid_token = None;
             slot.state = State::Stopped;
+            // Its final stats (sent as it shut down) are in: the report's counters are then
+            // the process's own totals, not those of its last periodic report.
+            stats.drain(|s| self.on_stats(s));
         }
     }
 }

@@ -98,6 +98,7 @@ fn summary(name: &str, starts: u32) -> ProcessSummary {
         exits: vec![],
         final_state: "stopped".into(),
         gave_up: false,
+        usage: Default::default(),
     }
 }
 

@@ -343,6 +343,25 @@ fn a_timed_run_ends_by_itself_and_python_reads_its_latency_logs() {
     assert!(hlog.exists());
     let json = std::fs::read_to_string(session.join("report.json")).unwrap();
     assert!(json.contains("sim.period"), "{json}");
+    // What each process used: its CPU read as it ended, its own final counters.
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    for name in ["sim", "bridge"] {
+        let p = report["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("{name} not in {json}"));
+        let u = &p["usage"];
+        let alive_s = u["alive_s"].as_f64().unwrap();
+        let cpu_s = u["cpu_s"].as_f64().unwrap();
+        assert!((2.0..10.0).contains(&alive_s), "{name}: {u}");
+        // sim steps its physics at 1 kHz and bridge talks to it: neither is idle, neither
+        // can use more than the machine over its life.
+        assert!(cpu_s > 0.0 && cpu_s < alive_s * 2.0, "{name}: {u}");
+        assert!(u["cpu_percent"].as_f64().unwrap() > 0.0, "{name}: {u}");
+        assert!(u["messages_published"].as_u64().unwrap() > 0, "{name}: {u}");
+    }
     let script = workspace().join("tests/python/check_hlog.py");
     let python = Command::new("python3")
         .arg("-c")

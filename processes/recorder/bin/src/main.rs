@@ -336,6 +336,9 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
                         missed,
                         missed - last_missed
                     );
+                    // Its stats' `dropped` is what it missed: launch's status and report
+                    // show it beside every other process's losses.
+                    stats.count_dropped(missed - last_missed);
                     last_missed = missed;
                     let e = rec.tap.missed_report(lp.now_ns());
                     rec.write(e)?;
@@ -361,6 +364,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
     rec.record(&heartbeats)?;
     let e = rec.tap.missed_report(monotonic_ns());
     rec.write(e)?;
+    stats.count_dropped(rec.tap.missed().total_missed() - last_missed);
     drop(lp);
     drop((
         frames, blobs, estimates, commands, telemetry, world, stats_sub, heartbeats,
