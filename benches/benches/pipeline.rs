@@ -6,7 +6,8 @@
 //! from `/proc` when it ended, its final counters).
 //!
 //! The runs, one after another:
-//! - **30 fps in simulation** (`capture --source sim`), 15 s each: recorder on (lz4) and off,
+//! - **30 fps in simulation** (`capture --source sim`), 12 s each (the first, whose recording
+//!   the max-rate runs replay, 30 s): recorder on (lz4) and off,
 //!   pinned as `launch/sim.toml` pins (pipeline on core 0, sim/capture/recorder on core 1) and
 //!   not pinned (same real-time priorities, any core);
 //! - **where the time goes**: pinned, no recorder, control answering each estimate
@@ -679,7 +680,7 @@ fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
 }
 
 fn variants(test_mode: bool) -> Vec<Variant> {
-    let d = if test_mode { 4 } else { 15 };
+    let d = if test_mode { 4 } else { 12 };
     let sim = |name, label, pinned, recorder, on_estimate| Variant {
         name,
         label,
@@ -701,7 +702,7 @@ fn variants(test_mode: bool) -> Vec<Variant> {
     // The first run's recording is what the max-rate runs replay: long enough that the
     // replay's CPU time (10 ms clock ticks) and tail percentiles mean something.
     let source = Variant {
-        duration_s: 40,
+        duration_s: 30,
         ..sim("pin_rec", "pinned, recorder lz4", true, Some("lz4"), false)
     };
     vec![
