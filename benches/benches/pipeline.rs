@@ -346,6 +346,23 @@ fn opt<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
     v.map_or("–".to_owned(), f)
 }
 
+/// A table of `rows` closed by the thesis's vision period row (issue #8 item 7).
+fn with_vision_row(
+    title: &str,
+    columns: Vec<String>,
+    mut rows: Vec<Vec<String>>,
+    label: &str,
+    notes: Vec<String>,
+) -> Table {
+    rows.push(thesis_row(label, columns.len(), "100 %"));
+    Table {
+        title: title.to_owned(),
+        columns,
+        rows,
+        notes,
+    }
+}
+
 /// e2e latency, throughput and losses: one row per run.
 fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
     let columns: Vec<String> = [
@@ -394,21 +411,17 @@ fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
             }),
         ]);
     }
-    rows.push(thesis_row(
-        "thesis: vision period 180 ms (one stereo pair processed per period)",
-        columns.len(),
-        "100 %",
-    ));
-    Table {
-        title: title.to_owned(),
+    with_vision_row(
+        title,
         columns,
         rows,
-        notes: vec![
+        "thesis: vision period 180 ms (one stereo pair processed per period)",
+        vec![
             "e2e = bridge.e2e: from the frame's capture instant (its trace stamp) to the last byte of the command it led to handed to the serial port; percentiles from the merged HdrHistogram interval logs of the whole run (launch's report.json)".into(),
             "frames without an estimate: in flight when the run ended (launch stops the processes in reverse start order, triangulate before segment); frames and estimates: capture's and triangulate's own final counts of samples published (their last stats, sent at shutdown); dropped: what segment and triangulate counted as lost to overflow or skipped as stale; superseded: estimates control skipped because a newer one had arrived by its tick (it acts on the newest); fps: 1 / capture's mean frame interval (its loop period histogram)".into(),
             "ratio: e2e p99 against the thesis's vision period (180 ms)".into(),
         ],
-    }
+    )
 }
 
 /// Per-stage latency: one row per stage, one column per run.
@@ -439,19 +452,15 @@ fn stage_table(title: &str, runs: &[&RunResult]) -> Table {
         ));
         rows.push(row);
     }
-    rows.push(thesis_row(
-        "thesis: vision period 180 ms",
-        columns.len(),
-        "100 %",
-    ));
-    Table {
-        title: title.to_owned(),
+    with_vision_row(
+        title,
         columns,
         rows,
-        notes: vec![
+        "thesis: vision period 180 ms",
+        vec![
             "a stage's latency is from its input's trace stamp to its output published (capture: from the capture instant to the frame published; bridge: from the command's stamp to its last byte written); control's includes waiting for its tick when it runs on its period".into(),
         ],
-    }
+    )
 }
 
 /// CPU per process: one row per process, one column per run.
@@ -475,20 +484,16 @@ fn cpu_table(title: &str, runs: &[&RunResult], over: &str) -> Table {
         }));
         rows.push(row);
     }
-    rows.push(thesis_row(
-        "thesis: vision period 180 ms",
-        columns.len(),
-        "100 %",
-    ));
-    Table {
-        title: title.to_owned(),
+    with_vision_row(
+        title,
         columns,
         rows,
-        notes: vec![
+        "thesis: vision period 180 ms",
+        vec![
             format!("CPU: user + system time of every thread, read from /proc/<pid>/stat as the process ended (launch's report.json `usage`), in % of one core {over}; – where the run has no such process"),
             "last column: the first run's CPU time per stereo pair, as a share of the thesis's vision period".into(),
         ],
-    }
+    )
 }
 
 /// The hops of a command's trace, in order: each stage's latency is its stamp minus the
