@@ -403,7 +403,7 @@ fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
             match r.variant.recorder {
                 None => "no recorder".to_owned(),
                 Some(_) => {
-                    recorded(&r.session).map_or_else(|e| format!("{e:#}"), |x| x.missed.to_string())
+                    recorded(&r.session).map_or_else(|e| format!("{e:#}"), |x| x.missed_cell())
                 }
             },
             opt(field_ns(e2e, "p99_ns"), |ns| {
@@ -419,6 +419,7 @@ fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
         vec![
             "e2e = bridge.e2e: from the frame's capture instant (its trace stamp) to the last byte of the command it led to handed to the serial port; percentiles from the merged HdrHistogram interval logs of the whole run (launch's report.json)".into(),
             "frames without an estimate: in flight when the run ended (launch stops the processes in reverse start order, triangulate before segment); frames and estimates: capture's and triangulate's own final counts of samples published (their last stats, sent at shutdown); dropped: what segment and triangulate counted as lost to overflow or skipped as stale; superseded: estimates control skipped because a newer one had arrived by its tick (it acts on the newest); fps: 1 / capture's mean frame interval (its loop period histogram)".into(),
+            "recorder missed: messages on the pipeline's channels that never reached the file, of all it recorded + missed, per channel (its last /recorder/missed report): gaps in each publisher's sequence numbers, and samples read but dropped because the writer's queue was full. Every channel overflows safely (the oldest sample is dropped), so a recorder that falls behind loses samples and counts them; it never slows the pipeline".into(),
             "ratio: e2e p99 against the thesis's vision period (180 ms)".into(),
         ],
     )
@@ -598,39 +599,77 @@ struct Recorded {
     file_bytes: u64,
     span_s: f64,
     frames: u64,
+    /// Messages recorded on the pipeline's channels (not the recorder's own `/recorder/…`).
+    messages: u64,
     missed: u64,
+    /// The channels with misses, most first.
+    missed_by_topic: Vec<(String, u64)>,
+}
+
+impl Recorded {
+    /// "0", or "1269 of 5305 (24 %): /camera/right/image 690, /camera/left/image 482, 5 more
+    /// channels" (the two channels that lost most).
+    fn missed_cell(&self) -> String {
+        if self.missed == 0 {
+            return "0".to_owned();
+        }
+        let of = self.messages + self.missed;
+        let mut topics: Vec<String> = self
+            .missed_by_topic
+            .iter()
+            .take(2)
+            .map(|(t, n)| format!("{t} {n}"))
+            .collect();
+        if let Some(more) = self.missed_by_topic.len().checked_sub(2).filter(|&n| n > 0) {
+            topics.push(format!("{more} more channels"));
+        }
+        format!(
+            "{} of {of} ({:.0} %): {}",
+            self.missed,
+            100.0 * self.missed as f64 / of as f64,
+            topics.join(", ")
+        )
+    }
 }
 
 fn recorded(session: &Path) -> Result<Recorded> {
     let rec = Session::open(session).with_context(|| format!("{}", session.display()))?;
     let file_bytes = rec.files().iter().map(|f| f.bytes().len() as u64).sum();
-    let (mut first, mut last, mut frames, mut missed) = (u64::MAX, 0u64, 0u64, 0u64);
+    let (mut first, mut last, mut frames, mut messages) = (u64::MAX, 0u64, 0u64, 0u64);
+    let mut missed_by_topic: Vec<(String, u64)> = Vec::new();
     rec.for_each_message(|m| {
         first = first.min(m.log_time_ns);
         last = last.max(m.log_time_ns);
         if m.topic == "/stereo/frame" {
             frames += 1;
         }
+        if !m.topic.starts_with("/recorder/") {
+            messages += 1;
+        }
         if m.topic == "/recorder/missed"
             && let Ok(v) = serde_json::from_slice::<Value>(m.data)
         {
             // Each report holds the counts since start: the last one is the total.
-            missed = v["missed"]
+            missed_by_topic = v["missed"]
                 .as_array()
                 .into_iter()
                 .flatten()
-                .filter_map(|t| t["missed"].as_u64())
-                .sum();
+                .filter_map(|t| Some((t["topic"].as_str()?.to_owned(), t["missed"].as_u64()?)))
+                .filter(|(_, n)| *n > 0)
+                .collect();
         }
         Ok(())
     })
     .with_context(|| format!("reading {}", session.display()))?;
     ensure!(last > first, "{}: an empty recording", session.display());
+    missed_by_topic.sort_by_key(|(_, n)| std::cmp::Reverse(*n));
     Ok(Recorded {
         file_bytes,
         span_s: (last - first) as f64 / 1e9,
         frames,
-        missed,
+        messages,
+        missed: missed_by_topic.iter().map(|(_, n)| n).sum(),
+        missed_by_topic,
     })
 }
 
@@ -663,7 +702,7 @@ fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
             opt(r.cpu_percent("recorder"), |c| format!("{c:.1}")),
             opt(per_pair_ns, |ns| format!("{:.2}", ns / 1e6)),
             rec.frames.to_string(),
-            rec.missed.to_string(),
+            rec.missed_cell(),
             opt(per_pair_ns, |ns| share_of(ns, THESIS_VISION_PERIOD_NS)),
         ]);
     }
@@ -678,7 +717,7 @@ fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
         rows,
         notes: vec![
             "each row a 30 fps simulated run, pinned, recorder on core 1 with sim and capture; MB/s = bytes of the session's .mcap files / span of their messages' log times; raw frame rate = frames recorded × 2 × 307200 B over the same span (images only, so the states' JSON can make a file exceed 100 %)".into(),
-            "recorder CPU: its user + system time over its life (launch's report.json); missed: the last /recorder/missed report's total (messages it could not queue)".into(),
+            "recorder CPU: its user + system time over its life (launch's report.json); missed: the last /recorder/missed report's total (gaps in the publishers' sequence numbers, and samples its writer's full queue turned away), of all it recorded + missed".into(),
             "ratio: the recorder's CPU time per stereo pair against the thesis's vision period (180 ms)".into(),
         ],
     })
