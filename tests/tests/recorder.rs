@@ -302,8 +302,12 @@ fn a_recorded_session_holds_every_published_message_and_replays_bit_for_bit() {
         String::from_utf8_lossy(&out.stderr)
     );
 
-    // Live replay of the recording through capture → segment → triangulate, as fast as they
-    // take it, recorded again: the same estimates, bit for bit.
+    // Live replay of the recording through capture → segment → triangulate at the recorded
+    // pace, recorded again: the same estimates, bit for bit. Not `--rate max`: that paces on
+    // segment's answers only, so on a loaded machine a descheduled triangulate or recorder can
+    // overflow its queue and lose (and count) samples: a clean-clone CI run once got 208 of
+    // 227 estimates back that way. The max rate is the pipeline benchmark's job
+    // (benches/benches/pipeline.rs), which reports what the recorder missed.
     let replay_run = Run::new("rec-replay");
     let source = format!("replay:{}", recording.display());
     let replay = format!(
@@ -318,7 +322,7 @@ binary = "triangulate"
 [[process]]
 name = "capture"
 binary = "capture"
-args = ["--source", "{source}", "--rate", "max", "--frames", "processed", "--stamps", "recorded"]
+args = ["--source", "{source}", "--rate", "1", "--frames", "processed", "--stamps", "recorded"]
 "#
     );
     let file = launch_file(&replay_run, "rec-replay", &[], &replay);
@@ -329,16 +333,22 @@ args = ["--source", "{source}", "--rate", "max", "--frames", "processed", "--sta
         Duration::from_secs(90),
     );
     let replayed = read_all(&replayed_session.join("recording"));
+    let replay_missed: MissedJson = decode(replayed[topics::MISSED.name].last().unwrap());
+    eprintln!("replay: the recorder's account {replay_missed:?}");
     let (before, after) = (estimates_by_frame(&all), estimates_by_frame(&replayed));
     assert!(before.len() >= 100, "{} estimates", before.len());
     let same = before
         .iter()
         .filter(|(seq, e)| after.get(seq) == Some(e))
         .count();
+    let lost: Vec<&u64> = before
+        .keys()
+        .filter(|seq| !after.contains_key(seq))
+        .collect();
     assert_eq!(
         same,
         before.len(),
-        "{same} of {} estimates reproduced ({} replayed)",
+        "{same} of {} estimates reproduced ({} replayed; frames without one: {lost:?}; the recorder's account: {replay_missed:?})",
         before.len(),
         after.len()
     );
