@@ -601,7 +601,6 @@ struct Recorded {
     frames: u64,
     /// Messages recorded on the pipeline's channels (not the recorder's own `/recorder/…`).
     messages: u64,
-    missed: u64,
     /// The channels with misses, most first.
     missed_by_topic: Vec<(String, u64)>,
 }
@@ -610,10 +609,11 @@ impl Recorded {
     /// "0", or "1269 of 5305 (24 %): /camera/right/image 690, /camera/left/image 482, 5 more
     /// channels" (the two channels that lost most).
     fn missed_cell(&self) -> String {
-        if self.missed == 0 {
+        let missed: u64 = self.missed_by_topic.iter().map(|(_, n)| n).sum();
+        if missed == 0 {
             return "0".to_owned();
         }
-        let of = self.messages + self.missed;
+        let of = self.messages + missed;
         let mut topics: Vec<String> = self
             .missed_by_topic
             .iter()
@@ -625,8 +625,8 @@ impl Recorded {
         }
         format!(
             "{} of {of} ({:.0} %): {}",
-            self.missed,
-            100.0 * self.missed as f64 / of as f64,
+            missed,
+            100.0 * missed as f64 / of as f64,
             topics.join(", ")
         )
     }
@@ -668,7 +668,6 @@ fn recorded(session: &Path) -> Result<Recorded> {
         span_s: (last - first) as f64 / 1e9,
         frames,
         messages,
-        missed: missed_by_topic.iter().map(|(_, n)| n).sum(),
         missed_by_topic,
     })
 }
