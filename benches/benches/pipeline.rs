@@ -31,7 +31,7 @@ use anyhow::{Context, Result, bail, ensure};
 use momac_benches::results::{
     self, Results, THESIS_CONTROL_PERIOD_NS, THESIS_VISION_PERIOD_NS, Table, share_of, thesis_row,
 };
-use momac_recording::Session;
+use momac_recording_file::Session;
 use serde_json::Value;
 
 /// The stages in pipeline order, with their tags in the session report.

@@ -17,11 +17,11 @@ use std::process::Command;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use common::{Launch, Run, Watcher, binary, kill, session, workspace};
-use momac_recorder::json::{
+use momac_recording_file::Session;
+use momac_recording_schema::json::{
     HeartbeatJson, MissedJson, ProcessStatsJson, StereoFrameJson, TargetEstimateJson,
 };
-use momac_recorder::topics;
-use momac_recording::Session;
+use momac_recording_schema::topics;
 
 /// A launch file: the recorder (with `recorder_args`), then `processes` (already TOML), in
 /// the run's prefix, pty and session folder.
@@ -176,9 +176,9 @@ fn a_recorded_session_holds_every_published_message_and_replays_bit_for_bit() {
         Duration::from_secs(60),
     );
     let recording = session.join("recording");
-    let files = momac_recording::recording_files(&recording).unwrap();
+    let files = momac_recording_file::recording_files(&recording).unwrap();
     assert_eq!(files.len(), 1, "{files:?}");
-    assert!(momac_recording::is_complete(&files[0]).unwrap());
+    assert!(momac_recording_file::is_complete(&files[0]).unwrap());
     let all = read_all(&recording);
     let count = |t: &str| all.get(t).map_or(0, Vec::len) as u64;
 
@@ -398,7 +398,8 @@ fn python_check(file: &Path, all: &BTreeMap<String, Vec<Vec<u8>>>) {
         .map(|(t, v)| (t.clone(), serde_json::json!(v.len())))
         .collect();
     let img =
-        momac_recorder::foxglove_msgs::decode_raw_image(&all[topics::LEFT_IMAGE.name][0]).unwrap();
+        momac_recording_schema::foxglove_msgs::decode_raw_image(&all[topics::LEFT_IMAGE.name][0])
+            .unwrap();
     let expected = serde_json::json!({
         "channels": channels,
         "counts": counts,
@@ -456,11 +457,15 @@ fn kill_9_of_the_recorder_loses_at_most_the_last_flush_and_a_new_file_continues(
     assert_ne!(old, new);
 
     let recording = session(&run).join("recording");
-    let files = momac_recording::recording_files(&recording).unwrap();
+    let files = momac_recording_file::recording_files(&recording).unwrap();
     assert_eq!(files.len(), 2, "{files:?}");
     // The new recorder made the cut file whole on its start (nothing left for `momac recover`).
     for f in &files {
-        assert!(momac_recording::is_complete(f).unwrap(), "{}", f.display());
+        assert!(
+            momac_recording_file::is_complete(f).unwrap(),
+            "{}",
+            f.display()
+        );
     }
     let out = momac(&["recover", files[0].to_str().unwrap()]);
     assert!(out.status.success());
@@ -471,7 +476,7 @@ fn kill_9_of_the_recorder_loses_at_most_the_last_flush_and_a_new_file_continues(
     let last_log_ns = |f: &Path| {
         let mut last = 0;
         let mut n = 0u64;
-        momac_recording::McapFile::open(f)
+        momac_recording_file::McapFile::open(f)
             .unwrap()
             .for_each_message(|m| {
                 last = last.max(m.log_time_ns);
@@ -488,7 +493,7 @@ fn kill_9_of_the_recorder_loses_at_most_the_last_flush_and_a_new_file_continues(
     assert!(lost_ms < 500.0 + 250.0, "lost {lost_ms} ms");
     // The new file continues after the kill.
     let mut first_new = u64::MAX;
-    momac_recording::McapFile::open(&files[1])
+    momac_recording_file::McapFile::open(&files[1])
         .unwrap()
         .for_each_message(|m| {
             first_new = first_new.min(m.log_time_ns);

@@ -6,11 +6,13 @@
 //! runs in the same iceoryx2 prefix (nothing was started); 1 when launch itself failed while
 //! running.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use momac_harness::Failure;
 use momac_launch::launch_file::{LaunchFile, available_cores};
 use momac_launch::status::Console;
 use momac_launch::{report, supervisor};
@@ -54,27 +56,23 @@ fn main() -> ExitCode {
     let session_log = SessionLog::default();
     init_logging(&console, &session_log);
     let args = Args::parse();
-    let (file, binaries) = match prepare(&args) {
-        Ok(x) => x,
-        Err(e) => {
-            eprintln!("launch: {e:#}");
-            return ExitCode::from(2);
-        }
-    };
-    if args.check {
-        for (p, b) in file.processes.iter().zip(&binaries) {
-            println!("{}: {} {}", p.name, b.display(), p.args.join(" "));
-        }
-        println!("{}: ok", file.path.display());
-        return ExitCode::SUCCESS;
-    }
-    match run(&args, file, binaries, &console, &session_log) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("launch: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    let outcome = prepare(&args)
+        .map_err(Failure::Usage)
+        .and_then(|(file, binaries)| {
+            if args.check {
+                for (p, b) in file.processes.iter().zip(&binaries) {
+                    println!("{}: {} {}", p.name, b.display(), p.args.join(" "));
+                }
+                println!("{}: ok", file.path.display());
+                return Ok(());
+            }
+            run(&args, file, binaries, &console, &session_log).map_err(|e| {
+                console.finish(); // the error prints below the last status, not into it
+                session_log.note(&format!("launch: {e:#}"));
+                Failure::Runtime(e)
+            })
+        });
+    momac_harness::exit("launch", outcome)
 }
 
 /// Loads and checks the launch file with the command-line overrides, builds the binaries when
@@ -239,6 +237,13 @@ fn run(
 struct SessionLog(std::sync::Arc<std::sync::Mutex<Option<std::fs::File>>>);
 
 impl SessionLog {
+    /// Appends a line to the session's log only (the terminal has it already).
+    fn note(&self, line: &str) {
+        if let Some(f) = self.0.lock().unwrap_or_else(|p| p.into_inner()).as_mut() {
+            let _ = writeln!(f, "{line}");
+        }
+    }
+
     fn open(&self, path: &Path) -> Result<()> {
         let f =
             std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;

@@ -2,7 +2,7 @@
 //! so segment, triangulate and control run on real recorded data.
 //!
 //! [`ReplaySource::open`] reads the recording once (a `.mcap` file or a session folder, through
-//! [`momac_recording::Session`]) and builds the frame list: each `/stereo/frame` header paired
+//! [`momac_recording_file::Session`]) and builds the frame list: each `/stereo/frame` header paired
 //! with the `/camera/left/image` and `/camera/right/image` messages the recorder wrote just
 //! before it, every image checked to be the mono8 image of its header's size, and all frames of
 //! the first frame's size. It keeps positions, not pixels: while replaying, the files stay
@@ -37,7 +37,7 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::time::Duration;
 
-use momac_recording::Session;
+use momac_recording_file::Session;
 use momac_types::msg::{FrameSource, StereoFrameHeader};
 
 use crate::source::{
@@ -218,7 +218,7 @@ pub enum ReplayError {
     Open {
         /// The recording as given.
         path: PathBuf,
-        /// Why (`momac-recording`'s message, which names the file).
+        /// Why (`momac-recording-file`'s message, which names the file).
         message: String,
     },
     /// A file is damaged or cut short.

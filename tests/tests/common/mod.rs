@@ -50,7 +50,7 @@ pub fn binary(name: &str) -> PathBuf {
         cmd.current_dir(workspace())
             .args(["build", "--quiet"])
             .args(PROCESS_BINARIES.iter().flat_map(|b| ["-p", b]))
-            .args(["-p", "momac-launch"])
+            .args(["-p", "momac-launch", "-p", "momac-cli"])
             .args(PROCESS_BINARIES.iter().flat_map(|b| ["--bin", b]))
             .args(["--bin", "launch", "--bin", "momac"])
             .env("CARGO_TARGET_DIR", &target_dir);

@@ -8,9 +8,9 @@
 use std::collections::HashSet;
 use std::path::Path;
 
-use momac_recorder::json::StereoFrameJson;
-use momac_recorder::topics;
-use momac_recording::Session;
+use momac_recording_file::Session;
+use momac_recording_schema::json::StereoFrameJson;
+use momac_recording_schema::topics;
 use momac_types::msg::{Encoding, StereoFrameHeader};
 use serde::Deserialize;
 

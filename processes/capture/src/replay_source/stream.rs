@@ -2,7 +2,7 @@
 //! reader decompresses each chunk into a buffer it reuses, and each message is handed out as a
 //! slice of that buffer, so an image goes from there straight into the caller's buffer.
 //!
-//! `mcap::MessageStream` (what `momac_recording::Session::for_each_message` uses) copies every
+//! `mcap::MessageStream` (what `momac_recording_file::Session::for_each_message` uses) copies every
 //! message into a fresh `Vec` first: fine for JSON, 300 kB per image for a replay.
 
 use std::collections::HashMap;
@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::{McapError, parse_record};
-use momac_recorder::topics;
+use momac_recording_schema::topics;
 
 /// What a message is, for replay.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

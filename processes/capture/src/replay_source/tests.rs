@@ -9,8 +9,8 @@ use std::time::Duration;
 use foxglove::messages::{RawImage, Timestamp};
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
-use momac_recorder::json::{self, BlobPairJson, StereoFrameJson};
-use momac_recorder::topics::{self, Topic};
+use momac_recording_schema::json::{self, BlobPairJson, StereoFrameJson};
+use momac_recording_schema::topics::{self, Topic};
 use momac_types::msg::{BlobPair, StereoFrameHeader};
 use prost::Message as _;
 

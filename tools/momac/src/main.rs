@@ -1,0 +1,54 @@
+//! `momac`: the project's command-line tool. Subcommands:
+//!
+//! - `momac calibrate`: stereo calibration from checkerboard pairs, written as the rig file
+//!   (needs the `opencv` feature; see `scripts/install-opencv.sh`);
+//! - `momac recover`: makes recordings a crash cut short whole again;
+//! - `momac report`: a recorded session's HTML report;
+//! - `momac replay --check`: re-runs the vision stages on a recording and diffs their
+//!   estimates against the recorded ones.
+//!
+//! Exit codes (the harness's policy): 0 done, 2 bad arguments or input that cannot be used (too
+//! few usable calibration pairs, no images, a build without OpenCV), 1 a failure while running.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod calibrate;
+mod recover;
+mod replay;
+mod report;
+
+/// momac — the supervisory computer of a vision-guided mobile manipulator.
+#[derive(Debug, Parser)]
+#[command(name = "momac", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Calibrate the stereo rig from checkerboard image pairs and write the rig file
+    /// (Bouguet's convention, as config/rig.toml).
+    Calibrate(calibrate::Args),
+    /// Make recordings a crash cut short (no summary, half a chunk) whole again.
+    Recover(recover::Args),
+    /// Write a recorded session's HTML report (trajectories, errors, wheels and joints,
+    /// latency and period histograms).
+    Report(report::Args),
+    /// Check a recording: re-run segment and triangulate on its frames and diff the
+    /// estimates against the recorded ones.
+    Replay(replay::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse(); // clap prints usage errors itself and exits with 2
+    let outcome = match cli.command {
+        Command::Calibrate(args) => calibrate::run(&args),
+        Command::Recover(args) => recover::run(&args),
+        Command::Report(args) => report::run(&args),
+        Command::Replay(args) => replay::run(&args),
+    };
+    momac_harness::exit("momac", outcome)
+}

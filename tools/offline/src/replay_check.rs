@@ -1,0 +1,749 @@
+//! `momac replay --check FILE` (issue #6): re-runs the vision stages on a recording's frames
+//! and diffs what they compute against what was recorded, bit for bit.
+//!
+//! Live, segment skips a frame when a newer one arrives before it is done, and triangulate
+//! steps its velocity filter on every blob pair segment published, in order. The check does
+//! exactly that: it takes the frames that have a `/vision/blobs` message (the ones segment
+//! processed), in recorded order, runs them through the same segmenter the segment process
+//! builds from `controller.toml` (threshold, minimum area, selection, tracking gate; rebuilt
+//! when the frame size changes, as live), and feeds each blob pair to
+//! [`momac_triangulate::Triangulate`] built from the same rig and controller configuration.
+//! Each recomputed blob pair is compared with the recorded one and each recomputed estimate
+//! with the recorded estimate of the same `frame_seq`: every geometric field and flag, bit for
+//! bit (floats by their bits, so `-0.0 ≠ 0.0` and one ulp is a difference).
+//!
+//! A frame segment processed but whose images the recorder missed cannot be re-segmented; its
+//! recorded blob pair is fed to triangulate instead (so the filter sees the same sequence) and
+//! the frame is counted in [`CheckReport::frames_without_images`].
+//!
+//! The recording's floats read back bit for bit (`momac_recording_schema::json`), and triangulate uses
+//! only capture-time differences, so with the run's configuration the check finds every
+//! estimate identical; any difference is a change in the vision code, its configuration, or
+//! its determinism.
+//!
+//! ```no_run
+//! use momac_offline::replay_check::{CheckOptions, check};
+//! use momac_types::config::{Config, ConfigPaths};
+//!
+//! let config = Config::load(&ConfigPaths::in_dir("config"))?; // the run's configuration
+//! let report = check(std::path::Path::new("runs/latest"), &CheckOptions { config })?;
+//! println!("{report}");
+//! std::process::exit(if report.is_identical() { 0 } else { 1 });
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use std::collections::{HashMap, HashSet};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use momac_recording_file::{RecordingError, Session};
+use momac_recording_schema::foxglove_msgs::decode_raw_image;
+use momac_recording_schema::json::{
+    BlobPairJson, CameraBlobJson, StereoFrameJson, TargetEstimateJson, Xyz,
+};
+use momac_recording_schema::topics;
+use momac_segment::StereoSegmenter;
+use momac_triangulate::Triangulate;
+use momac_types::config::{Config, SegmentConfig};
+use momac_types::msg::{BlobPair, Encoding, StereoFrameHeader, Trace};
+
+#[cfg(test)]
+mod tests;
+
+/// How many differences a [`CheckReport`] lists (all are counted).
+pub const MAX_LISTED: usize = 10;
+
+/// What the check runs with.
+#[derive(Debug, Clone)]
+pub struct CheckOptions {
+    /// The configuration of the run (rig, `controller.toml`'s segment, triangulation and
+    /// prediction settings): the same as live, or the check reports the differences it makes.
+    pub config: Config,
+}
+
+/// One field that differs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FieldDifference {
+    /// The field (`point_arm_mm.y`, `left.m00`, `flags.bits`, …).
+    pub field: String,
+    /// Its recorded value (floats in their shortest round-trip form).
+    pub recorded: String,
+    /// Its recomputed value.
+    pub recomputed: String,
+}
+
+/// A recomputed message that is not the recorded one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Difference {
+    /// The frame.
+    pub frame_seq: u64,
+    /// The message's topic (`/vision/blobs` or `/vision/estimate`).
+    pub topic: &'static str,
+    /// The fields that differ.
+    pub fields: Vec<FieldDifference>,
+}
+
+/// What the check found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckReport {
+    /// The recording checked.
+    pub recording: PathBuf,
+    /// Frames in the recording with both images.
+    pub recorded_frames: u64,
+    /// Frames re-run through segment (those segment processed live).
+    pub frames: u64,
+    /// Frames segment processed live whose images are not in the recording: their recorded
+    /// blob pairs went to triangulate.
+    pub frames_without_images: u64,
+    /// Blob pairs compared.
+    pub blobs_compared: u64,
+    /// Blob pairs bit-identical to the recorded ones.
+    pub blobs_identical: u64,
+    /// Estimates compared.
+    pub compared: u64,
+    /// Estimates bit-identical to the recorded ones.
+    pub identical: u64,
+    /// The first [`MAX_LISTED`] differences, blob pairs and estimates, in frame order.
+    pub differing: Vec<Difference>,
+    /// Messages that differ, listed or not.
+    pub differing_total: u64,
+    /// Recorded estimates with no recomputed one, and recomputed ones with no recorded one.
+    pub missing: u64,
+    /// The largest difference of a position coordinate (`point_left_mm`, `point_arm_mm`), mm.
+    pub max_abs_diff_mm: f64,
+}
+
+impl CheckReport {
+    /// Something was compared, and everything recomputed is what was recorded.
+    pub fn is_identical(&self) -> bool {
+        self.compared > 0
+            && self.identical == self.compared
+            && self.blobs_identical == self.blobs_compared
+            && self.differing_total == 0
+            && self.missing == 0
+    }
+
+    fn push(&mut self, frame_seq: u64, topic: &'static str, fields: Vec<FieldDifference>) {
+        self.differing_total += 1;
+        if self.differing.len() < MAX_LISTED {
+            self.differing.push(Difference {
+                frame_seq,
+                topic,
+                fields,
+            });
+        }
+    }
+}
+
+impl fmt::Display for CheckReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let verdict = if self.is_identical() {
+            "IDENTICAL: every recomputed blob pair and estimate is the recorded one, bit for bit"
+        } else if self.compared == 0 {
+            "NOTHING COMPARED: no recorded estimate of a processed frame"
+        } else {
+            "DIFFERENT: the vision stages do not reproduce the recording"
+        };
+        writeln!(f, "replay check of {}", self.recording.display())?;
+        writeln!(f, "  {verdict}")?;
+        writeln!(
+            f,
+            "  frames re-run:  {} of {} recorded (the ones segment processed live)",
+            self.frames, self.recorded_frames
+        )?;
+        if self.frames_without_images > 0 {
+            writeln!(
+                f,
+                "                  + {} processed live without images in the recording (their recorded blobs fed triangulate)",
+                self.frames_without_images
+            )?;
+        }
+        writeln!(
+            f,
+            "  blob pairs:     {} compared, {} identical",
+            self.blobs_compared, self.blobs_identical
+        )?;
+        writeln!(
+            f,
+            "  estimates:      {} compared, {} identical, {} missing",
+            self.compared, self.identical, self.missing
+        )?;
+        if self.max_abs_diff_mm == 0.0 {
+            writeln!(f, "  largest position difference: 0 mm")?;
+        } else {
+            writeln!(
+                f,
+                "  largest position difference: {:.3e} mm",
+                self.max_abs_diff_mm
+            )?;
+        }
+        if self.differing_total > 0 {
+            writeln!(
+                f,
+                "  {} {}{}:",
+                self.differing_total,
+                if self.differing_total == 1 {
+                    "message differs"
+                } else {
+                    "messages differ"
+                },
+                if self.differing_total > self.differing.len() as u64 {
+                    format!(", the first {}", self.differing.len())
+                } else {
+                    String::new()
+                }
+            )?;
+            for d in &self.differing {
+                writeln!(f, "    frame {} {}:", d.frame_seq, d.topic)?;
+                for x in &d.fields {
+                    writeln!(
+                        f,
+                        "      {:<24} recorded {:<24} recomputed {}",
+                        x.field, x.recorded, x.recomputed
+                    )?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why the check could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CheckError {
+    /// The recording cannot be opened or read.
+    #[error("replay check: {0}")]
+    Recording(#[from] RecordingError),
+    /// A message cannot be decoded.
+    #[error("replay check: {}: {topic} message {index}: {message}", file.display())]
+    BadMessage {
+        /// The file.
+        file: PathBuf,
+        /// The message's topic.
+        topic: &'static str,
+        /// Its index among the file's messages, from 0.
+        index: u64,
+        /// What is wrong.
+        message: String,
+    },
+    /// The configuration cannot build triangulate.
+    #[error("replay check: {0}")]
+    Triangulate(#[from] momac_triangulate::ConfigError),
+    /// The configuration cannot build a segmenter for the recorded frames.
+    #[error("replay check: segment for frame {frame_seq}: {message}")]
+    Segment {
+        /// The frame.
+        frame_seq: u64,
+        /// Why.
+        message: String,
+    },
+    /// The recording holds nothing to check.
+    #[error("replay check: {}: {why}", path.display())]
+    Nothing {
+        /// The recording.
+        path: PathBuf,
+        /// What it lacks.
+        why: String,
+    },
+}
+
+/// Re-runs segment and triangulate on the frames of `recording` (a `.mcap` file or a session
+/// folder) that segment processed live, and compares what they compute with what was
+/// recorded (see the module docs).
+///
+/// # Errors
+///
+/// [`CheckError`]: an unreadable recording, a message that cannot be decoded (naming file,
+/// topic and message index), a configuration the stages refuse, a recording without frame
+/// headers or blob pairs.
+pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, CheckError> {
+    let session = Session::open(recording)?;
+    let recorded = read_results(&session)?;
+    if recorded.blobs.is_empty() {
+        return Err(CheckError::Nothing {
+            path: recording.to_owned(),
+            why: format!(
+                "no `{}` messages: segment processed nothing while it was recorded",
+                topics::BLOBS.name
+            ),
+        });
+    }
+    let triangulate = Triangulate::new(opts.config.rig.clone(), &opts.config.controller)?;
+    let mut rerun = Rerun {
+        segment_config: opts.config.controller.segment,
+        segmenter: None,
+        triangulate,
+        next_blob: 0,
+        payload: Vec::new(),
+        compared_estimates: HashSet::new(),
+        report: CheckReport {
+            recording: recording.to_owned(),
+            recorded_frames: 0,
+            frames: 0,
+            frames_without_images: 0,
+            blobs_compared: 0,
+            blobs_identical: 0,
+            compared: 0,
+            identical: 0,
+            differing: Vec::new(),
+            differing_total: 0,
+            missing: 0,
+            max_abs_diff_mm: 0.0,
+        },
+        recorded,
+    };
+    let mut pairing = Pairing::default();
+    for file in session.files() {
+        let path = file.path();
+        let mut index = 0u64;
+        let mut failure: Option<CheckError> = None;
+        let walked = file.for_each_message(|m| {
+            let i = index;
+            index += 1;
+            let topic = m.topic;
+            match pairing.message(&mut rerun, topic, m.data, path, i) {
+                Ok(()) => Ok(()),
+                Err(e) => {
+                    // Stops the walk; `failure` is what is reported.
+                    let stop = RecordingError::BadMessage {
+                        path: path.to_owned(),
+                        topic: topic.to_owned(),
+                        index: i,
+                        reason: e.to_string(),
+                    };
+                    failure = Some(e);
+                    Err(stop)
+                }
+            }
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        walked?;
+    }
+    let headers = pairing.headers;
+    if headers == 0 {
+        return Err(CheckError::Nothing {
+            path: recording.to_owned(),
+            why: format!("no `{}` messages", topics::STEREO_FRAME.name),
+        });
+    }
+    rerun.catch_up(rerun.recorded.blobs.len());
+    let mut report = rerun.report;
+    report.missing += rerun
+        .recorded
+        .estimates
+        .keys()
+        .filter(|seq| !rerun.compared_estimates.contains(seq))
+        .count() as u64;
+    Ok(report)
+}
+
+/// The recorded results of the vision stages.
+#[derive(Debug, Default)]
+struct Recorded {
+    /// Every recorded blob pair, in recorded order (the order triangulate received them).
+    blobs: Vec<BlobPairJson>,
+    /// Where each frame's blob pair is in `blobs` (the first, if repeated).
+    blob_of: HashMap<u64, usize>,
+    /// Every recorded estimate by frame (the first, if repeated).
+    estimates: HashMap<u64, TargetEstimateJson>,
+}
+
+/// First pass: the recorded blob pairs and estimates.
+fn read_results(session: &Session) -> Result<Recorded, CheckError> {
+    let mut out = Recorded::default();
+    for file in session.files() {
+        let path = file.path();
+        let mut index = 0u64;
+        let mut failure: Option<CheckError> = None;
+        let walked = file.for_each_message(|m| {
+            let i = index;
+            index += 1;
+            let bad = |topic: &'static str, e: serde_json::Error| CheckError::BadMessage {
+                file: path.to_owned(),
+                topic,
+                index: i,
+                message: format!("JSON: {e}"),
+            };
+            let result = if m.topic == topics::BLOBS.name {
+                serde_json::from_slice::<BlobPairJson>(m.data)
+                    .map(|b| {
+                        out.blob_of
+                            .entry(b.trace.frame_seq)
+                            .or_insert(out.blobs.len());
+                        out.blobs.push(b);
+                    })
+                    .map_err(|e| bad(topics::BLOBS.name, e))
+            } else if m.topic == topics::ESTIMATE.name {
+                serde_json::from_slice::<TargetEstimateJson>(m.data)
+                    .map(|e| {
+                        out.estimates.entry(e.trace.frame_seq).or_insert(e);
+                    })
+                    .map_err(|e| bad(topics::ESTIMATE.name, e))
+            } else {
+                Ok(())
+            };
+            result.map_err(|e| {
+                let stop = RecordingError::BadMessage {
+                    path: path.to_owned(),
+                    topic: m.topic.to_owned(),
+                    index: i,
+                    reason: e.to_string(),
+                };
+                failure = Some(e);
+                stop
+            })
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        walked?;
+    }
+    Ok(out)
+}
+
+/// An image waiting for its header: its pixels and where it was.
+struct Image {
+    data: Vec<u8>,
+    width: u32,
+    height: u32,
+    step: u32,
+    encoding: String,
+    index: u64,
+}
+
+/// Second pass: pairs each header with the left and right image written just before it.
+#[derive(Default)]
+struct Pairing {
+    left: Option<Image>,
+    right: Option<Image>,
+    headers: u64,
+}
+
+impl Pairing {
+    fn message(
+        &mut self,
+        rerun: &mut Rerun,
+        topic: &str,
+        data: &[u8],
+        file: &Path,
+        index: u64,
+    ) -> Result<(), CheckError> {
+        let bad = |topic: &'static str, message: String| CheckError::BadMessage {
+            file: file.to_owned(),
+            topic,
+            index,
+            message,
+        };
+        let image = |topic: &'static str| -> Result<Image, CheckError> {
+            let m = decode_raw_image(data).map_err(|e| bad(topic, format!("protobuf: {e}")))?;
+            Ok(Image {
+                data: m.data.to_vec(),
+                width: m.width,
+                height: m.height,
+                step: m.step,
+                encoding: m.encoding,
+                index,
+            })
+        };
+        if topic == topics::LEFT_IMAGE.name {
+            self.left = Some(image(topics::LEFT_IMAGE.name)?);
+            self.right = None;
+        } else if topic == topics::RIGHT_IMAGE.name {
+            let img = image(topics::RIGHT_IMAGE.name)?;
+            if self.left.is_some() && self.right.is_none() {
+                self.right = Some(img);
+            } else {
+                (self.left, self.right) = (None, None);
+            }
+        } else if topic == topics::STEREO_FRAME.name {
+            self.headers += 1;
+            let j: StereoFrameJson = serde_json::from_slice(data)
+                .map_err(|e| bad(topics::STEREO_FRAME.name, format!("JSON: {e}")))?;
+            let header = StereoFrameHeader::from(&j);
+            if let (Some(l), Some(r)) = (self.left.take(), self.right.take()) {
+                rerun.recorded_frame();
+                rerun.frame(&header, &l, &r, file)?;
+            }
+            self.right = None;
+        } else {
+            (self.left, self.right) = (None, None);
+        }
+        Ok(())
+    }
+}
+
+/// The stages, re-run, and what they found so far.
+struct Rerun {
+    segment_config: SegmentConfig,
+    segmenter: Option<StereoSegmenter>,
+    triangulate: Triangulate,
+    recorded: Recorded,
+    /// The next recorded blob pair triangulate has not stepped on.
+    next_blob: usize,
+    /// Both images of the frame being segmented.
+    payload: Vec<u8>,
+    /// The frames whose recorded estimate was compared.
+    compared_estimates: HashSet<u64>,
+    report: CheckReport,
+}
+
+impl Rerun {
+    fn recorded_frame(&mut self) {
+        self.report.recorded_frames += 1;
+    }
+
+    /// One recorded frame with both images.
+    fn frame(
+        &mut self,
+        header: &StereoFrameHeader,
+        left: &Image,
+        right: &Image,
+        file: &Path,
+    ) -> Result<(), CheckError> {
+        let seq = header.sequence();
+        let Some(&k) = self.recorded.blob_of.get(&seq) else {
+            return Ok(()); // segment skipped it live
+        };
+        if k < self.next_blob {
+            return Ok(()); // a repeated frame: triangulate has had its blobs
+        }
+        self.catch_up(k);
+        self.next_blob = k + 1;
+        self.report.frames += 1;
+
+        for (topic, img) in [
+            (topics::LEFT_IMAGE.name, left),
+            (topics::RIGHT_IMAGE.name, right),
+        ] {
+            let fits = img.encoding == "mono8"
+                && (img.width, img.height, img.step)
+                    == (header.width_px, header.height_px, header.stride_bytes)
+                && img.data.len() == header.image_len();
+            if !fits {
+                return Err(CheckError::BadMessage {
+                    file: file.to_owned(),
+                    topic,
+                    index: img.index,
+                    message: format!(
+                        "frame {seq}: a {} image {}x{} step {} with {} bytes, its header says mono8 {}x{} stride {}",
+                        img.encoding,
+                        img.width,
+                        img.height,
+                        img.step,
+                        img.data.len(),
+                        header.width_px,
+                        header.height_px,
+                        header.stride_bytes
+                    ),
+                });
+            }
+        }
+        if header.encoding() != Some(Encoding::Mono8) {
+            return Err(CheckError::Segment {
+                frame_seq: seq,
+                message: format!("encoding code {}, segment needs mono8", header.encoding),
+            });
+        }
+        let fits = |s: &StereoSegmenter| {
+            let l = s.left();
+            (l.width_px(), l.height_px(), l.stride_bytes())
+                == (header.width_px, header.height_px, header.stride_bytes)
+        };
+        if !self.segmenter.as_ref().is_some_and(fits) {
+            self.segmenter = Some(
+                StereoSegmenter::configured(&self.segment_config, header).map_err(|e| {
+                    CheckError::Segment {
+                        frame_seq: seq,
+                        message: e.to_string(),
+                    }
+                })?,
+            );
+        }
+        let Some(segmenter) = self.segmenter.as_mut() else {
+            return Ok(());
+        };
+        self.payload.clear();
+        self.payload.extend_from_slice(&left.data);
+        self.payload.extend_from_slice(&right.data);
+        let recorded = self.recorded.blobs[k];
+        let pair = match segmenter.step(header, &self.payload) {
+            Ok(mut pair) => {
+                // Live, triangulate got segment's pair with `Stage::Segment` stamped: the
+                // recorded trace is that one.
+                pair.trace = Trace::from(&recorded.trace);
+                self.compare_blobs(&recorded, &pair);
+                pair
+            }
+            Err(e) => {
+                self.report.blobs_compared += 1;
+                self.report.push(
+                    seq,
+                    topics::BLOBS.name,
+                    vec![FieldDifference {
+                        field: "segment".into(),
+                        recorded: "a blob pair".into(),
+                        recomputed: format!("error: {e}"),
+                    }],
+                );
+                BlobPair::from(&recorded)
+            }
+        };
+        self.triangulate_pair(&pair);
+        Ok(())
+    }
+
+    /// Steps triangulate on the recorded blob pairs before `k` it has not had (frames
+    /// processed live whose images are not in the recording).
+    fn catch_up(&mut self, k: usize) {
+        while self.next_blob < k {
+            let pair = BlobPair::from(&self.recorded.blobs[self.next_blob]);
+            self.next_blob += 1;
+            self.report.frames_without_images += 1;
+            self.triangulate_pair(&pair);
+        }
+    }
+
+    fn triangulate_pair(&mut self, pair: &BlobPair) {
+        let estimate = TargetEstimateJson::from(&self.triangulate.step(pair));
+        let seq = estimate.trace.frame_seq;
+        if !self.compared_estimates.insert(seq) {
+            return; // the recorded estimate of this frame was compared already
+        }
+        let Some(recorded) = self.recorded.estimates.get(&seq) else {
+            self.report.missing += 1;
+            return;
+        };
+        self.report.compared += 1;
+        let mut d = Differ::default();
+        estimate_fields(&mut d, recorded, &estimate);
+        self.report.max_abs_diff_mm = self.report.max_abs_diff_mm.max(d.max_abs_mm);
+        if d.fields.is_empty() {
+            self.report.identical += 1;
+        } else {
+            self.report.push(seq, topics::ESTIMATE.name, d.fields);
+        }
+    }
+
+    fn compare_blobs(&mut self, recorded: &BlobPairJson, recomputed: &BlobPair) {
+        self.report.blobs_compared += 1;
+        let recomputed = BlobPairJson::from(recomputed);
+        let mut d = Differ::default();
+        blob_fields(&mut d, "left", &recorded.left, &recomputed.left);
+        blob_fields(&mut d, "right", &recorded.right, &recomputed.right);
+        if d.fields.is_empty() {
+            self.report.blobs_identical += 1;
+        } else {
+            self.report
+                .push(recorded.trace.frame_seq, topics::BLOBS.name, d.fields);
+        }
+    }
+}
+
+/// Collects the fields that differ.
+#[derive(Default)]
+struct Differ {
+    fields: Vec<FieldDifference>,
+    max_abs_mm: f64,
+}
+
+impl Differ {
+    fn value<T: PartialEq + fmt::Debug>(
+        &mut self,
+        field: impl Into<String>,
+        recorded: &T,
+        recomputed: &T,
+    ) {
+        if recorded != recomputed {
+            self.fields.push(FieldDifference {
+                field: field.into(),
+                recorded: format!("{recorded:?}"),
+                recomputed: format!("{recomputed:?}"),
+            });
+        }
+    }
+
+    /// Floats by their bits: one ulp, or `-0.0` against `0.0`, is a difference.
+    fn float(&mut self, field: impl Into<String>, recorded: f64, recomputed: f64) {
+        if recorded.to_bits() != recomputed.to_bits() {
+            self.fields.push(FieldDifference {
+                field: field.into(),
+                recorded: format!("{recorded:?}"),
+                recomputed: format!("{recomputed:?}"),
+            });
+        }
+    }
+
+    fn xyz(&mut self, field: &str, recorded: &Xyz, recomputed: &Xyz, mm: bool) {
+        for (axis, a, b) in [
+            ("x", recorded.x, recomputed.x),
+            ("y", recorded.y, recomputed.y),
+            ("z", recorded.z, recomputed.z),
+        ] {
+            self.float(format!("{field}.{axis}"), a, b);
+            let diff = (a - b).abs();
+            if mm && diff.is_finite() {
+                self.max_abs_mm = self.max_abs_mm.max(diff);
+            }
+        }
+    }
+}
+
+fn estimate_fields(d: &mut Differ, r: &TargetEstimateJson, c: &TargetEstimateJson) {
+    d.value("trace.frame_seq", &r.trace.frame_seq, &c.trace.frame_seq);
+    d.value(
+        "trace.stamps.capture_ns",
+        &r.trace.stamps.capture_ns,
+        &c.trace.stamps.capture_ns,
+    );
+    d.value("flags.bits", &r.flags.bits, &c.flags.bits);
+    d.value("method", &r.method, &c.method);
+    d.value("predictor", &r.predictor, &c.predictor);
+    d.xyz("point_left_mm", &r.point_left_mm, &c.point_left_mm, true);
+    d.xyz("point_arm_mm", &r.point_arm_mm, &c.point_arm_mm, true);
+    d.xyz(
+        "velocity_arm_mm_s",
+        &r.velocity_arm_mm_s,
+        &c.velocity_arm_mm_s,
+        false,
+    );
+    d.float(
+        "left_centroid_px.u",
+        r.left_centroid_px[0],
+        c.left_centroid_px[0],
+    );
+    d.float(
+        "left_centroid_px.v",
+        r.left_centroid_px[1],
+        c.left_centroid_px[1],
+    );
+    d.float("orientation_rad", r.orientation_rad, c.orientation_rad);
+    d.float("elongation", r.elongation, c.elongation);
+    // The prediction horizon, not the instant: stamps move with the run.
+    let horizon = |e: &TargetEstimateJson| {
+        (e.predicted_to_ns != 0)
+            .then(|| i128::from(e.predicted_to_ns) - i128::from(e.trace.stamps.capture_ns))
+    };
+    d.value("predicted_to_ns - capture_ns", &horizon(r), &horizon(c));
+}
+
+fn blob_fields(d: &mut Differ, side: &str, r: &CameraBlobJson, c: &CameraBlobJson) {
+    d.value(format!("{side}.seen"), &r.seen, &c.seen);
+    for (name, a, b) in [
+        ("m00", r.m00, c.m00),
+        ("m10", r.m10, c.m10),
+        ("m01", r.m01, c.m01),
+        ("m20", r.m20, c.m20),
+        ("m11", r.m11, c.m11),
+        ("m02", r.m02, c.m02),
+        ("centroid_u_px", r.centroid_u_px, c.centroid_u_px),
+        ("centroid_v_px", r.centroid_v_px, c.centroid_v_px),
+        ("orientation_rad", r.orientation_rad, c.orientation_rad),
+        ("major_axis_px", r.major_axis_px, c.major_axis_px),
+        ("minor_axis_px", r.minor_axis_px, c.minor_axis_px),
+    ] {
+        d.float(format!("{side}.{name}"), a, b);
+    }
+}
