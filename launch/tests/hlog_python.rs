@@ -1,5 +1,4 @@
-//! Issue #4: "The `.hlog` files read in Python hdrh with the same p99 as launch's own report
-//! (±1 %)". Two synthetic processes (one restarted) write interval logs with the harness's own
+//! The `.hlog` files read in Python's hdrh with the same p99 as launch's own report (±1 %). Two synthetic processes (one restarted) write interval logs with the harness's own
 //! writer, exactly as they do under launch; `report::build` merges them into
 //! `latency.hlog` and `report.json`; `tests/python/check_hlog.py` reads the merged log with
 //! Python `hdrh` and compares every tag's count and p99 with the report. The check must also

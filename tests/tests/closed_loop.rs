@@ -735,9 +735,9 @@ fn cpu_percent(pids: &[(&'static str, u32)], window: Duration) -> Vec<(&'static 
 /// pairs — each must stay under 2 % of a core. capture (rendering 30 fps), control (its
 /// fixed-period command stream, which the bridge watchdog relies on) and bridge (that stream
 /// and the robot's 50 Hz telemetry over the serial line) keep working by design; they must not
-/// spin (under 10 %), and their figures are printed. On this 2-core VM the same process's
-/// share varies up to 3× from run to run (the cost of a wake-up there), so the figures of
-/// several runs are in the closing note of issue #5.
+/// spin (under 10 %), and their figures are printed. On a small shared machine the same
+/// process's share varies severalfold from run to run (the cost of a wake-up there), hence the
+/// loose bounds.
 #[test]
 fn an_idle_pipeline_uses_almost_no_cpu() {
     let run_dir = std::env::temp_dir().join(format!("momac-idle-scenario-{}", std::process::id()));

@@ -1,5 +1,5 @@
 //! The process binaries refuse a bad configuration before touching anything: exit code 2 and
-//! an error naming the file, the key and the line (STYLE.md §4–5).
+//! an error naming the file, the key and the line.
 
 mod common;
 

@@ -1,4 +1,4 @@
-//! Issue #6 end to end: the recorder in a real simulated run.
+//! The recorder end to end, in a real simulated run.
 //!
 //! - every channel's messages in the file = the messages its publisher says it published
 //!   (the final `ProcessStats.messages_published`, the heartbeat and stats sequence numbers), none

@@ -1,4 +1,4 @@
-//! Calibration recovers a known rig (issue #7, "checked by"): checkerboard pairs rendered
+//! Calibration recovers a known rig: checkerboard pairs rendered
 //! through the Table 7.1 rig, distortion included, at 18 poses, calibrated from PNG files, and
 //! the result compared with the rig they were rendered through.
 #![cfg(feature = "opencv")]

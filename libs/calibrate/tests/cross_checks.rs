@@ -1,4 +1,4 @@
-//! momac's own vision math against OpenCV's, on the same inputs (issue #7, "cross-checks"):
+//! momac's own vision math against OpenCV's, on the same inputs:
 //!
 //! - undistortion (`Camera::undistort`, Newton) vs `undistortPoints` — agreement < 0.01 px
 //!   over the whole image of both Table 7.1 cameras, with OpenCV iterated to convergence

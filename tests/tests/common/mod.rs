@@ -86,7 +86,7 @@ impl Run {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         // iceoryx2's root holds small files it writes and fsyncs at every node and service
-        // creation (~20 per process start); on tmpfs that costs nothing, on this VM's ext4 an
+        // creation (~20 per process start); on tmpfs that costs nothing, on an ext4 disk an
         // fsync now and then stalls for tens of ms, and a restart test would time the disk.
         let iox_root =
             Path::new("/dev/shm").join(format!("momac-iox-{tag}-{}", std::process::id()));

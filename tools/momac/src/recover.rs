@@ -1,4 +1,4 @@
-//! `momac recover FILE|DIR`: makes recordings a crash cut short whole again (issue #6). A file
+//! `momac recover FILE|DIR`: makes recordings a crash cut short whole again. A file
 //! a live recorder holds is refused; a complete file is left as it is.
 
 use std::path::PathBuf;

@@ -1,6 +1,6 @@
 //! `momac replay --check RECORDING`: re-runs the vision stages (segment, triangulate) on the
-//! recorded frames and diffs their estimates against the recorded ones, bit for bit (issue
-//! #6). Exit 0 when every estimate is identical, 1 when any differs.
+//! recorded frames and diffs their estimates against the recorded ones, bit for bit.
+//! Exit 0 when every estimate is identical, 1 when any differs.
 //!
 //! The configuration defaults to the one the run recorded in the file's `momac.config`
 //! metadata, so "the same configuration" is the default; `--config DIR` checks what another

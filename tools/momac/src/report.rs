@@ -1,4 +1,4 @@
-//! `momac report SESSION`: the session's HTML report, with the thesis's figures (issue #6).
+//! `momac report SESSION`: the session's HTML report, with the thesis's figures.
 
 use std::path::PathBuf;
 

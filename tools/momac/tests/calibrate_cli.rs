@@ -1,7 +1,7 @@
-//! `momac calibrate`, the real binary (STYLE.md §11): checkerboard pairs rendered through the
+//! `momac calibrate`, the real binary: checkerboard pairs rendered through the
 //! Table 7.1 rig (distortion included) at 20 poses, calibrated by the tool, and the rig file
 //! it writes read back by the project's reader and compared with the rig the images came from
-//! (issue #7: focal lengths within 0.5 %, principal points within 2 px, baseline within
+//! (focal lengths within 0.5 %, principal points within 2 px, baseline within
 //! 1 mm, stereo RMS below 0.3 px). Also its exit codes.
 
 use std::path::{Path, PathBuf};
