@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Installs the system packages that the `opencv` Cargo feature needs (issue #7):
+# Installs the system packages that the `opencv` Cargo feature needs:
 # Debian's OpenCV 4.6 development files, plus clang/libclang which the `opencv`
 # crate's build script uses to generate its bindings. Idempotent: if everything
 # is already there it does nothing and says so.

@@ -1,4 +1,4 @@
-//! What the README shows is what the code does (STYLE §10: snippets that cannot drift).
+//! What the README shows is what the code does (snippets that cannot drift).
 
 use std::path::{Path, PathBuf};
 

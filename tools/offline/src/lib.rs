@@ -1,6 +1,6 @@
 //! # momac-offline
 //!
-//! Studying a recorded session after the run (issue #6):
+//! Studying a recorded session after the run:
 //!
 //! - [`report`]: `momac report SESSION` — a self-contained HTML page with the thesis's figures
 //!   (trajectories, error dynamics, wheel and joint reference/actual/effort, latency and

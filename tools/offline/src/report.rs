@@ -1,4 +1,4 @@
-//! `momac report SESSION` (issue #6): one self-contained HTML page a person would rather look
+//! `momac report SESSION`: one self-contained HTML page a person would rather look
 //! at than a table — the thesis's figures redrawn from a recording, and a summary at the top.
 //!
 //! - the platform's trajectory on the floor with the target (thesis fig 7.9, 7.13, 7.22a);
