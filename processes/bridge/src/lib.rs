@@ -9,6 +9,9 @@
 //! - [`convert`]: rim mm/s ↔ back-EMF counts, gains ↔ firmware integers, telemetry;
 //! - [`port`]: the serial device (open raw at the configured baud, non-blocking reads, writes
 //!   that return when the driver has the bytes);
+//! - [`connection`]: the port's life around the link, sans I/O — opening, losing and
+//!   reopening it with backoff, pausing its read watch while a frame crosses the line, the
+//!   link's timers, the command latency;
 //! - [`backoff`]: reopening a lost port without a busy loop.
 //!
 //! ```
@@ -29,6 +32,7 @@
 #![warn(missing_docs)]
 
 pub mod backoff;
+pub mod connection;
 pub mod convert;
 pub mod link;
 pub mod port;
