@@ -20,7 +20,9 @@
 //!   acks, relaying references, telemetry every cycle, the 250 ms watchdog;
 //! - [`line`](mod@line): the serial line's speed (a pty is instant, 38400 baud is 260 µs a byte);
 //! - [`pty`]: the pseudo-terminal and its symlink at the configured port path;
-//! - [`settings`]: the simulator's own file, `sim.toml`.
+//! - [`settings`]: the simulator's own file, `sim.toml`;
+//! - [`simulator`]: all of it advanced together as the `sim` process runs it, sans I/O — the
+//!   physics tick, the line, world truth and the run's outcome.
 //!
 //! ```
 //! use momac_sim::firmware::{JointServo, PiLaw, ServoLaw, duty_slots_from_effort, volts_from_effort};
@@ -56,3 +58,4 @@ pub mod main_controller;
 pub mod pty;
 pub mod scenario;
 pub mod settings;
+pub mod simulator;

@@ -11,15 +11,17 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use momac_harness::{ConfigArgs, Interest, Process, ProcessOptions, SerialArgs, Wake};
-use momac_sim::body::{self, Body, BodyParams, BodyStart};
-use momac_sim::line::Line;
-use momac_sim::main_controller::{FirmwareConfig, MainController};
+use momac_harness::{
+    ConfigArgs, EventLoop, Interest, Process, ProcessOptions, SerialArgs, Token, Wake,
+};
+use momac_sim::body::{self, BodyParams};
+use momac_sim::main_controller::FirmwareConfig;
 use momac_sim::pty::Pty;
-use momac_sim::scenario::{self, GraspEvent, RobotTruth, Scenario, World};
+use momac_sim::scenario::{self, Scenario};
 use momac_sim::settings::{self, SimSettings};
+use momac_sim::simulator::{PHYSICS_TICK, SimEvent, Simulator};
 use momac_types::config::{self, ConfigError};
-use momac_types::msg::{RunOutcome, WorldTruth};
+use momac_types::msg::WorldTruth;
 use tracing::{error, info, warn};
 
 /// The simulated robot behind a pseudo-terminal.
@@ -77,30 +79,20 @@ fn main() -> ExitCode {
     momac_harness::exit_code("sim", load(&args), |s| run(opts, s))
 }
 
-/// How often the physics and the firmware are advanced (the nodes' own periods are inside
-/// [`Body`]; this is how often the simulator catches up with the wall clock).
-const PHYSICS_TICK: Duration = Duration::from_millis(1);
-
-/// How long the fingers must hold the target before the run counts as a grip: a grasp that
-/// slips at once is not one.
-const GRIP_HOLD: Duration = Duration::from_millis(300);
-
-fn truth_of(state: &body::BodyState) -> RobotTruth {
-    RobotTruth {
-        pose: state.pose,
-        joint_rad: state.joint_rad,
-        gripper_rad: state.gripper_rad,
-    }
-}
-
 fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
-    let start = BodyStart {
-        pose: s.scenario.robot_start,
-        joint_rad: s.scenario.arm_start_rad,
+    let firmware = FirmwareConfig {
+        telemetry_period: s.sim.telemetry_period,
+        watchdog: s.timing.firmware_watchdog,
     };
-    let mut body = Body::new(&s.physics, &s.robot, &s.controller, start)
-        .context("sim: physics.toml / robot.toml / the scenario's start do not make a body")?;
-    let mut world = World::new(&s.scenario, &s.robot);
+    let mut sim = Simulator::new(
+        &s.physics,
+        &s.robot,
+        &s.controller,
+        &s.scenario,
+        firmware,
+        s.serial.baud,
+    )
+    .context("sim: physics.toml / robot.toml / the scenario's start do not make a body")?;
 
     let process = Process::start(opts)?;
     let truth_pub = process.publisher::<WorldTruth>()?;
@@ -111,25 +103,12 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         )
     })?;
     let mut lp = process.event_loop();
-    let boot_ns = lp.now_ns();
-    let firmware = FirmwareConfig {
-        telemetry_period: s.sim.telemetry_period,
-        watchdog: s.timing.firmware_watchdog,
-    };
-    let mut mc = MainController::new(firmware, body.joint_laws(), boot_ns);
-    let mut line = Line::new(s.serial.baud);
+    sim.start(lp.now_ns());
     let tick = lp.every(PHYSICS_TICK);
     let truth_timer = lp.every(s.sim.truth_period);
     let pty_token = lp.watch_fd(pty.raw_fd(), Interest::Readable);
-    let mut line_timer = None;
-    let mut last_ns = boot_ns;
-    let mut rx = Vec::with_capacity(256);
-    let mut tx = Vec::with_capacity(256);
+    let mut line_timer = LineTimer::default();
     let mut buf = [0u8; 512];
-    let mut was_open = false;
-    let mut grasped_at_s: Option<f64> = None;
-    let mut announced = false;
-    let time_limit_s = s.scenario.time_limit.as_secs_f64();
     info!(
         "sim: robot at {} (pty {}), {} baud, scenario {:?}: {}",
         s.serial.port.display(),
@@ -148,125 +127,115 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 if n == 0 {
                     break;
                 }
-                line.to_robot.offer(&buf[..n], now);
+                sim.from_pc(&buf[..n], now);
             },
             Wake::Timer(t) if t == tick => {
-                // Physics to now, in the simulator's real time.
-                let dt_s = (now - last_ns) as f64 * 1e-9;
-                last_ns = now;
-                body.step(dt_s);
-                let state = body.state();
-                match world.step(state.time_s, &truth_of(&state)) {
-                    Some(GraspEvent::Grasped { distance_mm }) => {
-                        info!(
-                            "sim: target grasped at {:.2} s ({distance_mm:.1} mm from the gripping point)",
-                            state.time_s
-                        );
-                        grasped_at_s = Some(state.time_s);
-                    }
-                    Some(GraspEvent::Missed {
-                        distance_mm,
-                        pitch_error_rad,
-                    }) => info!(
-                        "sim: fingers closed on nothing: target {distance_mm:.1} mm away, pitch off by {:.1}°",
-                        pitch_error_rad.to_degrees()
-                    ),
-                    Some(GraspEvent::Released) => {
-                        info!("sim: target released");
-                        grasped_at_s = None;
-                    }
-                    None => {}
-                }
-                // The run's outcome is world truth: the grip held for GRIP_HOLD, or the
-                // scenario's time limit passed without it.
-                if !announced {
-                    if let Some(t) = grasped_at_s
-                        && state.time_s - t >= GRIP_HOLD.as_secs_f64()
-                    {
-                        info!(
-                            "sim: the target is gripped (held {:.1} s); run done at {:.2} s",
-                            GRIP_HOLD.as_secs_f64(),
-                            state.time_s
-                        );
-                        lp.process().announce_done(RunOutcome::Success)?;
-                        announced = true;
-                    } else if state.time_s >= time_limit_s {
-                        error!(
-                            "sim: time limit {time_limit_s:.0} s of scenario {:?} passed without a grip; target {:.0} mm from the gripping point",
-                            s.scenario.name,
-                            world.target_distance_mm(&truth_of(&state))
-                        );
-                        lp.process().announce_done(RunOutcome::Failure)?;
-                        announced = true;
-                    }
-                }
+                sim.step_physics(now);
                 lp.stats().loop_tick(now);
             }
             Wake::Timer(t) if t == truth_timer => {
-                let state = body.state();
-                let truth = world.truth(
-                    &truth_of(&state),
-                    (state.time_s * 1e9) as u64,
-                    now,
-                    state.wheel_rad_s,
-                );
-                truth_pub.publish(&truth)?;
+                truth_pub.publish(&sim.truth(now))?;
             }
-            Wake::Timer(t) if line_timer.is_some_and(|(tok, _)| tok == t) => line_timer = None,
-            Wake::Hangup(t) if t == pty_token => {
-                anyhow::bail!("sim: the pty master hung up");
-            }
+            Wake::Timer(t) if line_timer.is(t) => line_timer.fired(),
+            Wake::Hangup(t) if t == pty_token => anyhow::bail!("sim: the pty master hung up"),
             _ => {}
         }
-        // Bytes that have finished crossing the line reach the firmware …
-        rx.clear();
-        if line.to_robot.deliver(now, &mut rx) > 0 {
-            mc.received(&rx, &mut body, now, &mut |frame| line.to_pc.offer(frame, now));
+        sim.serve_line(now);
+        while let Some(event) = sim.poll_event() {
+            if matches!(event, SimEvent::WatchdogTripped { .. }) {
+                pty.discard_unread();
+            }
+            report(&event, &s.scenario);
+            if let Some(outcome) = event.outcome() {
+                lp.process().announce_done(outcome)?;
+            }
         }
-        mc.tick(&mut body, now, &mut |frame| line.to_pc.offer(frame, now));
-        if was_open && !mc.session_open() {
-            warn!("sim: firmware watchdog: the PC has been silent > {:?}; wheels stopped", firmware.watchdog);
-            pty.discard_unread();
-        }
-        was_open = mc.session_open();
-        // … and the firmware's bytes reach the PC as fast as the line carries them.
-        tx.clear();
-        if line.to_pc.deliver(now, &mut tx) > 0 {
-            let written = pty.write(&tx).context("sim: writing the pty")?;
-            if written < tx.len() {
+        let to_pc = sim.to_pc();
+        if !to_pc.is_empty() {
+            let written = pty.write(to_pc).context("sim: writing the pty")?;
+            if written < to_pc.len() {
                 // Nobody reads the port: the bytes fall off the end of the line.
-                lp.stats().count_dropped((tx.len() - written) as u64);
+                lp.stats().count_dropped((to_pc.len() - written) as u64);
             }
         }
-        // Wake exactly when the next frame on the line has finished crossing it; bytes in
-        // between go at the 1 ms tick. Without this the tick would add up to a millisecond to
-        // every frame.
-        let due = line.next_chunk_end_ns();
-        if let Some(due) = due
-            && line_timer.is_none_or(|(_, d)| due < d)
-        {
-            if let Some((t, _)) = line_timer.take() {
-                lp.unwatch(t);
-            }
-            let delay = Duration::from_nanos(due.saturating_sub(lp.now_ns()));
-            line_timer = Some((lp.after(delay), due));
-        }
+        line_timer.arm(lp, sim.next_line_wake_ns());
         Ok(())
     });
     let exit = exit.context("sim: event loop")?;
-    let c = mc.counters();
+    let c = sim.counters();
     info!(
         "sim: stopping ({exit:?}) after {:.1} s: {} frames, {} commands, {} nacks, {} telemetry, {} watchdog trips, {} bad frames from the PC",
-        body.time_s(),
+        sim.body().time_s(),
         c.frames,
         c.commands,
         c.nacks,
         c.telemetry,
         c.watchdog_trips,
-        mc.decode_counts().bad_frames()
+        sim.decode_counts().bad_frames()
     );
     drop(lp);
     drop(pty);
     process.shutdown();
     Ok(())
+}
+
+/// The one-shot timer at the end of the next frame on the line; bytes in between go at the
+/// physics tick.
+#[derive(Default)]
+struct LineTimer(Option<(Token, u64)>);
+
+impl LineTimer {
+    fn is(&self, token: Token) -> bool {
+        self.0.is_some_and(|(t, _)| t == token)
+    }
+
+    fn fired(&mut self) {
+        self.0 = None;
+    }
+
+    /// Arms the timer at `due_ns` unless it is armed for as soon or sooner.
+    fn arm(&mut self, lp: &mut EventLoop<'_>, due_ns: Option<u64>) {
+        let Some(due) = due_ns else { return };
+        if self.0.is_some_and(|(_, d)| d <= due) {
+            return;
+        }
+        if let Some((t, _)) = self.0.take() {
+            lp.unwatch(t);
+        }
+        let delay = Duration::from_nanos(due.saturating_sub(lp.now_ns()));
+        self.0 = Some((lp.after(delay), due));
+    }
+}
+
+/// Logs what the simulator reports.
+fn report(event: &SimEvent, scenario: &Scenario) {
+    match *event {
+        SimEvent::Grasped {
+            time_s,
+            distance_mm,
+        } => info!(
+            "sim: target grasped at {time_s:.2} s ({distance_mm:.1} mm from the gripping point)"
+        ),
+        SimEvent::Missed {
+            distance_mm,
+            pitch_error_rad,
+        } => info!(
+            "sim: fingers closed on nothing: target {distance_mm:.1} mm away, pitch off by {:.1}°",
+            pitch_error_rad.to_degrees()
+        ),
+        SimEvent::Released => info!("sim: target released"),
+        SimEvent::Gripped { held_s, time_s } => {
+            info!("sim: the target is gripped (held {held_s:.1} s); run done at {time_s:.2} s")
+        }
+        SimEvent::TimedOut {
+            time_limit_s,
+            distance_mm,
+        } => error!(
+            "sim: time limit {time_limit_s:.0} s of scenario {:?} passed without a grip; target {distance_mm:.0} mm from the gripping point",
+            scenario.name
+        ),
+        SimEvent::WatchdogTripped { watchdog } => {
+            warn!("sim: firmware watchdog: the PC has been silent > {watchdog:?}; wheels stopped")
+        }
+    }
 }

@@ -1,4 +1,4 @@
-//! Test plants for the laws' closed-loop tests (the real physics comes with a later issue).
+//! Test plants for the laws' closed-loop tests (the real physics is in `body`).
 
 use momac_types::config::PiGains;
 

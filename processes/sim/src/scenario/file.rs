@@ -18,8 +18,8 @@ use super::motion::{Direction, Motion, Trajectory};
 
 /// The fastest a scripted target may move, mm/s: the platform's top speed `w_max` of Table
 /// 7.2. A target faster than the robot can never be caught, so a file asking for one is a
-/// mistake, not an experiment. (Issue #5's shipped moving targets stay at or below 50 mm/s; a
-/// test holds them to that.)
+/// mistake, not an experiment. (The shipped moving targets stay at or below 50 mm/s; a test
+/// holds them to that.)
 pub const MAX_TARGET_SPEED_MM_S: f64 = 100.0;
 
 /// The scenario a run uses when none is named, relative to the repository root.
@@ -46,7 +46,7 @@ pub struct Scenario {
     pub distractors: Vec<Distractor>,
     /// When closing fingers hold the target.
     pub grasp: GraspSpec,
-    /// The run fails if the target is not held by then (issue #5: grip within 60 s).
+    /// The run fails if the target is not held by then (the shipped scenarios: 60 s).
     pub time_limit: Duration,
 }
 

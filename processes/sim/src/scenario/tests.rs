@@ -45,7 +45,7 @@ fn parse(text: &str) -> Result<Scenario, momac_types::config::ConfigError> {
 // ---------------------------------------------------------------- the shipped files
 
 #[test]
-fn the_issue_s_scenarios_are_all_shipped_and_parse() {
+fn the_required_scenarios_are_all_shipped_and_parse() {
     let names: Vec<String> = shipped()
         .iter()
         .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
@@ -74,7 +74,7 @@ fn the_issue_s_scenarios_are_all_shipped_and_parse() {
         );
         assert_eq!(s.time_limit, Duration::from_secs(60), "{stem}");
         assert!(!s.description.is_empty(), "{stem}");
-        // Issue #5: moving targets at most 50 mm/s.
+        // The shipped moving targets move at most 50 mm/s.
         assert!(s.motion.speed_mm_s() <= 50.0, "{stem}");
     }
     assert!(
@@ -215,7 +215,7 @@ fn the_view_check_fails_off_screen_and_for_tiny_targets() {
     assert!(err.contains("distractor"), "{err}");
 }
 
-/// SPEC §1 and issue #5: each shipped target (and every distractor) is inside both 640×480
+/// SPEC §1: each shipped target (and every distractor) is inside both 640×480
 /// images at t = 0, seen from the robot's start pose through the shipped rig; the start
 /// distance and bearing are what the name says; the LED is on its stand at a height the arm
 /// reaches at the stopping distance; it is big enough to segment; an elongated one looks
@@ -306,8 +306,8 @@ fn shipped_targets_start_inside_both_images_at_the_named_distance() {
     }
 }
 
-/// The distractors do not sit in the target's image rows (issue: "off to a side, not in the
-/// same image row region").
+/// The distractors do not sit in the target's image rows: off to a side, not in the same
+/// image row region.
 #[test]
 fn distractors_are_off_the_target_s_rows() {
     let dir = config_dir();
