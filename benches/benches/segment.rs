@@ -189,7 +189,7 @@ fn run() -> Result<()> {
         let opencv_rows = Vec::new();
         let mut table = frame_table(&run, &config, frame, &bandwidth, &opencv_rows)?;
         #[cfg(feature = "opencv")]
-        table.notes.push(opencv.note(config.threshold));
+        table.notes.push(opencv.note(config.threshold()));
         if test_mode {
             table.notes.push(TEST_MODE_NOTE.into());
         }
@@ -257,7 +257,7 @@ impl Frame {
             blob.is_seen(),
             "{width}x{height}: the fused pass does not see the LED"
         );
-        let naive = naive::segment(&image, w, h, w, config.threshold, config.min_area_px);
+        let naive = naive::segment(&image, w, h, w, config.threshold(), config.min_area_px());
         ensure!(
             naive == blob,
             "{width}x{height}: naive two-pass {naive:?} differs from the fused pass {blob:?}"
@@ -327,8 +327,8 @@ fn bench_frame(
             w,
             h,
             w,
-            config.threshold,
-            config.min_area_px,
+            config.threshold(),
+            config.min_area_px(),
         )
     });
     if has_bright_row {
@@ -353,7 +353,7 @@ fn bench_opencv(
             &frame.image,
             frame.width,
             frame.height,
-            config.threshold,
+            config.threshold(),
             case.variant,
         )?;
         bench(group, GROUP, run, case.function(), &frame.size, || {
@@ -591,8 +591,8 @@ fn frame_table(
              min_area_px {}; the naive two-pass result is checked equal to the fused one",
             frame.label(),
             frame.radius_px,
-            config.threshold,
-            config.min_area_px,
+            config.threshold(),
+            config.min_area_px(),
         ),
         "all-bright: every pixel 255, so every 64-byte chunk pays the masked sums instead of \
          one vectorised max"
@@ -846,7 +846,7 @@ mod ocv {
                 ("ramp", &ramp, &ramp_blob),
             ] {
                 for variant in [Variant::BinaryImage, Variant::UnitMask] {
-                    let m = Pass::new(image, self.width, self.height, config.threshold, variant)?
+                    let m = Pass::new(image, self.width, self.height, config.threshold(), variant)?
                         .run()
                         .context("OpenCV threshold + moments")?;
                     let at = format!("{} {what}, {variant:?}", self.size);

@@ -379,12 +379,10 @@ fn fused_moments_equal_opencv_moments_of_the_thresholded_image() {
     {
         for threshold in [200u8, 127, 0, 254] {
             let image = blob_image(&mut rng, width, height, threshold);
-            let config = SegmentConfig {
-                threshold,
-                min_area_px: 1,
-                elongation_ratio: 2.0,
-                ..SegmentConfig::default()
-            };
+            let config = SegmentConfig::default()
+                .with_threshold(threshold)
+                .and_then(|c| c.with_min_area_px(1))
+                .unwrap();
             let seg = Segmenter::new(&config, width as u32, height as u32, width as u32).unwrap();
             let ours = seg.moments(&image).unwrap();
 

@@ -107,12 +107,10 @@ fn drive_through_segment(mut source: CameraSource, expected_frames: u32) -> (u32
     source.start().unwrap();
     let geometry = source.geometry();
     assert_eq!(source.kind(), FrameSource::Replay);
-    let config = SegmentConfig {
-        threshold: 200,
-        min_area_px: 20,
-        elongation_ratio: 2.0,
-        ..SegmentConfig::default()
-    };
+    let config = SegmentConfig::default()
+        .with_threshold(200)
+        .and_then(|c| c.with_min_area_px(20))
+        .unwrap();
     let mut payload = vec![0u8; geometry.payload_len()];
     let mut segmenter = None;
     let mut count = 0u32;

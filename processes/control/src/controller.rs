@@ -42,7 +42,6 @@ pub struct Controller {
     sequencer: Sequencer,
     share: CooperativeShare,
     mode: SequencerMode,
-    elongation_ratio: f64,
     joint_law: JointLaw,
     feedback_timeout: Duration,
     sequence: u32,
@@ -70,31 +69,32 @@ struct Seen {
 impl Controller {
     /// A controller for `robot` seen through `rig`, with the laws of `cfg`.
     ///
-    /// Validates what the laws need (positive widths and limits, a servo range with
-    /// `min < max`, finite calibration); no I/O.
+    /// The controller configuration is valid by construction (loaded, or set through its
+    /// checked setters), and a fixed reference column was checked against the rig when the
+    /// files were loaded together. The robot is checked here — arm lengths, pots, servo ranges —
+    /// because [`RobotConfig`] is still a plain struct that code builds by hand. No I/O.
     pub fn new(
         robot: &RobotConfig,
         rig: &StereoRig,
         cfg: &ControllerConfig,
     ) -> Result<Self, ControlError> {
-        validate(robot, rig, cfg)?;
+        validate(robot)?;
         let p = &cfg.platform;
         let s = &cfg.sequencer;
         Ok(Self {
             laws: PlatformLaws::new(p),
             reference: ReferenceColumnModel::new(
-                p.reference_column,
+                p.reference_column(),
                 robot.mount.plane_offset_mm,
                 rig,
             ),
             rig: rig.clone(),
             arm: ArmSolver::new(robot),
             sequencer: Sequencer::new(s),
-            share: CooperativeShare::new(s.workspace_limit_mm, p.max_speed_mm_s),
-            mode: s.mode,
-            elongation_ratio: cfg.segment.elongation_ratio,
+            share: CooperativeShare::new(s.workspace_limit_mm(), p.max_speed_mm_s()),
+            mode: s.mode(),
             joint_law: cfg.joints.law,
-            feedback_timeout: s.lost_timeout,
+            feedback_timeout: s.lost_timeout(),
             sequence: 0,
             last_valid: None,
             held: None,
@@ -127,9 +127,11 @@ impl Controller {
         (u128::from(now_ns.saturating_sub(t)) <= self.feedback_timeout.as_nanos()).then_some(c)
     }
 
-    fn shape_of(&self, e: &TargetEstimate) -> GripShape {
-        let by_ratio = e.elongation.is_finite() && e.elongation > self.elongation_ratio;
-        if e.has(est::ELONGATED) || by_ratio {
+    /// `triangulate` decided it ([`SegmentConfig::is_elongated`]); the flag is the answer.
+    ///
+    /// [`SegmentConfig::is_elongated`]: momac_types::config::SegmentConfig::is_elongated
+    fn shape_of(e: &TargetEstimate) -> GripShape {
+        if e.has(est::ELONGATED) {
             GripShape::Elongated
         } else {
             GripShape::Compact
@@ -258,7 +260,7 @@ impl Controller {
 
         if let Some(seen) = seen {
             let e = &seen.estimate;
-            self.grip = (self.shape_of(e), e.orientation_rad);
+            self.grip = (Self::shape_of(e), e.orientation_rad);
             if e.has(est::PREDICTED) {
                 flags |= cmd::PREDICTED;
             }
@@ -311,13 +313,8 @@ impl Controller {
     }
 }
 
-fn validate(
-    robot: &RobotConfig,
-    rig: &StereoRig,
-    cfg: &ControllerConfig,
-) -> Result<(), ControlError> {
+fn validate(robot: &RobotConfig) -> Result<(), ControlError> {
     let positive = |v: f64| v > 0.0;
-    let non_negative = |v: f64| v >= 0.0;
     check("robot.arm.l1_mm", robot.arm.l1_mm, "positive", positive)?;
     check("robot.arm.l2_mm", robot.arm.l2_mm, "positive", positive)?;
     check(
@@ -362,94 +359,20 @@ fn validate(
             v > servo.min_pulse_us as f64
         })?;
     }
-    let p = &cfg.platform;
-    check(
-        "controller.platform.stop_distance_mm",
-        p.stop_distance_mm,
-        "positive",
-        positive,
-    )?;
-    check(
-        "controller.platform.max_speed_mm_s",
-        p.max_speed_mm_s,
-        "non-negative",
-        non_negative,
-    )?;
-    check(
-        "controller.platform.angular_width_px",
-        p.angular_width_px,
-        "positive",
-        positive,
-    )?;
-    check(
-        "controller.platform.linear_width_mm",
-        p.linear_width_mm,
-        "positive",
-        positive,
-    )?;
-    check(
-        "controller.platform.max_turn_mm_s",
-        p.max_turn_mm_s,
-        "non-negative",
-        non_negative,
-    )?;
-    if let momac_types::config::ReferenceColumn::Fixed { column_px } = p.reference_column {
-        let width = rig.left.width_px as f64;
-        check(
-            "controller.platform.reference_column.column_px",
-            column_px,
-            "inside the left image",
-            |v| (-0.5..=width - 0.5).contains(&v),
-        )?;
-    }
-    let s = &cfg.sequencer;
-    check(
-        "controller.sequencer.orient_tolerance_px",
-        s.orient_tolerance_px,
-        "positive",
-        positive,
-    )?;
-    check(
-        "controller.sequencer.reach_tolerance_mm",
-        s.reach_tolerance_mm,
-        "positive",
-        positive,
-    )?;
-    check(
-        "controller.sequencer.grip_tolerance_mm",
-        s.grip_tolerance_mm,
-        "positive",
-        positive,
-    )?;
-    check(
-        "controller.sequencer.workspace_limit_mm",
-        s.workspace_limit_mm,
-        "positive",
-        positive,
-    )?;
-    check(
-        "controller.segment.elongation_ratio",
-        cfg.segment.elongation_ratio,
-        "at least 1",
-        |v| v >= 1.0,
-    )?;
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use momac_types::config::{ReferenceColumn, SequencerConfig};
+    use momac_types::config::SequencerConfig;
     use momac_types::msg::{Predictor, Stage};
 
     const MS: u64 = 1_000_000;
 
     fn controller(mode: SequencerMode) -> Controller {
         let cfg = ControllerConfig {
-            sequencer: SequencerConfig {
-                mode,
-                ..SequencerConfig::default()
-            },
+            sequencer: SequencerConfig::default().with_mode(mode),
             ..ControllerConfig::default()
         };
         Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg).unwrap()
@@ -481,23 +404,8 @@ mod tests {
     }
 
     #[test]
-    fn rejects_configs_the_laws_cannot_use() {
-        let robot = RobotConfig::default();
+    fn rejects_robots_the_laws_cannot_use() {
         let rig = StereoRig::thesis();
-        let mut cfg = ControllerConfig::default();
-        cfg.platform.angular_width_px = 0.0;
-        let err = Controller::new(&robot, &rig, &cfg).unwrap_err();
-        assert!(
-            err.to_string()
-                .contains("controller.platform.angular_width_px"),
-            "{err}"
-        );
-        let mut cfg = ControllerConfig::default();
-        cfg.platform.reference_column = ReferenceColumn::Fixed { column_px: 700.0 };
-        assert!(Controller::new(&robot, &rig, &cfg).is_err());
-        let mut cfg = ControllerConfig::default();
-        cfg.sequencer.grip_tolerance_mm = f64::NAN;
-        assert!(Controller::new(&robot, &rig, &cfg).is_err());
         let mut bad = RobotConfig::default();
         bad.pitch_servo.max_pulse_us = 900;
         let err = Controller::new(&bad, &rig, &ControllerConfig::default()).unwrap_err();

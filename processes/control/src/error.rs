@@ -1,8 +1,9 @@
 //! Why a [`crate::Controller`] cannot be built.
 
-/// A configuration value the controller cannot work with. The shared config's `validate`
-/// already checks the files; this re-checks what the control laws themselves depend on, so
-/// that a hand-built config (tests, tools) cannot produce a NaN or a panic at run time.
+/// A robot configuration value the controller cannot work with. The controller configuration
+/// is valid by construction; [`RobotConfig`](momac_types::config::RobotConfig) is still a plain
+/// struct, so what the control laws depend on in it is checked here, so that a hand-built one
+/// (tests, tools) cannot produce a NaN or a panic at run time.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ControlError {
     /// A number outside the range the laws need.

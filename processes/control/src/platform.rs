@@ -83,14 +83,14 @@ pub struct PlatformLaws {
 }
 
 impl PlatformLaws {
-    /// The laws of a (validated) platform configuration.
+    /// The laws of a platform configuration (valid by construction: positive widths and limits).
     pub fn new(cfg: &PlatformConfig) -> Self {
         Self {
-            stop_distance_mm: cfg.stop_distance_mm,
-            max_speed_mm_s: cfg.max_speed_mm_s,
-            angular_width_px: cfg.angular_width_px,
-            linear_width_mm: cfg.linear_width_mm,
-            max_turn_mm_s: cfg.max_turn_mm_s,
+            stop_distance_mm: cfg.stop_distance_mm(),
+            max_speed_mm_s: cfg.max_speed_mm_s(),
+            angular_width_px: cfg.angular_width_px(),
+            linear_width_mm: cfg.linear_width_mm(),
+            max_turn_mm_s: cfg.max_turn_mm_s(),
         }
     }
 

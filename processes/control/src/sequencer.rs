@@ -117,12 +117,12 @@ impl Sequencer {
 
     /// Whether an observation is fresh enough to act on at `now_ns`.
     fn fresh(&self, now_ns: u64, obs: &Observation) -> bool {
-        !elapsed(now_ns, obs.measured_ns, self.cfg.lost_timeout)
+        !elapsed(now_ns, obs.measured_ns, self.cfg.lost_timeout())
     }
 
     fn oriented(&self, obs: &Observation, factor: f64) -> bool {
         obs.column_error_px
-            .is_some_and(|e| e.abs() < factor * self.cfg.orient_tolerance_px)
+            .is_some_and(|e| e.abs() < factor * self.cfg.orient_tolerance_px())
     }
 
     /// Approach is done: the target is reached and in the workspace, and in sequential mode
@@ -140,8 +140,8 @@ impl Sequencer {
     /// recession of the target inside the reach and the phases chatter. At `d_r` the arm has
     /// the margin the thesis chose `d_r` for.
     fn approach_done(&self, obs: &Observation, stop_distance_mm: f64) -> bool {
-        let reached = obs.floor_distance_mm <= stop_distance_mm + self.cfg.reach_tolerance_mm;
-        let oriented = match self.cfg.mode {
+        let reached = obs.floor_distance_mm <= stop_distance_mm + self.cfg.reach_tolerance_mm();
+        let oriented = match self.cfg.mode() {
             SequencerMode::Sequential => self.oriented(obs, 1.0),
             SequencerMode::Cooperative => true,
         };
@@ -150,7 +150,7 @@ impl Sequencer {
 
     /// Reach must go back to Approach.
     fn reach_lost(&self, obs: &Observation) -> bool {
-        match self.cfg.mode {
+        match self.cfg.mode() {
             SequencerMode::Sequential => {
                 !obs.in_workspace || !self.oriented(obs, Self::REORIENT_FACTOR)
             }
@@ -160,7 +160,7 @@ impl Sequencer {
 
     /// The platform's mode while the arm works.
     fn working_platform(&self) -> PlatformMode {
-        match self.cfg.mode {
+        match self.cfg.mode() {
             SequencerMode::Sequential => PlatformMode::Stopped,
             SequencerMode::Cooperative => PlatformMode::Share,
         }
@@ -227,7 +227,7 @@ impl Sequencer {
                     if self.resume == Phase::Grip
                         && self
                             .closing_since_ns
-                            .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time))
+                            .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time()))
                     {
                         self.phase = Phase::Gripped;
                     }
@@ -257,10 +257,10 @@ impl Sequencer {
         if self.phase == Phase::Reach {
             if obs
                 .wrist_error_mm
-                .is_some_and(|e| e <= self.cfg.grip_tolerance_mm)
+                .is_some_and(|e| e <= self.cfg.grip_tolerance_mm())
             {
                 let since = *self.on_target_since_ns.get_or_insert(now_ns);
-                if elapsed(now_ns, since, self.cfg.grip_dwell) {
+                if elapsed(now_ns, since, self.cfg.grip_dwell()) {
                     self.enter(Phase::Grip, now_ns);
                 }
             } else {
@@ -270,7 +270,7 @@ impl Sequencer {
         if self.phase == Phase::Grip
             && self
                 .closing_since_ns
-                .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time))
+                .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time()))
         {
             self.enter(Phase::Gripped, now_ns);
         }
@@ -286,10 +286,7 @@ mod tests {
     const D_R: f64 = 500.0;
 
     fn cfg(mode: SequencerMode) -> SequencerConfig {
-        SequencerConfig {
-            mode,
-            ..SequencerConfig::default()
-        } // tol 10 px, 15 mm, 500/500/600 ms
+        SequencerConfig::default().with_mode(mode) // tol 10 px, 15 mm, 500/500/600 ms
     }
 
     /// A target seen at `t_ms` with the given column error, distance and reach.

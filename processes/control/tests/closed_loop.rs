@@ -31,7 +31,7 @@ struct World {
 impl World {
     fn new(mode: SequencerMode, pose: Pose2) -> Self {
         let mut cfg = ControllerConfig::default();
-        cfg.sequencer.mode = mode;
+        cfg.sequencer = cfg.sequencer.with_mode(mode);
         Self::with_config(&cfg, pose)
     }
 
@@ -216,10 +216,14 @@ fn losing_the_target_in_approach_stops_then_resumes() {
 #[test]
 fn cooperative_run_shares_a_receding_target() {
     // Start already close: the target reaches the workspace within a few ticks. No grip in
-    // this run (it would stop the platform): the dwell is an hour.
+    // this run (it would stop the platform): the dwell is a minute, the most the file allows
+    // and far longer than this run.
     let mut cfg = ControllerConfig::default();
-    cfg.sequencer.mode = SequencerMode::Cooperative;
-    cfg.sequencer.grip_dwell = std::time::Duration::from_secs(3600);
+    cfg.sequencer = cfg
+        .sequencer
+        .with_mode(SequencerMode::Cooperative)
+        .with_grip_dwell(std::time::Duration::from_secs(60))
+        .unwrap();
     let mut w = World::with_config(&cfg, Pose2::default());
     let start = world_from_arm_point(
         Pose2::default(),

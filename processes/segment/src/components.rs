@@ -1,5 +1,5 @@
 //! Selecting the LED among other bright spots: the moments of the largest connected bright
-//! region instead of all bright pixels (issue #5, SPEC §4).
+//! region instead of all bright pixels (SPEC §4).
 //!
 //! # Why
 //!

@@ -51,22 +51,6 @@ pub enum CreateError {
         /// Requested height, px.
         height_px: u32,
     },
-    /// `threshold = 255`: no grey level is strictly brighter, the target could never be seen.
-    #[error(
-        "segment.threshold = 255 leaves no grey level above it: the target could never be seen"
-    )]
-    ThresholdTooHigh,
-    /// `min_area_px = 0` would call an empty image "seen".
-    #[error("segment.min_area_px = 0 would report a target made of no pixels; use at least 1")]
-    ZeroMinArea,
-    /// `elongation_ratio` is not a finite number ≥ 1.
-    #[error(
-        "segment.elongation_ratio = {ratio} must be a finite number >= 1 (major over minor axis)"
-    )]
-    BadElongationRatio {
-        /// The configured ratio.
-        ratio: f64,
-    },
     /// The frame header announces an encoding other than mono8.
     #[error("frame encoding code {code} is not mono8 ({mono8}); segment reads 8-bit grey only")]
     UnsupportedEncoding {

@@ -16,7 +16,9 @@
 //!   (−π/2, π/2] instead of folding two quadrants together;
 //! - the semi-axes `2√λ1`, `2√λ2` of the ellipse with the same second moments, from the
 //!   eigenvalues of the covariance matrix of eq 3.46. Their ratio tells a compact target from an
-//!   elongated one, which chooses the gripper pitch ([`Segmenter::is_elongated`]).
+//!   elongated one, which chooses the gripper pitch
+//!   ([`SegmentConfig::is_elongated`](momac_types::config::SegmentConfig::is_elongated), applied
+//!   once, by `triangulate`).
 //!
 //! Fewer than `min_area_px` bright pixels is "not seen": the `seen` flag is 0 and every derived
 //! field is 0 — never NaN, here or anywhere else (a one-pixel blob or a one-pixel-wide line
@@ -45,7 +47,7 @@
 //!         image[v * width as usize + u] = 250;
 //!     }
 //! }
-//! let config = SegmentConfig { threshold: 200, min_area_px: 4, ..SegmentConfig::default() };
+//! let config = SegmentConfig::default().with_threshold(200)?.with_min_area_px(4)?;
 //! let mut segmenter = Segmenter::new(&config, width, height, width)?;
 //!
 //! let blob = segmenter.step(&image)?;

@@ -76,8 +76,8 @@ impl Segmenter {
     /// # Errors
     ///
     /// [`CreateError`] when the image is empty, larger than [`MAX_WIDTH_PX`] ×
-    /// [`MAX_HEIGHT_PX`], the stride is shorter than a row, or the configuration cannot work
-    /// (`threshold = 255`, `min_area_px = 0`, `elongation_ratio` not finite or below 1).
+    /// [`MAX_HEIGHT_PX`], or the stride is shorter than a row. The configuration itself is
+    /// valid by construction (loaded, or set through its checked setters).
     pub fn new(
         config: &SegmentConfig,
         width_px: u32,
@@ -109,17 +109,6 @@ impl Segmenter {
                 stride_bytes,
                 height_px,
             })?;
-        if config.threshold == u8::MAX {
-            return Err(CreateError::ThresholdTooHigh);
-        }
-        if config.min_area_px == 0 {
-            return Err(CreateError::ZeroMinArea);
-        }
-        if !(config.elongation_ratio.is_finite() && config.elongation_ratio >= 1.0) {
-            return Err(CreateError::BadElongationRatio {
-                ratio: config.elongation_ratio,
-            });
-        }
         Ok(Self {
             config: *config,
             width_px,
@@ -131,7 +120,7 @@ impl Segmenter {
             labeller: None,
             run_capacity: DEFAULT_RUN_CAPACITY.min(max_runs(width_px, height_px)),
             track: None,
-            tracking_gate_px: config.tracking_gate_px.max(1),
+            tracking_gate_px: config.tracking_gate_px(),
             track_losses: 0,
         })
     }
@@ -176,7 +165,7 @@ impl Segmenter {
 
     /// Chooses which bright pixels the moments are taken over: [`Selection::Global`] (the
     /// thesis, eq 3.46–3.47 over all of them; the default), [`Selection::Largest`] (the
-    /// largest 8-connected region only, issue #5) or [`Selection::Tracking`] (the largest
+    /// largest 8-connected region only) or [`Selection::Tracking`] (the largest
     /// near the previous frame's blob). The first switch to a labelling selection allocates the
     /// region table ([`Segmenter::run_capacity`] runs) — here, at configuration time, never in
     /// [`Segmenter::step`]. A window set with [`Segmenter::set_roi`] bounds all three.
@@ -270,10 +259,10 @@ impl Segmenter {
         if self.selection != Selection::Tracking {
             return Ok(self
                 .selected_moments(image)?
-                .to_blob(self.config.min_area_px));
+                .to_blob(self.config.min_area_px()));
         }
         let search = self.window_for(image)?;
-        let min_area_px = self.config.min_area_px;
+        let min_area_px = self.config.min_area_px();
         if let Some(window) = self.tracking_window() {
             let blob = self.largest_in(image, window.window()).to_blob(min_area_px);
             if blob.is_seen() {
@@ -291,7 +280,7 @@ impl Segmenter {
 
     /// The largest region's moments in `window` (the global ones if the run table overflows).
     fn largest_in(&mut self, image: &[u8], window: Window) -> RawMoments {
-        let (stride, threshold) = (self.stride_bytes as usize, self.config.threshold);
+        let (stride, threshold) = (self.stride_bytes as usize, self.config.threshold());
         match self.labeller.as_mut() {
             Some(labeller) => match labeller.label(image, stride, window, threshold) {
                 Labelled::Largest(m) | Labelled::Overflow(m) => m,
@@ -315,7 +304,7 @@ impl Segmenter {
                 image,
                 self.stride_bytes as usize,
                 window,
-                self.config.threshold,
+                self.config.threshold(),
             ),
             Selection::Largest => self.largest_in(image, window),
             Selection::Tracking => {
@@ -340,7 +329,7 @@ impl Segmenter {
             image,
             self.stride_bytes as usize,
             window,
-            self.config.threshold,
+            self.config.threshold(),
         ))
     }
 
@@ -358,15 +347,6 @@ impl Segmenter {
             None => Window::full(self.width_px as usize, self.height_px as usize),
             Some(roi) => roi.window(),
         })
-    }
-
-    /// Whether a seen blob counts as elongated: major over minor axis at least
-    /// `elongation_ratio` (a one-pixel-wide line, minor axis 0, is elongated; a single pixel is
-    /// not). Decides the gripper pitch (thesis §3.4.3, SPEC §6).
-    pub fn is_elongated(&self, blob: &CameraBlob) -> bool {
-        blob.is_seen()
-            && blob.major_axis_px > 0.0
-            && blob.major_axis_px >= self.config.elongation_ratio * blob.minor_axis_px
     }
 }
 
@@ -439,13 +419,13 @@ impl StereoSegmenter {
         header: &StereoFrameHeader,
     ) -> Result<Self, CreateError> {
         let mut s = Self::for_header(config, header)?;
-        s.set_selection(match config.selection {
+        s.set_selection(match config.selection() {
             momac_types::config::BlobSelection::Global => Selection::Global,
             momac_types::config::BlobSelection::Largest => Selection::Largest,
             momac_types::config::BlobSelection::Tracking => Selection::Tracking,
         });
-        s.left_mut().set_tracking_gate(config.tracking_gate_px);
-        s.right_mut().set_tracking_gate(config.tracking_gate_px);
+        s.left_mut().set_tracking_gate(config.tracking_gate_px());
+        s.right_mut().set_tracking_gate(config.tracking_gate_px());
         Ok(s)
     }
 

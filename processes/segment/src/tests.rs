@@ -79,12 +79,11 @@ impl Noise {
 }
 
 fn config(threshold: u8, min_area_px: u32) -> SegmentConfig {
-    SegmentConfig {
-        threshold,
-        min_area_px,
-        elongation_ratio: 2.0,
-        ..SegmentConfig::default()
-    }
+    SegmentConfig::default()
+        .with_threshold(threshold)
+        .and_then(|c| c.with_min_area_px(min_area_px))
+        .and_then(|c| c.with_elongation_ratio(2.0))
+        .unwrap()
 }
 
 /// `a − b` folded into (−π/2, π/2]: the difference of two axis directions.
@@ -312,12 +311,13 @@ fn circle_is_compact_and_bar_is_elongated() {
         phi_rad: 1.0,
     });
     assert!((disc.elongation().unwrap() - 1.0).abs() < 0.02, "{disc:?}");
-    assert!(!seg.is_elongated(&disc));
+    let cfg = seg.config();
+    assert!(!cfg.is_elongated(&disc));
     assert!(
         (bar.elongation().unwrap() - 30.0 / 8.0).abs() < 0.1,
         "{bar:?}"
     );
-    assert!(seg.is_elongated(&bar));
+    assert!(cfg.is_elongated(&bar));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -643,7 +643,7 @@ fn led_on_noisy_background() {
         (blob.major_axis_px - 9.0).abs() < 0.3 && (blob.minor_axis_px - 9.0).abs() < 0.3,
         "{blob:?}"
     );
-    assert!(!seg.is_elongated(&blob));
+    assert!(!seg.config().is_elongated(&blob));
 }
 
 #[test]
@@ -832,7 +832,7 @@ fn wrong_buffer_sizes_are_errors() {
 #[test]
 fn bad_configurations_are_refused_with_clear_messages() {
     let ok = SegmentConfig::default();
-    let cases: [(Result<Segmenter, CreateError>, CreateError, &str); 8] = [
+    let cases: [(Result<Segmenter, CreateError>, CreateError, &str); 4] = [
         (
             Segmenter::new(&ok, 0, 480, 640),
             CreateError::EmptyImage {
@@ -859,44 +859,6 @@ fn bad_configurations_are_refused_with_clear_messages() {
             },
             "stride 639 bytes is shorter than a row of 640 px",
         ),
-        (
-            Segmenter::new(&config(255, 1), 640, 480, 640),
-            CreateError::ThresholdTooHigh,
-            "threshold = 255",
-        ),
-        (
-            Segmenter::new(&config(200, 0), 640, 480, 640),
-            CreateError::ZeroMinArea,
-            "min_area_px = 0",
-        ),
-        (
-            Segmenter::new(
-                &SegmentConfig {
-                    elongation_ratio: 0.5,
-                    ..ok
-                },
-                640,
-                480,
-                640,
-            ),
-            CreateError::BadElongationRatio { ratio: 0.5 },
-            "elongation_ratio = 0.5",
-        ),
-        (
-            Segmenter::new(
-                &SegmentConfig {
-                    elongation_ratio: f64::INFINITY,
-                    ..ok
-                },
-                640,
-                480,
-                640,
-            ),
-            CreateError::BadElongationRatio {
-                ratio: f64::INFINITY,
-            },
-            "elongation_ratio = inf",
-        ),
     ];
     for (result, expected, text) in cases {
         let err = result.unwrap_err();
@@ -906,16 +868,6 @@ fn bad_configurations_are_refused_with_clear_messages() {
             "{err} does not mention {text:?}"
         );
     }
-    let nan = Segmenter::new(
-        &SegmentConfig {
-            elongation_ratio: f64::NAN,
-            ..ok
-        },
-        640,
-        480,
-        640,
-    );
-    assert!(matches!(nan, Err(CreateError::BadElongationRatio { .. })));
     // The limits themselves are accepted.
     assert!(Segmenter::new(&ok, MAX_WIDTH_PX, MAX_HEIGHT_PX, MAX_WIDTH_PX + 64).is_ok());
     assert!(Segmenter::new(&config(254, 1), 1, 1, 1).is_ok());
@@ -978,7 +930,7 @@ fn ellipse_population_meets_the_spec_figures() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Selection::Largest: the largest connected bright region (issue #5)
+// Selection::Largest: the largest connected bright region
 
 /// The reference for `Selection::Largest`: flood fill (8-connectivity) in raster order over the
 /// pixels of `window` strictly brighter than `threshold`; the region with the most pixels, the
@@ -1136,7 +1088,7 @@ fn largest_picks_the_biggest_of_three_discs() {
     assert_eq!(seg.last_region_count(), 3);
     let truth = moments_where(640, 480, |u, v| big.contains(u, v));
     assert_eq!(seg.selected_moments(&image).unwrap(), truth);
-    assert_eq!(blob, truth.to_blob(SegmentConfig::default().min_area_px));
+    assert_eq!(blob, truth.to_blob(SegmentConfig::default().min_area_px()));
     // The centroid of the disc's own pixels, computed independently in f64.
     let pixels: Vec<_> = (0..480)
         .flat_map(|v| (0..640).map(move |u| (u, v)))
@@ -1579,18 +1531,15 @@ fn selection_speed() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Selection::Tracking: largest to acquire, then the largest near the previous blob (issue #5)
+// Selection::Tracking: largest to acquire, then the largest near the previous blob
 
 #[test]
 fn tracking_keeps_the_led_when_a_distractor_outgrows_it() {
-    let cfg = SegmentConfig {
-        tracking_gate_px: 40,
-        ..SegmentConfig::default()
-    };
+    let cfg = SegmentConfig::default().with_tracking_gate_px(40).unwrap();
     let mut tracking = Segmenter::new(&cfg, 640, 480, 640).unwrap();
     tracking.set_selection(Selection::Tracking);
     assert_eq!(tracking.tracking_gate_px(), 40);
-    let mut largest = largest_segmenter(cfg.threshold, cfg.min_area_px, 640, 480, 640);
+    let mut largest = largest_segmenter(cfg.threshold(), cfg.min_area_px(), 640, 480, 640);
     assert_eq!(tracking.tracking_window(), None, "nothing tracked yet");
     // The LED drifts right 6 px a frame and grows slowly; a distractor 200 px away grows fast,
     // past the LED from frame 4 on.
@@ -1638,10 +1587,7 @@ fn tracking_keeps_the_led_when_a_distractor_outgrows_it() {
 
 #[test]
 fn tracking_reacquires_a_target_that_jumped_past_the_gate() {
-    let cfg = SegmentConfig {
-        tracking_gate_px: 10,
-        ..SegmentConfig::default()
-    };
+    let cfg = SegmentConfig::default().with_tracking_gate_px(10).unwrap();
     let mut seg = Segmenter::new(&cfg, 640, 480, 640).unwrap();
     seg.set_selection(Selection::Tracking);
     let a = discs_frame(&[disc(100.0, 100.0, 5.0)], 1);

@@ -59,8 +59,7 @@ pub mod triangulation;
 mod test_noise;
 
 pub use predict::{
-    MotionPredictor, Prediction, PredictionConfigError, UpdateOutcome, left_column_of_arm_point_px,
-    reproject_column_px,
+    MotionPredictor, Prediction, UpdateOutcome, left_column_of_arm_point_px, reproject_column_px,
 };
 pub use stage::{ConfigError, Triangulate};
 pub use triangulation::{NoSolution, Outcome, StereoPoint, TriangulationFailure, Triangulator};

@@ -60,27 +60,6 @@ impl UpdateOutcome {
     }
 }
 
-/// Why a [`PredictionConfig`] cannot build a predictor. Only the parameters of the chosen
-/// method are checked.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum PredictionConfigError {
-    /// `max_extrapolation` is zero: every prediction would be "lost".
-    #[error("prediction.max_extrapolation must be greater than zero")]
-    ZeroExtrapolation,
-    /// `alpha` outside `(0, 1]`.
-    #[error("prediction.alpha = {0} is outside (0, 1]")]
-    Alpha(f64),
-    /// `beta` outside `(0, 2)` (with `alpha ≤ 1` this keeps the filter stable: `β < 4 − 2α`).
-    #[error("prediction.beta = {0} is outside (0, 2)")]
-    Beta(f64),
-    /// `kalman_accel_noise` negative or not finite.
-    #[error("prediction.kalman_accel_noise = {0} must be finite and >= 0")]
-    AccelNoise(f64),
-    /// `kalman_measurement_noise_mm` not positive or not finite (a zero would divide by zero).
-    #[error("prediction.kalman_measurement_noise_mm = {0} must be finite and > 0")]
-    MeasurementNoise(f64),
-}
-
 /// Predicts a point's motion across latency from timestamped measurements.
 ///
 /// Timestamps are the capture time of each frame, `u64` monotonic ns. Measurements arriving out
@@ -139,43 +118,21 @@ fn seconds_between(from_ns: u64, to_ns: u64) -> f64 {
 }
 
 impl MotionPredictor {
-    /// A predictor of the kind and with the parameters `config` names.
-    pub fn new(config: &PredictionConfig) -> Result<Self, PredictionConfigError> {
+    /// A predictor of the kind and with the parameters `config` names (valid by
+    /// construction: the gains are in range, the measurement noise and the extrapolation
+    /// limit are above zero).
+    pub fn new(config: &PredictionConfig) -> Self {
         let max_extrapolation_ns =
-            u64::try_from(config.max_extrapolation.as_nanos()).unwrap_or(u64::MAX);
-        if max_extrapolation_ns == 0 {
-            return Err(PredictionConfigError::ZeroExtrapolation);
-        }
-        match config.method {
-            Predictor::AlphaBeta => {
-                if !(config.alpha > 0.0 && config.alpha <= 1.0) {
-                    return Err(PredictionConfigError::Alpha(config.alpha));
-                }
-                if !(config.beta > 0.0 && config.beta < 2.0) {
-                    return Err(PredictionConfigError::Beta(config.beta));
-                }
-            }
-            Predictor::Kalman => {
-                let q = config.kalman_accel_noise;
-                if !(q.is_finite() && q >= 0.0) {
-                    return Err(PredictionConfigError::AccelNoise(q));
-                }
-                let sd = config.kalman_measurement_noise_mm;
-                if !(sd.is_finite() && sd > 0.0) {
-                    return Err(PredictionConfigError::MeasurementNoise(sd));
-                }
-            }
-            Predictor::None | Predictor::Linear => {}
-        }
-        Ok(Self {
-            method: config.method,
+            u64::try_from(config.max_extrapolation().as_nanos()).unwrap_or(u64::MAX);
+        Self {
+            method: config.method(),
             max_extrapolation_ns,
-            alpha: config.alpha,
-            beta: config.beta,
-            accel_noise: config.kalman_accel_noise,
-            measurement_variance_mm2: config.kalman_measurement_noise_mm.powi(2),
+            alpha: config.alpha(),
+            beta: config.beta(),
+            accel_noise: config.kalman_accel_noise(),
+            measurement_variance_mm2: config.kalman_measurement_noise_mm().powi(2),
             track: None,
-        })
+        }
     }
 
     /// Which predictor this is.
@@ -395,14 +352,11 @@ mod tests {
     const MS: u64 = 1_000_000;
 
     fn config(method: Predictor) -> PredictionConfig {
-        PredictionConfig {
-            method,
-            ..PredictionConfig::default()
-        }
+        PredictionConfig::default().with_method(method)
     }
 
     fn predictor(method: Predictor) -> MotionPredictor {
-        MotionPredictor::new(&config(method)).unwrap()
+        MotionPredictor::new(&config(method))
     }
 
     const ALL: [Predictor; 4] = [
@@ -591,11 +545,10 @@ mod tests {
     #[test]
     fn predictions_time_out_after_max_extrapolation() {
         for method in ALL {
-            let cfg = PredictionConfig {
-                max_extrapolation: Duration::from_millis(300),
-                ..config(method)
-            };
-            let mut f = MotionPredictor::new(&cfg).unwrap();
+            let cfg = config(method)
+                .with_max_extrapolation(Duration::from_millis(300))
+                .unwrap();
+            let mut f = MotionPredictor::new(&cfg);
             assert_eq!(f.max_extrapolation_ns(), 300 * MS);
             f.update(1000 * MS, Point3::new(0.0, 0.0, 500.0));
             f.update(1033 * MS, Point3::new(0.0, 0.0, 510.0));
@@ -678,66 +631,6 @@ mod tests {
             assert_eq!(f.predict(250 * MS), before, "{method:?}");
             assert_eq!(f.last_update_ns(), Some(200 * MS));
         }
-    }
-
-    #[test]
-    fn configs_are_checked_for_the_chosen_method() {
-        let bad = |cfg: PredictionConfig| MotionPredictor::new(&cfg).unwrap_err();
-        let ab = config(Predictor::AlphaBeta);
-        assert_eq!(
-            bad(PredictionConfig { alpha: 0.0, ..ab }),
-            PredictionConfigError::Alpha(0.0)
-        );
-        assert_eq!(
-            bad(PredictionConfig { alpha: 1.5, ..ab }),
-            PredictionConfigError::Alpha(1.5)
-        );
-        assert_eq!(
-            bad(PredictionConfig { beta: 2.0, ..ab }),
-            PredictionConfigError::Beta(2.0)
-        );
-        assert!(matches!(
-            bad(PredictionConfig {
-                beta: f64::NAN,
-                ..ab
-            }),
-            PredictionConfigError::Beta(_)
-        ));
-        let k = config(Predictor::Kalman);
-        assert_eq!(
-            bad(PredictionConfig {
-                kalman_measurement_noise_mm: 0.0,
-                ..k
-            }),
-            PredictionConfigError::MeasurementNoise(0.0)
-        );
-        assert_eq!(
-            bad(PredictionConfig {
-                kalman_accel_noise: -1.0,
-                ..k
-            }),
-            PredictionConfigError::AccelNoise(-1.0)
-        );
-        assert_eq!(
-            bad(PredictionConfig {
-                max_extrapolation: Duration::ZERO,
-                ..k
-            }),
-            PredictionConfigError::ZeroExtrapolation
-        );
-        // A linear predictor does not care about the filter gains.
-        assert!(
-            MotionPredictor::new(&PredictionConfig {
-                alpha: 0.0,
-                ..config(Predictor::Linear)
-            })
-            .is_ok()
-        );
-        assert!(
-            bad(PredictionConfig { alpha: 7.0, ..ab })
-                .to_string()
-                .contains("prediction.alpha")
-        );
     }
 
     #[test]

@@ -8,15 +8,14 @@ use momac_types::geometry::StereoRig;
 use momac_types::msg::estimate::flags;
 use momac_types::msg::{BlobPair, CameraBlob, Stage, TargetEstimate, Triangulation};
 
-use crate::predict::{MotionPredictor, PredictionConfigError};
+use crate::predict::MotionPredictor;
 use crate::triangulation::{Triangulator, camera_is_usable};
 
-/// Minor axis assumed for a blob whose moments give exactly zero (a one-pixel-wide line), px:
-/// the `2√λ` of a unit square pixel's own spread, `λ = 1/12`. It keeps a line-shaped target's
-/// elongation finite (and large) instead of dividing by zero.
-pub const PIXEL_MINOR_AXIS_PX: f64 = 0.577_350_269_189_625_8; // 2·√(1/12) = 1/√3
+pub use momac_types::msg::blob::PIXEL_MINOR_AXIS_PX;
 
-/// Why [`Triangulate::new`] refused a configuration.
+/// Why [`Triangulate::new`] refused a rig. The controller configuration is valid by
+/// construction; the rig is checked here because a [`StereoRig`] is also built in code (the
+/// calibration tools make one), not only loaded from `rig.toml`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ConfigError {
     /// A camera of the rig has a non-positive or non-finite focal length, or a non-finite
@@ -31,12 +30,6 @@ pub enum ConfigError {
     /// The rig's extrinsics or its eq 7.22 mounting contain a non-finite value.
     #[error("triangulate(config): rig: extrinsics and arm mounting must be finite")]
     Extrinsics,
-    /// `segment.elongation_ratio` is not a finite number ≥ 1 (major/minor is never below 1).
-    #[error("triangulate(config): segment.elongation_ratio = {0} must be finite and >= 1")]
-    ElongationRatio(f64),
-    /// The prediction settings are invalid.
-    #[error("triangulate(config): invalid prediction settings")]
-    Prediction(#[source] PredictionConfigError),
 }
 
 /// The stage: triangulates each blob pair with the selected method, filters the target's
@@ -45,12 +38,13 @@ pub enum ConfigError {
 pub struct Triangulate {
     triangulator: Triangulator,
     predictor: MotionPredictor,
-    elongation_ratio: f64,
+    segment: SegmentConfig,
 }
 
 impl Triangulate {
     /// Builds the stage from the rig and the controller configuration (its `triangulation`,
-    /// `prediction` and `segment.elongation_ratio`). Validates; does no I/O (STYLE.md §2).
+    /// `prediction` and `segment`, whose elongation rule it applies). Checks the rig; does no
+    /// I/O (STYLE.md §2).
     pub fn new(rig: StereoRig, config: &ControllerConfig) -> Result<Self, ConfigError> {
         Self::from_parts(
             rig,
@@ -77,15 +71,10 @@ impl Triangulate {
         if !(finite(&rig.right_from_left) && finite(&rig.arm_from_left)) {
             return Err(ConfigError::Extrinsics);
         }
-        let ratio = segment.elongation_ratio;
-        if !(ratio.is_finite() && ratio >= 1.0) {
-            return Err(ConfigError::ElongationRatio(ratio));
-        }
-        let predictor = MotionPredictor::new(prediction).map_err(ConfigError::Prediction)?;
         Ok(Self {
             triangulator: Triangulator::new(rig, method),
-            predictor,
-            elongation_ratio: ratio,
+            predictor: MotionPredictor::new(prediction),
+            segment: *segment,
         })
     }
 
@@ -117,7 +106,8 @@ impl Triangulate {
     ///   frame's capture time (with `VELOCITY_VALID`: a valid point, a capture stamp, and at
     ///   least two measurements in the track; never for `Predictor::None`).
     /// - `left_centroid_px`, `orientation_rad`, `elongation`: the left blob (with `SEEN_LEFT`);
-    ///   `ELONGATED` when `elongation > segment.elongation_ratio`.
+    ///   `ELONGATED` when the left blob [`SegmentConfig::is_elongated`] — the one place that
+    ///   rule is applied; `control` reads the flag.
     pub fn step(&mut self, blobs: &BlobPair) -> TargetEstimate {
         let outcome = self.triangulator.triangulate_pair(blobs);
         let mut estimate = TargetEstimate {
@@ -151,14 +141,8 @@ impl Triangulate {
             finite_or_zero(left.centroid_v_px),
         ];
         estimate.orientation_rad = finite_or_zero(left.orientation_rad);
-        let elongation = match left.elongation() {
-            Some(e) => e,
-            // Minor axis zero: a line of pixels (long) or a single pixel (compact).
-            None if left.major_axis_px > 0.0 => left.major_axis_px / PIXEL_MINOR_AXIS_PX,
-            None => 1.0,
-        };
-        estimate.elongation = finite_or_zero(elongation);
-        if estimate.elongation > self.elongation_ratio {
+        estimate.elongation = left.shape_elongation().unwrap_or(0.0);
+        if self.segment.is_elongated(left) {
             estimate.flags |= flags::ELONGATED;
         }
     }
@@ -203,10 +187,7 @@ mod tests {
     fn stage(method: Triangulation, predictor: Predictor) -> Triangulate {
         let cfg = ControllerConfig {
             triangulation: method,
-            prediction: PredictionConfig {
-                method: predictor,
-                ..PredictionConfig::default()
-            },
+            prediction: PredictionConfig::default().with_method(predictor),
             ..ControllerConfig::default()
         };
         Triangulate::new(StereoRig::thesis(), &cfg).unwrap()
@@ -389,28 +370,8 @@ mod tests {
     }
 
     #[test]
-    fn bad_configurations_are_refused_with_the_key() {
+    fn bad_rigs_are_refused() {
         let rig = StereoRig::thesis();
-        let mut cfg = ControllerConfig::default();
-        cfg.segment.elongation_ratio = 0.5;
-        let err = Triangulate::new(rig.clone(), &cfg).unwrap_err();
-        assert_eq!(err, ConfigError::ElongationRatio(0.5));
-        assert!(
-            err.to_string()
-                .starts_with("triangulate(config): segment.elongation_ratio")
-        );
-
-        let mut cfg = ControllerConfig::default();
-        cfg.prediction.method = Predictor::AlphaBeta;
-        cfg.prediction.beta = 3.0;
-        let err = Triangulate::new(rig.clone(), &cfg).unwrap_err();
-        assert_eq!(
-            err,
-            ConfigError::Prediction(PredictionConfigError::Beta(3.0))
-        );
-        let source = std::error::Error::source(&err).unwrap().to_string();
-        assert!(source.contains("prediction.beta"), "{source}");
-
         let mut bad_rig = rig.clone();
         bad_rig.right.fx_px = 0.0;
         let err = Triangulate::new(bad_rig, &ControllerConfig::default()).unwrap_err();

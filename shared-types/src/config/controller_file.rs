@@ -4,6 +4,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
+use super::rules;
 use super::source::{Checker, ConfigError, Source};
 use super::typed::{
     BiasLine, BlobSelection, ControllerConfig, JointsConfig, PBiasGains, PiGains, PlatformConfig,
@@ -185,71 +186,15 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
     let mut c = Checker::default();
 
     let s = &raw.segment;
-    c.require(
-        (0..=254).contains(&s.threshold),
-        "segment.threshold",
-        || {
-            format!(
-                "must be 0..=254 grey levels (pixels strictly above it are the target) (got {})",
-                s.threshold
-            )
-        },
-    );
-    c.require(
-        (1..=1 << 24).contains(&s.min_area_px),
-        "segment.min_area_px",
-        || format!("must be at least 1 px (got {})", s.min_area_px),
-    );
-    c.require(
-        (1..=4096).contains(&s.tracking_gate_px),
-        "segment.tracking_gate_px",
-        || format!("must be 1..=4096 px (got {})", s.tracking_gate_px),
-    );
-    c.within(
-        "segment.elongation_ratio",
-        s.elongation_ratio,
-        1.0,
-        100.0,
-        "",
-    );
+    rules::threshold(&mut c, s.threshold);
+    rules::min_area_px(&mut c, s.min_area_px);
+    rules::tracking_gate_px(&mut c, s.tracking_gate_px);
+    rules::elongation_ratio(&mut c, s.elongation_ratio);
 
     let p = &raw.prediction;
-    c.above(
-        "prediction.kalman_accel_noise",
-        p.kalman_accel_noise,
-        0.0,
-        "(mm/s²)²·s",
-    );
-    c.above(
-        "prediction.kalman_measurement_noise_mm",
-        p.kalman_measurement_noise_mm,
-        0.0,
-        "mm",
-    );
-    c.require(
-        p.alpha.is_finite() && p.alpha > 0.0 && p.alpha <= 1.0,
-        "prediction.alpha",
-        || format!("must be in (0, 1] (got {})", p.alpha),
-    );
-    // Alpha-beta stability: 0 < β < 4 − 2α; β ≤ 2 for a sensible filter.
-    c.require(
-        p.beta.is_finite() && p.beta > 0.0 && p.beta < 4.0 - 2.0 * p.alpha,
-        "prediction.beta",
-        || {
-            format!(
-                "must be in (0, 4 − 2α) = (0, {}) for a stable filter (got {})",
-                4.0 - 2.0 * p.alpha,
-                p.beta
-            )
-        },
-    );
-    let max_extrapolation = millis(
-        &mut c,
-        "prediction.max_extrapolation_ms",
-        p.max_extrapolation_ms,
-        1.0,
-        60_000.0,
-    );
+    rules::kalman_noise(&mut c, p.kalman_accel_noise, p.kalman_measurement_noise_mm);
+    rules::alpha_beta(&mut c, p.alpha, p.beta);
+    let max_extrapolation = rules::max_extrapolation_ms(&mut c, p.max_extrapolation_ms);
 
     let pl = &raw.platform;
     c.above("platform.stop_distance_mm", pl.stop_distance_mm, 0.0, "mm");
@@ -257,7 +202,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
     c.above("platform.angular_width_px", pl.angular_width_px, 0.0, "px");
     c.above("platform.linear_width_mm", pl.linear_width_mm, 0.0, "mm");
     c.above("platform.max_turn_mm_s", pl.max_turn_mm_s, 0.0, "mm/s");
-    c.finite("platform.fixed_column_px", pl.fixed_column_px);
+    rules::fixed_column_px(&mut c, pl.fixed_column_px);
     let reference_column = match pl.reference_column {
         RawReferenceColumn::Fixed => ReferenceColumn::Fixed {
             column_px: pl.fixed_column_px,
@@ -284,13 +229,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
         0.0,
         "mm",
     );
-    let grip_dwell = millis(
-        &mut c,
-        "sequencer.grip_dwell_ms",
-        q.grip_dwell_ms,
-        0.0,
-        60_000.0,
-    );
+    let grip_dwell = rules::grip_dwell_ms(&mut c, q.grip_dwell_ms);
     let close_time = millis(
         &mut c,
         "sequencer.close_time_ms",

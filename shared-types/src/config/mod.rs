@@ -18,6 +18,7 @@
 mod controller_file;
 mod rig_file;
 mod robot_file;
+mod rules;
 mod serial_file;
 mod set;
 mod source;
@@ -31,7 +32,7 @@ pub use serial_file::{STANDARD_BAUDS, SerialConfig, parse_serial};
 pub use set::{
     Config, ConfigPaths, load_controller, load_rig, load_robot, load_serial, load_timing,
 };
-pub use source::{Checker, ConfigError, Problem, Source};
+pub use source::{Checker, ConfigError, IN_CODE, Problem, Source};
 pub use timing_file::parse_timing;
 pub use typed::*;
 

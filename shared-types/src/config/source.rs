@@ -272,6 +272,9 @@ fn deepest_in_value(value: &Value, offset: usize, prefix: String, best: &mut Opt
     }
 }
 
+/// What [`ConfigError::file`] says for a value set in code rather than read from a file.
+pub const IN_CODE: &str = "(set in code)";
+
 /// Collects validation problems as `(dotted key, message)`.
 #[derive(Debug, Default)]
 pub struct Checker {
@@ -317,6 +320,26 @@ impl Checker {
     /// Whether nothing is wrong so far.
     pub fn is_clean(&self) -> bool {
         self.problems.is_empty()
+    }
+
+    /// For a value set in code (the typed configs' `with_*` setters): `Ok(value)` if nothing
+    /// was recorded, else the error naming every key, with [`IN_CODE`] for the file.
+    pub fn in_code<T>(self, value: impl FnOnce() -> T) -> Result<T, ConfigError> {
+        if self.problems.is_empty() {
+            return Ok(value());
+        }
+        Err(ConfigError {
+            file: PathBuf::from(IN_CODE),
+            problems: self
+                .problems
+                .into_iter()
+                .map(|(key, message)| Problem {
+                    key: Some(key),
+                    line: None,
+                    message,
+                })
+                .collect(),
+        })
     }
 
     /// `Ok(value)` if nothing was recorded, else the error naming every key and line.

@@ -114,6 +114,147 @@ fn out_of_range_values_name_key_and_line() {
     }
 }
 
+/// The values the stages used to refuse when a config was built by hand: the loader refuses
+/// them, naming key and line, and the typed configs cannot hold them any other way.
+#[test]
+fn values_the_stages_cannot_use_are_refused_by_loading() {
+    let cases: [(&str, &str, &str); 13] = [
+        ("threshold = 200", "threshold = 255", "segment.threshold"),
+        ("min_area_px = 12", "min_area_px = 0", "segment.min_area_px"),
+        (
+            "elongation_ratio = 2.0",
+            "elongation_ratio = 0.5",
+            "segment.elongation_ratio",
+        ),
+        (
+            "elongation_ratio = 2.0",
+            "elongation_ratio = inf",
+            "segment.elongation_ratio",
+        ),
+        (
+            "elongation_ratio = 2.0",
+            "elongation_ratio = nan",
+            "segment.elongation_ratio",
+        ),
+        ("alpha = 0.5", "alpha = 0.0", "prediction.alpha"),
+        ("alpha = 0.5", "alpha = 1.5", "prediction.alpha"),
+        ("beta = 0.3", "beta = nan", "prediction.beta"),
+        (
+            "kalman_measurement_noise_mm = 2.0",
+            "kalman_measurement_noise_mm = 0.0",
+            "prediction.kalman_measurement_noise_mm",
+        ),
+        (
+            "kalman_accel_noise = 2500.0",
+            "kalman_accel_noise = -1.0",
+            "prediction.kalman_accel_noise",
+        ),
+        (
+            "max_extrapolation_ms = 1000.0",
+            "max_extrapolation_ms = 0.0",
+            "prediction.max_extrapolation_ms",
+        ),
+        (
+            "angular_width_px = 160.0",
+            "angular_width_px = 0.0",
+            "platform.angular_width_px",
+        ),
+        (
+            "grip_tolerance_mm = 15.0",
+            "grip_tolerance_mm = nan",
+            "sequencer.grip_tolerance_mm",
+        ),
+    ];
+    for (find, replace, key) in cases {
+        let (source, line) = edit("controller.toml", find, replace);
+        let err = parse_controller(&source).expect_err(replace);
+        assert_names(&err, key, line);
+    }
+}
+
+#[test]
+fn a_fixed_reference_column_outside_the_image_is_refused() {
+    let dir = tempdir("column");
+    for f in ["robot.toml", "rig.toml", "timing.toml"] {
+        std::fs::write(dir.join(f), shipped(f)).unwrap();
+    }
+    let controller = shipped("controller.toml")
+        .replace(
+            "reference_column = \"depth\"",
+            "reference_column = \"fixed\"",
+        )
+        .replace("fixed_column_px = 513.0", "fixed_column_px = 700.0");
+    std::fs::write(dir.join("controller.toml"), &controller).unwrap();
+    let err = Config::load(&ConfigPaths::in_dir(&dir)).unwrap_err();
+    let line = 1 + controller[..controller.find("fixed_column_px").unwrap()]
+        .matches('\n')
+        .count();
+    assert_names(&err, "platform.fixed_column_px", line);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn setters_apply_the_loaders_rules() {
+    let segment = SegmentConfig::default();
+    let err = segment.with_threshold(255).unwrap_err();
+    assert!(err.mentions("segment.threshold"), "{err}");
+    assert!(
+        err.to_string()
+            .starts_with("(set in code): `segment.threshold`: must be 0..=254"),
+        "{err}"
+    );
+    assert!(segment.with_min_area_px(0).is_err());
+    assert!(segment.with_elongation_ratio(0.5).is_err());
+    assert!(segment.with_elongation_ratio(f64::NAN).is_err());
+    assert!(segment.with_tracking_gate_px(0).is_err());
+    assert_eq!(segment.with_threshold(254).unwrap().threshold(), 254);
+    let prediction = PredictionConfig::default();
+    assert!(prediction.with_alpha_beta(0.0, 0.3).is_err());
+    assert!(prediction.with_alpha_beta(0.5, 3.0).is_err());
+    assert!(prediction.with_kalman_noise(2500.0, 0.0).is_err());
+    assert!(
+        prediction
+            .with_max_extrapolation(std::time::Duration::ZERO)
+            .is_err()
+    );
+    let platform = PlatformConfig::default();
+    assert!(
+        platform
+            .with_reference_column(ReferenceColumn::Fixed {
+                column_px: f64::NAN
+            })
+            .is_err()
+    );
+    let sequencer = SequencerConfig::default();
+    assert!(
+        sequencer
+            .with_grip_dwell(std::time::Duration::from_secs(61))
+            .is_err()
+    );
+}
+
+#[test]
+fn elongated_is_strictly_above_the_ratio() {
+    use crate::msg::CameraBlob;
+    let cfg = SegmentConfig::default(); // ratio 2
+    let blob = |major_axis_px, minor_axis_px| CameraBlob {
+        seen: 1,
+        major_axis_px,
+        minor_axis_px,
+        ..CameraBlob::default()
+    };
+    assert!(cfg.is_elongated(&blob(9.0, 3.0)));
+    assert!(
+        !cfg.is_elongated(&blob(6.0, 3.0)),
+        "equal to the ratio: compact"
+    );
+    assert!(!cfg.is_elongated(&blob(5.0, 3.0)));
+    // A one-pixel-wide line is elongated, a single pixel is not, an unseen blob never is.
+    assert!(cfg.is_elongated(&blob(5.0, 0.0)));
+    assert!(!cfg.is_elongated(&blob(0.0, 0.0)));
+    assert!(!cfg.is_elongated(&CameraBlob::default()));
+}
+
 #[test]
 fn every_problem_is_listed_not_just_the_first() {
     let text = shipped("robot.toml")

@@ -4,8 +4,10 @@
 
 use std::time::Duration;
 
+use super::rules;
+use super::source::{Checker, ConfigError};
 use crate::geometry::{ArmGeometry, ArmMount, DriveGeometry, PotCalibration, StereoRig};
-use crate::msg::{JointLaw, Predictor, Triangulation};
+use crate::msg::{CameraBlob, JointLaw, Predictor, Triangulation};
 
 /// Default wheel EMF calibration: a PMDC wheel motor with K = 1.8 V·s/rad referred to the wheel
 /// (60 rpm at 12 V, SPEC §1) seen through gain 1/6 into the 10-bit ADC (1024 codes over 5 V,
@@ -146,20 +148,103 @@ impl Default for ControllerConfig {
 }
 
 /// Threshold + moments (§2.4).
+///
+/// Holds only values the loader accepts: [`parse_controller`](super::parse_controller) builds
+/// it from `controller.toml`, code starts from [`Default`] (the shipped values) and changes it
+/// with the checked `with_*` setters, which apply the loader's own rules. The stages use it
+/// without checking again.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SegmentConfig {
-    /// Pixels strictly brighter than this are the target, grey level.
-    pub threshold: u8,
-    /// Fewer bright pixels than this is "not seen".
-    pub min_area_px: u32,
-    /// Major/minor axis ratio above which the target counts as elongated (gripper vertical).
-    pub elongation_ratio: f64,
+    pub(super) threshold: u8,
+    pub(super) min_area_px: u32,
+    pub(super) elongation_ratio: f64,
+    pub(super) selection: BlobSelection,
+    pub(super) tracking_gate_px: u32,
+}
+
+impl SegmentConfig {
+    /// Pixels strictly brighter than this are the target, grey level (0..=254).
+    pub fn threshold(&self) -> u8 {
+        self.threshold
+    }
+
+    /// Fewer bright pixels than this is "not seen" (at least 1).
+    pub fn min_area_px(&self) -> u32 {
+        self.min_area_px
+    }
+
+    /// Major/minor axis ratio above which the target counts as elongated (gripper vertical),
+    /// 1..=100; see [`SegmentConfig::is_elongated`].
+    pub fn elongation_ratio(&self) -> f64 {
+        self.elongation_ratio
+    }
+
     /// Which bright pixels the moments are taken over.
-    pub selection: BlobSelection,
+    pub fn selection(&self) -> BlobSelection {
+        self.selection
+    }
+
     /// With [`BlobSelection::Tracking`]: how far beyond the blob's own extent the window
-    /// around the previous frame's blob reaches, px — the most the target may move in the
-    /// image from one frame to the next and stay tracked.
-    pub tracking_gate_px: u32,
+    /// around the previous frame's blob reaches, px (1..=4096) — the most the target may move
+    /// in the image from one frame to the next and stay tracked.
+    pub fn tracking_gate_px(&self) -> u32 {
+        self.tracking_gate_px
+    }
+
+    /// With another threshold (`segment.threshold`).
+    pub fn with_threshold(self, threshold: u8) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::threshold(&mut c, threshold.into());
+        c.in_code(|| Self { threshold, ..self })
+    }
+
+    /// With another least area (`segment.min_area_px`).
+    pub fn with_min_area_px(self, min_area_px: u32) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::min_area_px(&mut c, min_area_px.into());
+        c.in_code(|| Self {
+            min_area_px,
+            ..self
+        })
+    }
+
+    /// With another elongation ratio (`segment.elongation_ratio`).
+    pub fn with_elongation_ratio(self, elongation_ratio: f64) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::elongation_ratio(&mut c, elongation_ratio);
+        c.in_code(|| Self {
+            elongation_ratio,
+            ..self
+        })
+    }
+
+    /// With another blob selection (`segment.selection`; every one is valid).
+    pub fn with_selection(self, selection: BlobSelection) -> Self {
+        Self { selection, ..self }
+    }
+
+    /// With another tracking gate (`segment.tracking_gate_px`).
+    pub fn with_tracking_gate_px(self, tracking_gate_px: u32) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::tracking_gate_px(&mut c, tracking_gate_px.into());
+        c.in_code(|| Self {
+            tracking_gate_px,
+            ..self
+        })
+    }
+
+    /// Whether a blob counts as elongated: seen, and its
+    /// [`shape_elongation`](CameraBlob::shape_elongation) strictly above
+    /// [`elongation_ratio`](SegmentConfig::elongation_ratio). This is the one rule: `triangulate`
+    /// applies it to the left blob and carries the answer as the estimate's `ELONGATED` flag,
+    /// which is all `control` looks at to choose the gripper pitch (thesis §3.4.3, SPEC §6).
+    ///
+    /// Strictly above, as the key's documentation says ("above this = elongated") and as the
+    /// estimate's flag was always set; a ratio exactly equal to the threshold is compact.
+    pub fn is_elongated(&self, blob: &CameraBlob) -> bool {
+        blob.shape_elongation()
+            .is_some_and(|e| e > self.elongation_ratio)
+    }
 }
 
 /// Which bright pixels make the target's blob.
@@ -189,21 +274,89 @@ impl Default for SegmentConfig {
     }
 }
 
-/// Latency compensation (eq 7.33–7.36).
+/// Latency compensation (eq 7.33–7.36). Valid by construction, as [`SegmentConfig`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PredictionConfig {
+    pub(super) method: Predictor,
+    pub(super) kalman_accel_noise: f64,
+    pub(super) kalman_measurement_noise_mm: f64,
+    pub(super) alpha: f64,
+    pub(super) beta: f64,
+    pub(super) max_extrapolation: Duration,
+}
+
+impl PredictionConfig {
     /// Which predictor.
-    pub method: Predictor,
-    /// Kalman: white-acceleration spectral density, (mm/s²)²·s.
-    pub kalman_accel_noise: f64,
-    /// Kalman: measurement noise standard deviation, mm.
-    pub kalman_measurement_noise_mm: f64,
-    /// Alpha-beta: position gain (0, 1].
-    pub alpha: f64,
-    /// Alpha-beta: velocity gain (0, 2).
-    pub beta: f64,
-    /// Estimates older than this are "lost" rather than extrapolated.
-    pub max_extrapolation: Duration,
+    pub fn method(&self) -> Predictor {
+        self.method
+    }
+
+    /// Kalman: white-acceleration spectral density, (mm/s²)²·s, above 0.
+    pub fn kalman_accel_noise(&self) -> f64 {
+        self.kalman_accel_noise
+    }
+
+    /// Kalman: measurement noise standard deviation, mm, above 0.
+    pub fn kalman_measurement_noise_mm(&self) -> f64 {
+        self.kalman_measurement_noise_mm
+    }
+
+    /// Alpha-beta: position gain, in (0, 1].
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
+    /// Alpha-beta: velocity gain, in (0, 4 − 2α) (a stable filter).
+    pub fn beta(&self) -> f64 {
+        self.beta
+    }
+
+    /// Estimates older than this are "lost" rather than extrapolated (1 ms to 60 s).
+    pub fn max_extrapolation(&self) -> Duration {
+        self.max_extrapolation
+    }
+
+    /// With another predictor (`prediction.method`; every one is valid).
+    pub fn with_method(self, method: Predictor) -> Self {
+        Self { method, ..self }
+    }
+
+    /// With other alpha-beta gains (`prediction.alpha`, `prediction.beta`).
+    pub fn with_alpha_beta(self, alpha: f64, beta: f64) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::alpha_beta(&mut c, alpha, beta);
+        c.in_code(|| Self {
+            alpha,
+            beta,
+            ..self
+        })
+    }
+
+    /// With other Kalman noises (`prediction.kalman_accel_noise`,
+    /// `prediction.kalman_measurement_noise_mm`).
+    pub fn with_kalman_noise(
+        self,
+        accel_noise: f64,
+        measurement_noise_mm: f64,
+    ) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::kalman_noise(&mut c, accel_noise, measurement_noise_mm);
+        c.in_code(|| Self {
+            kalman_accel_noise: accel_noise,
+            kalman_measurement_noise_mm: measurement_noise_mm,
+            ..self
+        })
+    }
+
+    /// With another extrapolation limit (`prediction.max_extrapolation_ms`).
+    pub fn with_max_extrapolation(self, max_extrapolation: Duration) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::max_extrapolation_ms(&mut c, max_extrapolation.as_secs_f64() * 1000.0);
+        c.in_code(|| Self {
+            max_extrapolation,
+            ..self
+        })
+    }
 }
 
 impl Default for PredictionConfig {
@@ -231,21 +384,65 @@ pub enum ReferenceColumn {
     Depth,
 }
 
-/// Platform laws (eq 7.31–7.32, Table 7.2).
+/// Platform laws (eq 7.31–7.32, Table 7.2). Valid by construction, as [`SegmentConfig`]; that
+/// a fixed reference column lies inside the left image is checked against `rig.toml` when the
+/// files are loaded together ([`Config::load`](super::Config::load)).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlatformConfig {
-    /// Stopping distance `d_r`, mm.
-    pub stop_distance_mm: f64,
-    /// Maximum forward speed `w_max`, mm/s.
-    pub max_speed_mm_s: f64,
-    /// Normalising width of the angular law's column error, px.
-    pub angular_width_px: f64,
-    /// Normalising width of the linear law's distance error, mm.
-    pub linear_width_mm: f64,
-    /// Maximum differential rim speed `Δw_max`, mm/s.
-    pub max_turn_mm_s: f64,
-    /// Reference column.
-    pub reference_column: ReferenceColumn,
+    pub(super) stop_distance_mm: f64,
+    pub(super) max_speed_mm_s: f64,
+    pub(super) angular_width_px: f64,
+    pub(super) linear_width_mm: f64,
+    pub(super) max_turn_mm_s: f64,
+    pub(super) reference_column: ReferenceColumn,
+}
+
+impl PlatformConfig {
+    /// Stopping distance `d_r`, mm, above 0.
+    pub fn stop_distance_mm(&self) -> f64 {
+        self.stop_distance_mm
+    }
+
+    /// Maximum forward speed `w_max`, mm/s, above 0.
+    pub fn max_speed_mm_s(&self) -> f64 {
+        self.max_speed_mm_s
+    }
+
+    /// Normalising width of the angular law's column error, px, above 0.
+    pub fn angular_width_px(&self) -> f64 {
+        self.angular_width_px
+    }
+
+    /// Normalising width of the linear law's distance error, mm, above 0.
+    pub fn linear_width_mm(&self) -> f64 {
+        self.linear_width_mm
+    }
+
+    /// Maximum differential rim speed `Δw_max`, mm/s, above 0.
+    pub fn max_turn_mm_s(&self) -> f64 {
+        self.max_turn_mm_s
+    }
+
+    /// Reference column (a fixed one is finite).
+    pub fn reference_column(&self) -> ReferenceColumn {
+        self.reference_column
+    }
+
+    /// With another reference column (`platform.reference_column`,
+    /// `platform.fixed_column_px`).
+    pub fn with_reference_column(
+        self,
+        reference_column: ReferenceColumn,
+    ) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        if let ReferenceColumn::Fixed { column_px } = reference_column {
+            rules::fixed_column_px(&mut c, column_px);
+        }
+        c.in_code(|| Self {
+            reference_column,
+            ..self
+        })
+    }
 }
 
 impl Default for PlatformConfig {
@@ -271,27 +468,73 @@ pub enum SequencerMode {
     Cooperative,
 }
 
-/// The task sequencer (SPEC §7).
+/// The task sequencer (SPEC §7). Valid by construction, as [`SegmentConfig`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SequencerConfig {
+    pub(super) mode: SequencerMode,
+    pub(super) orient_tolerance_px: f64,
+    pub(super) reach_tolerance_mm: f64,
+    pub(super) grip_tolerance_mm: f64,
+    pub(super) grip_dwell: Duration,
+    pub(super) close_time: Duration,
+    pub(super) lost_timeout: Duration,
+    pub(super) workspace_limit_mm: f64,
+}
+
+impl SequencerConfig {
     /// Sequential or cooperative.
-    pub mode: SequencerMode,
-    /// "Oriented": `|C_T − C_r|` below this, px.
-    pub orient_tolerance_px: f64,
-    /// "Reached": `d_T ≤ d_r + reach_tolerance_mm`. The proportional linear law only approaches
-    /// `d_r` asymptotically, so the literal `d_T ≤ d_r` would never become true; the arm takes
-    /// up the remainder.
-    pub reach_tolerance_mm: f64,
-    /// Wrist within this distance of the target counts as on target, mm.
-    pub grip_tolerance_mm: f64,
-    /// Time on target before the fingers close.
-    pub grip_dwell: Duration,
-    /// Time for the fingers to close before the target counts as held.
-    pub close_time: Duration,
-    /// No valid estimate for this long: the target is lost.
-    pub lost_timeout: Duration,
-    /// Workspace limit `r` of the workspace function (Table 7.3), mm.
-    pub workspace_limit_mm: f64,
+    pub fn mode(&self) -> SequencerMode {
+        self.mode
+    }
+
+    /// "Oriented": `|C_T − C_r|` below this, px (above 0).
+    pub fn orient_tolerance_px(&self) -> f64 {
+        self.orient_tolerance_px
+    }
+
+    /// "Reached": `d_T ≤ d_r + reach_tolerance_mm` (above 0). The proportional linear law only
+    /// approaches `d_r` asymptotically, so the literal `d_T ≤ d_r` would never become true;
+    /// the arm takes up the remainder.
+    pub fn reach_tolerance_mm(&self) -> f64 {
+        self.reach_tolerance_mm
+    }
+
+    /// Wrist within this distance of the target counts as on target, mm (above 0).
+    pub fn grip_tolerance_mm(&self) -> f64 {
+        self.grip_tolerance_mm
+    }
+
+    /// Time on target before the fingers close (up to 60 s).
+    pub fn grip_dwell(&self) -> Duration {
+        self.grip_dwell
+    }
+
+    /// Time for the fingers to close before the target counts as held (up to 60 s).
+    pub fn close_time(&self) -> Duration {
+        self.close_time
+    }
+
+    /// No valid estimate for this long: the target is lost (1 ms to 60 s).
+    pub fn lost_timeout(&self) -> Duration {
+        self.lost_timeout
+    }
+
+    /// Workspace limit `r` of the workspace function (Table 7.3), mm (above 0).
+    pub fn workspace_limit_mm(&self) -> f64 {
+        self.workspace_limit_mm
+    }
+
+    /// With another mode (`sequencer.mode`; both are valid).
+    pub fn with_mode(self, mode: SequencerMode) -> Self {
+        Self { mode, ..self }
+    }
+
+    /// With another grip dwell (`sequencer.grip_dwell_ms`).
+    pub fn with_grip_dwell(self, grip_dwell: Duration) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::grip_dwell_ms(&mut c, grip_dwell.as_secs_f64() * 1000.0);
+        c.in_code(|| Self { grip_dwell, ..self })
+    }
 }
 
 impl Default for SequencerConfig {

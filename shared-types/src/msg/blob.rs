@@ -61,7 +61,28 @@ impl CameraBlob {
         (self.is_seen() && self.minor_axis_px > 0.0)
             .then(|| self.major_axis_px / self.minor_axis_px)
     }
+
+    /// Major over minor axis of a seen blob, always finite: [`CameraBlob::elongation`], or for
+    /// a blob whose minor axis is exactly zero the major axis over [`PIXEL_MINOR_AXIS_PX`] (a
+    /// one-pixel-wide line: long) or 1 (a single pixel: compact); a non-finite ratio gives 0.
+    /// What the estimate carries as `elongation`; `None` when not seen.
+    pub fn shape_elongation(&self) -> Option<f64> {
+        if !self.is_seen() {
+            return None;
+        }
+        let ratio = match self.elongation() {
+            Some(e) => e,
+            None if self.major_axis_px > 0.0 => self.major_axis_px / PIXEL_MINOR_AXIS_PX,
+            None => 1.0,
+        };
+        Some(if ratio.is_finite() { ratio } else { 0.0 })
+    }
 }
+
+/// Minor axis assumed for a blob whose moments give exactly zero (a one-pixel-wide line), px:
+/// the `2√λ` of a unit square pixel's own spread, `λ = 1/12`. It keeps a line-shaped target's
+/// elongation finite (and large) instead of dividing by zero.
+pub const PIXEL_MINOR_AXIS_PX: f64 = 0.577_350_269_189_625_8; // 2·√(1/12) = 1/√3
 
 /// Both cameras' view of one stereo frame.
 #[repr(C)]

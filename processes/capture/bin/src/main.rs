@@ -141,7 +141,7 @@ fn load(args: &Args) -> Result<Source, ConfigError> {
                 ..SimOptions::default()
             };
             let sim = options
-                .check_threshold(config.controller.segment.threshold)
+                .check_threshold(config.controller.segment.threshold())
                 .and_then(|()| {
                     SimSource::new(
                         &config.rig,

@@ -609,7 +609,7 @@ fn replaying_the_processed_frames_reproduces_the_recorded_estimates() {
 
     let rig = StereoRig::thesis();
     let mut controller = ControllerConfig::default();
-    controller.prediction.method = Predictor::Kalman;
+    controller.prediction = controller.prediction.with_method(Predictor::Kalman);
     let segment = SegmentConfig::default();
     let renderer = SimRenderer::new(&rig, &SimOptions::default()).unwrap();
     let geometry = renderer.geometry();

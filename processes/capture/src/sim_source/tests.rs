@@ -276,10 +276,10 @@ fn a_vertical_capsule_gives_a_tall_blob_and_a_sphere_a_round_one() {
                     "{}",
                     blob.orientation_rad
                 );
-                assert!(segmenter.is_elongated(blob));
+                assert!(segmenter.config().is_elongated(blob));
             } else {
                 assert!(ratio < 1.1, "{name} cam {k}: ratio {ratio}");
-                assert!(!segmenter.is_elongated(blob));
+                assert!(!segmenter.config().is_elongated(blob));
             }
         }
     }
@@ -672,7 +672,7 @@ fn options_and_rigs_are_validated() {
     let ok = SimOptions::default();
     assert_eq!(ok.validate(), Ok(()));
     assert_eq!(
-        ok.check_threshold(SegmentConfig::default().threshold),
+        ok.check_threshold(SegmentConfig::default().threshold()),
         Ok(())
     );
     let key = |r: Result<(), SourceError>| match r {
@@ -818,10 +818,8 @@ fn tracking_stays_on_the_led_where_the_nearer_lamp_outgrows_it() {
     t.distractor_count = 2;
     t.distractors_mm[0] = [1850.0, 450.0, 420.0, 8.0];
     t.distractors_mm[1] = [1300.0, -100.0, 40.0, 7.0];
-    let config = SegmentConfig {
-        selection: momac_types::config::BlobSelection::Tracking,
-        ..SegmentConfig::default()
-    };
+    let config =
+        SegmentConfig::default().with_selection(momac_types::config::BlobSelection::Tracking);
     let mut tracking = StereoSegmenter::new(&config, 640, 480, 640).unwrap();
     tracking.set_selection(momac_segment::Selection::Tracking);
     let mut largest = StereoSegmenter::new(&config, 640, 480, 640).unwrap();

@@ -76,7 +76,7 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     let controller = Controller::new(&config.robot, &config.rig, &config.controller)
         .context("control: robot.toml / rig.toml / controller.toml")?;
     let period = config.timing.control_period;
-    let max_extrapolation = config.controller.prediction.max_extrapolation;
+    let max_extrapolation = config.controller.prediction.max_extrapolation();
     let rig = config.rig.clone();
 
     let process = Process::start(opts)?;
@@ -101,9 +101,9 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     };
     info!(
         "control: every {period:?} (trigger {trigger:?}), sequencer {:?}, joints {:?}, prediction {:?}, triangulation {:?}",
-        config.controller.sequencer.mode,
+        config.controller.sequencer.mode(),
         config.controller.joints.law,
-        config.controller.prediction.method,
+        config.controller.prediction.method(),
         config.controller.triangulation,
     );
     process.ready()?;

@@ -52,10 +52,10 @@ fn segmenter_for(
         header.width_px,
         header.height_px,
         header.stride_bytes,
-        cfg.threshold,
-        cfg.min_area_px,
+        cfg.threshold(),
+        cfg.min_area_px(),
         s.selection(),
-        cfg.tracking_gate_px,
+        cfg.tracking_gate_px(),
     );
     Ok(s)
 }

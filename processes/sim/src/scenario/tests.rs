@@ -226,7 +226,7 @@ fn shipped_targets_start_inside_both_images_at_the_named_distance() {
     let robot = load_robot(dir.join("robot.toml")).unwrap();
     let rig = load_rig(dir.join("rig.toml")).unwrap();
     let controller: ControllerConfig = load_controller(dir.join("controller.toml")).unwrap();
-    let min_radius_px = (controller.segment.min_area_px as f64 / PI).sqrt();
+    let min_radius_px = (controller.segment.min_area_px() as f64 / PI).sqrt();
     for path in shipped() {
         let s = load_scenario(&path).unwrap();
         let name = s.name.clone();
@@ -299,7 +299,7 @@ fn shipped_targets_start_inside_both_images_at_the_named_distance() {
             let left = world_to_left(&rig, &robot, pose, centre);
             let width_px = 2.0 * rig.left.fx_px * r / left.z;
             assert!(
-                length_px / width_px >= controller.segment.elongation_ratio,
+                length_px / width_px >= controller.segment.elongation_ratio(),
                 "{name}: {length_px:.1} px long, {width_px:.1} px wide"
             );
         }

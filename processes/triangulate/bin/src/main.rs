@@ -50,7 +50,8 @@ fn run(opts: ProcessOptions, config: Config) -> Result<()> {
     let blobs_token = lp.watch(&blobs, None);
     info!(
         "triangulate: method {:?}, prediction {:?}",
-        config.controller.triangulation, config.controller.prediction.method
+        config.controller.triangulation,
+        config.controller.prediction.method()
     );
     process.ready()?;
 

@@ -29,13 +29,10 @@ const SKIPPED: [u64; 2] = [4, 9];
 
 fn config() -> Config {
     let mut controller = ControllerConfig {
-        segment: SegmentConfig {
-            selection: BlobSelection::Tracking,
-            ..SegmentConfig::default()
-        },
+        segment: SegmentConfig::default().with_selection(BlobSelection::Tracking),
         ..ControllerConfig::default()
     };
-    controller.prediction.method = Predictor::Kalman;
+    controller.prediction = controller.prediction.with_method(Predictor::Kalman);
     Config {
         robot: RobotConfig::default(),
         rig: StereoRig::thesis(),
@@ -272,7 +269,10 @@ fn another_configuration_gives_other_estimates() {
     let config = config();
     let items = live_run(&config);
     let mut other = config.clone();
-    other.controller.prediction.method = Predictor::AlphaBeta;
+    other.controller.prediction = other
+        .controller
+        .prediction
+        .with_method(Predictor::AlphaBeta);
     let report = check_items(&items, &other);
     assert!(!report.is_identical());
     assert_eq!(

@@ -51,7 +51,7 @@ impl Geometry {
         };
         let stop = match rec.config_file("controller.toml") {
             Some((path, text)) => config::parse_controller(&Source::from_text(path, text))
-                .map(|c| c.platform.stop_distance_mm)
+                .map(|c| c.platform.stop_distance_mm())
                 .ok(),
             None => None,
         };
