@@ -141,8 +141,7 @@ pub(crate) const BAND: usize = 8;
 
 /// Brightest value of a band of rows. The chunks of all rows fold element-wise into one
 /// `[u8; CHUNK]` accumulator (packed `max`, no horizontal step), reduced once per band. A
-/// per-row test pays a horizontal reduction and a branch per row; per band they amortise
-/// (1280×720 dark frame on the development VM: 27 µs per-row, 16 µs per band of 8).
+/// per-row test pays a horizontal reduction and a branch per row; per band they amortise.
 #[inline]
 pub(crate) fn band_max<'a>(rows: impl Iterator<Item = &'a [u8]>) -> u8 {
     let mut acc = [0u8; CHUNK];
