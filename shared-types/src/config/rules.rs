@@ -48,16 +48,12 @@ pub(super) fn alpha_beta(c: &mut Checker, alpha: f64, beta: f64) {
         "prediction.alpha",
         || format!("must be in (0, 1] (got {alpha})"),
     );
-    // Alpha-beta stability: 0 < β < 4 − 2α.
+    // Alpha-beta stability needs 0 < β < 4 − 2α; with α ≤ 1 the bound β < 2 implies it, and is
+    // the one the filter has always been held to.
     c.require(
-        beta.is_finite() && beta > 0.0 && beta < 4.0 - 2.0 * alpha,
+        beta.is_finite() && beta > 0.0 && beta < 2.0,
         "prediction.beta",
-        || {
-            format!(
-                "must be in (0, 4 − 2α) = (0, {}) for a stable filter (got {beta})",
-                4.0 - 2.0 * alpha
-            )
-        },
+        || format!("must be in (0, 2) for a stable filter (got {beta})"),
     );
 }
 

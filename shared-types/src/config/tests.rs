@@ -211,6 +211,9 @@ fn setters_apply_the_loaders_rules() {
     let prediction = PredictionConfig::default();
     assert!(prediction.with_alpha_beta(0.0, 0.3).is_err());
     assert!(prediction.with_alpha_beta(0.5, 3.0).is_err());
+    // β = 2 lies inside 4 − 2α for α < 1, but the filter is held to β < 2.
+    assert!(prediction.with_alpha_beta(0.5, 2.0).is_err());
+    assert!(prediction.with_alpha_beta(0.5, 1.9).is_ok());
     assert!(prediction.with_kalman_noise(2500.0, 0.0).is_err());
     assert!(
         prediction

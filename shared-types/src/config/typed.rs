@@ -306,7 +306,7 @@ impl PredictionConfig {
         self.alpha
     }
 
-    /// Alpha-beta: velocity gain, in (0, 4 − 2α) (a stable filter).
+    /// Alpha-beta: velocity gain, in (0, 2) (with α ≤ 1, a stable filter: β < 4 − 2α).
     pub fn beta(&self) -> f64 {
         self.beta
     }
