@@ -3,15 +3,15 @@
 //! (a) unpinned at normal priority, (b) pinned to one core, (c) pinned and SCHED_FIFO 70.
 //!
 //! Jitter is |interval − 1 ms| between consecutive ticks; lateness is now − due at each wake.
-//! The configurations run in interleaved blocks (a, b, c, a, b, c, …) so that the VM's noise
-//! falls on all three alike. Each block is a fresh harness [`Process`] started on a fresh
+//! The configurations run in interleaved blocks (a, b, c, a, b, c, …) so that the machine's
+//! noise falls on all three alike. Each block is a fresh harness [`Process`] started on a fresh
 //! thread with `ProcessOptions::cpu` / `priority`: pinning and priority apply to the calling
 //! thread only, so they end with the block's thread and the main thread never changes.
 //! SCHED_FIFO that is not permitted (EPERM) gives a row saying so, never numbers measured at
 //! normal priority.
 //!
-//! `cargo bench -p momac-benches --bench control_jitter` (5000 ticks per configuration,
-//! ≈ 16 s); with `-- --test` 300 ticks each, to check that it works.
+//! `cargo bench -p momac-benches --bench control_jitter` (5000 ticks per
+//! configuration); with `-- --test` 300 ticks each, to check that it works.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -19,11 +19,11 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail, ensure};
 use momac_benches::results::{self, Results, Table};
 use momac_harness::{ExitReason, Process, ProcessOptions, Wake, current_policy};
+use momac_types::display::us_1dp;
+use momac_types::thesis::{CONTROL_PERIOD_MS, CONTROL_PERIOD_NS};
 
 /// The control period measured.
 const PERIOD: Duration = Duration::from_millis(1);
-/// The thesis's control period, ms: the scale the jitter is compared to (issue #8 item 7).
-const THESIS_CONTROL_PERIOD_MS: f64 = 60.0;
 /// SCHED_FIFO priority of configuration (c).
 const FIFO_PRIORITY: i32 = 70;
 /// Blocks each configuration's ticks are split into (interleaved with the others').
@@ -99,7 +99,7 @@ struct Samples {
     late_ns: Vec<u64>,
 }
 
-/// The last core this process may run on (core 1 on the 2-core VM): the one least likely to
+/// The last core this process may run on (core 1 on a 2-core machine): the one least likely to
 /// take the machine's interrupts and housekeeping.
 fn last_core() -> Result<usize> {
     core_affinity::get_core_ids()
@@ -222,10 +222,6 @@ fn load_1min() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-fn us(ns: u64) -> String {
-    format!("{:.1}", ns as f64 / 1e3)
-}
-
 /// The row of one measured configuration; `reference_p99_ns` is the unpinned row's p99 jitter.
 fn row(label: String, s: &mut Samples, reference_p99_ns: u64) -> Vec<String> {
     s.jitter_ns.sort_unstable();
@@ -237,15 +233,15 @@ fn row(label: String, s: &mut Samples, reference_p99_ns: u64) -> Vec<String> {
     } else {
         format!("{:.2}×", j99 as f64 / reference_p99_ns as f64)
     };
-    let vs_thesis = j99 as f64 / (THESIS_CONTROL_PERIOD_MS * 1e6);
+    let vs_thesis = j99 as f64 / CONTROL_PERIOD_NS as f64;
     vec![
         label,
-        us(results::percentile(j, 0.5)),
-        us(j99),
-        us(j.last().copied().unwrap_or(0)),
-        us(results::percentile(l, 0.5)),
-        us(results::percentile(l, 0.99)),
-        us(l.last().copied().unwrap_or(0)),
+        us_1dp(results::percentile(j, 0.5)),
+        us_1dp(j99),
+        us_1dp(j.last().copied().unwrap_or(0)),
+        us_1dp(results::percentile(l, 0.5)),
+        us_1dp(results::percentile(l, 0.99)),
+        us_1dp(l.last().copied().unwrap_or(0)),
         vs_unpinned,
         format!("{:.3} %", vs_thesis * 100.0),
     ]
@@ -324,7 +320,7 @@ fn main() -> Result<()> {
         ));
     }
     let mut thesis = text_row(
-        format!("thesis: control period {THESIS_CONTROL_PERIOD_MS} ms (for scale)"),
+        format!("thesis: control period {CONTROL_PERIOD_MS} ms (for scale)"),
         "–",
         columns.len(),
     );
@@ -357,7 +353,7 @@ fn main() -> Result<()> {
             ),
             format!(
                 "ratios: p99 jitter against row (a)'s, and against the thesis's control period \
-                 ({THESIS_CONTROL_PERIOD_MS} ms)"
+                 ({CONTROL_PERIOD_MS} ms)"
             ),
         ],
     };

@@ -1,4 +1,4 @@
-//! The whole pipeline end to end (issue #8 items 3 and 5): `launch` runs the simulated closed
+//! The whole pipeline end to end: `launch` runs the simulated closed
 //! loop — sim, bridge, capture, segment, triangulate, control, and the recorder — from the
 //! release binaries, and each run's session report gives every stage's latency, the chain from
 //! a frame's capture instant to the command's last byte handed to the serial port
@@ -19,7 +19,7 @@
 //!
 //! It writes two result files, `pipeline.json` and `recorder.json` (`momac_benches::results`).
 //!
-//! `cargo bench -p momac-benches --bench pipeline` (≈ 3 min); `cargo test -p momac-benches
+//! `cargo bench -p momac-benches --bench pipeline` (a few minutes); `cargo test -p momac-benches
 //! --benches` (or `-- --test`) does one short run of each kind with the debug binaries, to
 //! check that it works.
 
@@ -28,10 +28,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail, ensure};
-use momac_benches::results::{
-    self, Results, THESIS_CONTROL_PERIOD_NS, THESIS_VISION_PERIOD_NS, Table, share_of, thesis_row,
-};
+use momac_benches::results::{self, Results, Table, share_of, thesis_row};
 use momac_recording_file::Session;
+use momac_types::display::{ms_2dp, ms_2dp_or_dash};
+use momac_types::thesis::{CONTROL_PERIOD_NS, VISION_PERIOD_NS};
 use serde_json::Value;
 
 /// The stages in pipeline order, with their tags in the session report.
@@ -334,10 +334,6 @@ fn run(bin: &Path, root: &Path, v: &Variant) -> Result<RunResult> {
     })
 }
 
-fn ms(ns: Option<u64>) -> String {
-    ns.map_or("–".to_owned(), |ns| format!("{:.2}", ns as f64 / 1e6))
-}
-
 fn field_ns(row: Option<&Value>, key: &str) -> Option<u64> {
     row?[key].as_u64()
 }
@@ -346,7 +342,7 @@ fn opt<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
     v.map_or("–".to_owned(), f)
 }
 
-/// A table of `rows` closed by the thesis's vision period row (issue #8 item 7).
+/// A table of `rows` closed by the thesis's vision period row.
 fn with_vision_row(
     title: &str,
     columns: Vec<String>,
@@ -388,10 +384,10 @@ fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
         let estimates = r.count("triangulate", "messages_published");
         rows.push(vec![
             r.variant.label.to_owned(),
-            ms(field_ns(e2e, "p50_ns")),
-            ms(field_ns(e2e, "p99_ns")),
-            ms(field_ns(e2e, "p999_ns")),
-            ms(field_ns(e2e, "max_ns")),
+            ms_2dp_or_dash(field_ns(e2e, "p50_ns")),
+            ms_2dp_or_dash(field_ns(e2e, "p99_ns")),
+            ms_2dp_or_dash(field_ns(e2e, "p999_ns")),
+            ms_2dp_or_dash(field_ns(e2e, "max_ns")),
             opt(r.fps(), |f| format!("{f:.1}")),
             opt(frames, |f| f.to_string()),
             match (frames, estimates) {
@@ -407,7 +403,7 @@ fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
                 }
             },
             opt(field_ns(e2e, "p99_ns"), |ns| {
-                share_of(ns as f64, THESIS_VISION_PERIOD_NS)
+                share_of(ns as f64, VISION_PERIOD_NS)
             }),
         ]);
     }
@@ -440,16 +436,16 @@ fn stage_table(title: &str, runs: &[&RunResult]) -> Table {
             let l = r.latency(tag);
             row.push(format!(
                 "{} / {} / {} / {}",
-                ms(field_ns(l, "p50_ns")),
-                ms(field_ns(l, "p99_ns")),
-                ms(field_ns(l, "p999_ns")),
-                ms(field_ns(l, "max_ns"))
+                ms_2dp_or_dash(field_ns(l, "p50_ns")),
+                ms_2dp_or_dash(field_ns(l, "p99_ns")),
+                ms_2dp_or_dash(field_ns(l, "p999_ns")),
+                ms_2dp_or_dash(field_ns(l, "max_ns"))
             ));
         }
         row.push(opt(
             runs.first()
                 .and_then(|r| field_ns(r.latency(tag), "p99_ns")),
-            |ns| share_of(ns as f64, THESIS_VISION_PERIOD_NS),
+            |ns| share_of(ns as f64, VISION_PERIOD_NS),
         ));
         rows.push(row);
     }
@@ -480,9 +476,7 @@ fn cpu_table(title: &str, runs: &[&RunResult], over: &str) -> Table {
             let frames = r.count("capture", "messages_published")? as f64;
             (frames > 0.0).then(|| cpu_s / frames * 1e9)
         });
-        row.push(opt(per_frame_ns, |ns| {
-            share_of(ns, THESIS_VISION_PERIOD_NS)
-        }));
+        row.push(opt(per_frame_ns, |ns| share_of(ns, VISION_PERIOD_NS)));
         rows.push(row);
     }
     with_vision_row(
@@ -545,36 +539,36 @@ fn budget_table(period: &RunResult, on_estimate: &RunResult) -> Table {
         sum_e += e.unwrap_or(0);
         rows.push(vec![
             label.to_owned(),
-            ms(p),
-            ms(e),
+            ms_2dp_or_dash(p),
+            ms_2dp_or_dash(e),
             opt(e, share),
-            opt(e, |e| share_of(e as f64, THESIS_CONTROL_PERIOD_NS)),
+            opt(e, |e| share_of(e as f64, CONTROL_PERIOD_NS)),
         ]);
         if tag == "segment" {
             let p = field_ns(period.latency("capture"), "p50_ns");
             let e = field_ns(on_estimate.latency("capture"), "p50_ns");
             rows.push(vec![
                 "  of which capture: render + publish".into(),
-                ms(p),
-                ms(e),
+                ms_2dp_or_dash(p),
+                ms_2dp_or_dash(e),
                 opt(e, share),
-                opt(e, |e| share_of(e as f64, THESIS_CONTROL_PERIOD_NS)),
+                opt(e, |e| share_of(e as f64, CONTROL_PERIOD_NS)),
             ]);
         }
     }
     rows.push(vec![
         "sum of the hops' medians".into(),
-        ms(Some(sum_p)),
-        ms(Some(sum_e)),
+        ms_2dp_or_dash(Some(sum_p)),
+        ms_2dp_or_dash(Some(sum_e)),
         share(sum_e),
-        share_of(sum_e as f64, THESIS_CONTROL_PERIOD_NS),
+        share_of(sum_e as f64, CONTROL_PERIOD_NS),
     ]);
     rows.push(vec![
         "e2e median (measured as one chain)".into(),
-        ms(field_ns(period.latency("bridge.e2e"), "p50_ns")),
-        ms(Some(e2e_est)),
+        ms_2dp_or_dash(field_ns(period.latency("bridge.e2e"), "p50_ns")),
+        ms_2dp_or_dash(Some(e2e_est)),
         share(e2e_est),
-        share_of(e2e_est as f64, THESIS_CONTROL_PERIOD_NS),
+        share_of(e2e_est as f64, CONTROL_PERIOD_NS),
     ]);
     rows.push(thesis_row(
         "thesis: control period 60 ms",
@@ -699,10 +693,10 @@ fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
             format!("{mb_s:.1}"),
             format!("{:.0} %", 100.0 * mb_s / raw_mb_s),
             opt(r.cpu_percent("recorder"), |c| format!("{c:.1}")),
-            opt(per_pair_ns, |ns| format!("{:.2}", ns / 1e6)),
+            opt(per_pair_ns, ms_2dp),
             rec.frames.to_string(),
             rec.missed_cell(),
-            opt(per_pair_ns, |ns| share_of(ns, THESIS_VISION_PERIOD_NS)),
+            opt(per_pair_ns, |ns| share_of(ns, VISION_PERIOD_NS)),
         ]);
     }
     rows.push(thesis_row(

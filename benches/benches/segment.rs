@@ -1,5 +1,5 @@
 //! Time per frame of threshold + moments (SPEC §4, thesis §2.4), its throughput, and how close
-//! it comes to the memory bandwidth of the machine (issue #8 item 1).
+//! it comes to the memory bandwidth of the machine.
 //!
 //! The frame is what `segment` sees in operation: a dark, noisy background (grey 0–40, below
 //! the default threshold 200) with one bright LED disc. At the cameras' 640×480 and at 1280×720
@@ -13,7 +13,7 @@
 //!   vectorised max of the bytes and a sum of the 8-byte words).
 //!
 //! The frames stay in cache between iterations, so "memory" for the rows is the cache the
-//! frame is in; the same read over 1 GiB (more than this VM's caches) gives the DRAM read
+//! frame is in; the same read over 1 GiB (more than the machine's caches) gives the DRAM read
 //! bandwidth for comparison, measured in the same run.
 //!
 //! Criterion measures (median of its samples); after it is done the medians are read back from
@@ -31,10 +31,11 @@ use anyhow::{Context, Result, ensure};
 use criterion::measurement::WallTime;
 use criterion::{BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, Throughput};
 use momac_benches::criterion_estimates::{BenchId, CriterionRun, criterion_home};
-use momac_benches::results::{self, Results, THESIS_VISION_PERIOD_NS, Table};
+use momac_benches::results::{self, Results, Table};
 use momac_segment::{Segmenter, naive};
 use momac_types::config::SegmentConfig;
 use momac_types::msg::CameraBlob;
+use momac_types::thesis::VISION_PERIOD_NS;
 
 /// Criterion's group for the segmentation rows.
 const GROUP: &str = "segment";
@@ -42,7 +43,7 @@ const GROUP: &str = "segment";
 const READ_GROUP: &str = "memory_read";
 /// The frame sizes and LED disc radii: the cameras' 640×480, and 1280×720.
 const FRAMES: [(u32, u32, f64); 2] = [(640, 480, 12.0), (1280, 720, 18.0)];
-/// The DRAM buffer: well beyond the caches (the VM reports a 300 MiB L3).
+/// The DRAM buffer: well beyond the caches (server L3s reach hundreds of MiB).
 const DRAM_BYTES: usize = 1 << 30;
 /// The DRAM buffer in test mode (a debug build reads it: small, the figure means nothing).
 const DRAM_BYTES_TEST: usize = 16 << 20;
@@ -537,7 +538,7 @@ fn frame_table(
             read.map_or_else(not_run, |(_, read_ns)| percent(read_ns / ns)),
             dram_gb_s.map_or_else(not_run, |d| percent(this_gb_s / d)),
             fused_ns.map_or_else(not_run, |f| format!("{:.2}×", ns / f)),
-            results::share_of(ns, THESIS_VISION_PERIOD_NS),
+            results::share_of(ns, VISION_PERIOD_NS),
         ]
     };
 

@@ -1,4 +1,4 @@
-//! One-way latency of a frame from one process to another (issue #8): iceoryx2 zero-copy
+//! One-way latency of a frame from one process to another: iceoryx2 zero-copy
 //! (loan a shared-memory sample, write, send, notify; the receiver reads it in place) against
 //! a copy through a Unix domain socket (SOCK_STREAM) and through a pipe, at 300 KB, 1 MB and
 //! 4 MB.
@@ -9,8 +9,8 @@
 //! the time once it has read every byte (a sum of the payload's 8-byte words, the same work
 //! for all three transports, checked against what the sender wrote), and acknowledges with the
 //! latency on its stdout. The three transports take turns message by message, so every row of
-//! a table is measured in the same processes over the same seconds: on a noisy 2-core VM only
-//! medians and ratios mean anything. Every receiver blocks (listener wait, `read`) between
+//! a table is measured in the same processes over the same seconds: on a noisy shared machine
+//! only medians and ratios mean anything. Every receiver blocks (listener wait, `read`) between
 //! messages; the sender waits for the acknowledgement, then 2 ms, before the next, so queues
 //! never fill and the receiver is asleep when a frame is sent.
 //!
@@ -34,6 +34,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use momac_benches::results::{self, Results, Table};
 use momac_harness::{iox_config, monotonic_ns, remove_prefix_files};
+use momac_types::display::us_1dp;
 
 /// The hidden argument that makes this binary the receiver.
 const CHILD_ARG: &str = "--transport-child";
@@ -364,7 +365,6 @@ fn size_label(size_bytes: usize) -> String {
 }
 
 fn table(size_bytes: usize, sorted_ns: &[Vec<u64>; 3], warmup: usize, test_mode: bool) -> Table {
-    let us = |ns: u64| ns as f64 / 1e3;
     let reference_p50_ns = results::percentile(&sorted_ns[0], 0.5).max(1);
     let rows = KINDS
         .iter()
@@ -374,10 +374,10 @@ fn table(size_bytes: usize, sorted_ns: &[Vec<u64>; 3], warmup: usize, test_mode:
             let p99 = results::percentile(ns, 0.99);
             vec![
                 kind.label().to_string(),
-                format!("{:.1}", us(p50)),
-                format!("{:.1}", us(p99)),
+                us_1dp(p50),
+                us_1dp(p99),
                 format!("{:.2}", p50 as f64 / reference_p50_ns as f64),
-                results::share_of(p50 as f64, results::THESIS_VISION_PERIOD_NS),
+                results::share_of(p50 as f64, momac_types::thesis::VISION_PERIOD_NS),
             ]
         })
         .collect::<Vec<_>>();

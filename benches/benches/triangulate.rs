@@ -1,4 +1,4 @@
-//! Time per point of the two triangulation methods (SPEC §4, issue #8 item 6).
+//! Time per point of the two triangulation methods (SPEC §4).
 //!
 //! The thesis (§7.2.3) says its planar-projection method takes fewer steps than the standard
 //! midpoint solution of eq 7.6; this measures whether that makes it faster, both for the whole
@@ -24,10 +24,11 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail, ensure};
 use criterion::Criterion;
 use momac_benches::criterion_estimates::{BenchId, CriterionRun, criterion_home};
-use momac_benches::results::{self, Results, THESIS_VISION_PERIOD_NS, Table};
+use momac_benches::results::{self, Results, Table};
 use momac_triangulate::Triangulator;
 use momac_types::geometry::{Pixel, StereoRig};
 use momac_types::msg::Triangulation;
+use momac_types::thesis::VISION_PERIOD_NS;
 use nalgebra::{Point3, Vector2};
 
 /// Number of test points (a power of two, so the index wraps with a mask).
@@ -263,7 +264,7 @@ fn table(run: &CriterionRun, agreement: &Agreement, test_mode: bool) -> Result<T
     let share = |v: Option<f64>| {
         v.map_or_else(
             || "not run".to_owned(),
-            |v| results::share_of(v, THESIS_VISION_PERIOD_NS),
+            |v| results::share_of(v, VISION_PERIOD_NS),
         )
     };
     let midpoint_core_ns = median(CORE, name(Triangulation::Midpoint))?;

@@ -1,5 +1,5 @@
 //! The tables a bench target writes: one JSON file per benchmark, which the generator of
-//! `BENCHMARKS.md` (issue #8) collects. A table is what a reader compares: rows measured in
+//! `BENCHMARKS.md` collects. A table is what a reader compares: rows measured in
 //! the same run, with a ratio column against a reference row or a physical limit.
 //!
 //! Where: `$MOMAC_BENCH_OUT/<benchmark>.json` when set, else `<target dir>/benchmarks/`.
@@ -7,13 +7,6 @@
 use std::path::PathBuf;
 
 use serde::Serialize;
-
-/// The thesis's vision period (one stereo pair processed every 180 ms, thesis ch. 7): the
-/// figure every latency table ends with, for scale (issue #8 item 7).
-pub const THESIS_VISION_PERIOD_NS: u64 = 180_000_000;
-
-/// The thesis's control period (60 ms, thesis ch. 7, fig 7.11).
-pub const THESIS_CONTROL_PERIOD_NS: u64 = 60_000_000;
 
 /// Whether the bench target runs as a smoke test: `--test` (`cargo bench -- --test`), or
 /// no `--bench` flag at all (`cargo test --benches`, which is how CI runs them). Criterion
@@ -35,7 +28,7 @@ pub fn share_of(value_ns: f64, period_ns: u64) -> String {
     }
 }
 
-/// The row a table ends with (issue #8 item 7): the thesis's figure in the first column's
+/// The row a table ends with: the thesis's figure in the first column's
 /// label, dashes in every measured column, and `ratio` (what the table's ratio column says
 /// for the thesis itself, usually "100 %") in the last.
 pub fn thesis_row(label: &str, columns: usize, ratio: &str) -> Vec<String> {
@@ -135,7 +128,13 @@ mod tests {
     fn thesis_rows_fill_every_column() {
         let r = thesis_row("thesis: vision 180 ms", 4, "100 %");
         assert_eq!(r, ["thesis: vision 180 ms", "–", "–", "100 %"]);
-        assert_eq!(share_of(90e6, THESIS_VISION_PERIOD_NS), "50 %");
-        assert_eq!(share_of(180e3, THESIS_VISION_PERIOD_NS), "0.100 %");
+        assert_eq!(
+            share_of(90e6, momac_types::thesis::VISION_PERIOD_NS),
+            "50 %"
+        );
+        assert_eq!(
+            share_of(180e3, momac_types::thesis::VISION_PERIOD_NS),
+            "0.100 %"
+        );
     }
 }

@@ -36,6 +36,8 @@ use momac_harness::{
     HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG, HLOG_DIR, HlogReader, HlogWriter, PERIOD_SUFFIX,
     sanitize_tag,
 };
+use momac_types::display::ns_as_ms;
+use momac_types::thesis::{CONTROL_PERIOD_MS, VISION_PERIOD_MS};
 use serde::{Deserialize, Serialize};
 
 /// The merged interval log in the session folder.
@@ -45,10 +47,7 @@ pub const REPORT_TXT: &str = "report.txt";
 /// The JSON report in the session folder.
 pub const REPORT_JSON: &str = "report.json";
 
-/// The thesis's vision period (MOMAC's image processing, thesis ch. 7, fig 7.11), ns.
-pub const VISION_PERIOD_NS: u64 = 180_000_000;
-/// The thesis's control period (MOMAC's controller routine, thesis ch. 7, fig 7.11), ns.
-pub const CONTROL_PERIOD_NS: u64 = 60_000_000;
+pub use momac_types::thesis::{CONTROL_PERIOD_NS, VISION_PERIOD_NS};
 
 /// The suffix of the end-to-end histograms' tags (the bridge's `e2e`: capture → on the wire).
 pub const E2E_SUFFIX: &str = "e2e";
@@ -167,12 +166,12 @@ pub fn thesis_reference(process: &str, group: Group) -> Option<ThesisReference> 
     let vision = || ThesisReference {
         loop_name: "vision".to_string(),
         period_ns: VISION_PERIOD_NS,
-        period_ms: ms(VISION_PERIOD_NS),
+        period_ms: VISION_PERIOD_MS,
     };
     let control = || ThesisReference {
         loop_name: "control".to_string(),
         period_ns: CONTROL_PERIOD_NS,
-        period_ms: ms(CONTROL_PERIOD_NS),
+        period_ms: CONTROL_PERIOD_MS,
     };
     let is = |base: &str| {
         process == base
@@ -267,10 +266,6 @@ pub struct Report {
     pub merged_hlog: String,
     /// What could not be read (file and line).
     pub warnings: Vec<String>,
-}
-
-fn ms(ns: u64) -> f64 {
-    ns as f64 / 1e6
 }
 
 fn new_histogram() -> Histogram<u64> {
@@ -476,10 +471,10 @@ fn row(tag: &str, h: &Histogram<u64>, intervals: u64, known: &[String]) -> Laten
         p999_ns: p999,
         max_ns: max,
         mean_ns: (!h.is_empty()).then(|| h.mean().round() as u64),
-        p50_ms: p50.map(ms),
-        p99_ms: p99.map(ms),
-        p999_ms: p999.map(ms),
-        max_ms: max.map(ms),
+        p50_ms: p50.map(ns_as_ms),
+        p99_ms: p99.map(ns_as_ms),
+        p999_ms: p999.map(ns_as_ms),
+        max_ms: max.map(ns_as_ms),
     }
 }
 

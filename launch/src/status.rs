@@ -30,9 +30,8 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-/// What an absent figure renders as: a process in backoff has no pid, one that has not yet
-/// reported has no rates. A dash, never `0` (which would claim a measurement) nor `NaN`.
-pub const ABSENT: &str = "—";
+pub use momac_types::display::ABSENT;
+use momac_types::display::{ms_3sig_or_absent, secs_1dp};
 
 /// One process's line of the status.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -229,8 +228,8 @@ fn run_line(header: &Header) -> String {
 /// "12.3 s of 60.0 s", or "12.3 s (until stopped)".
 fn elapsed_text(header: &Header) -> String {
     match header.duration {
-        Some(d) => format!("{} s of {} s", secs(header.elapsed), secs(d)),
-        None => format!("{} s (until stopped)", secs(header.elapsed)),
+        Some(d) => format!("{} s of {} s", secs_1dp(header.elapsed), secs_1dp(d)),
+        None => format!("{} s (until stopped)", secs_1dp(header.elapsed)),
     }
 }
 
@@ -240,13 +239,13 @@ fn table_cells(r: &Row) -> [String; 12] {
         clean(&r.name),
         clean(&r.state),
         opt(r.pid),
-        r.uptime.map_or_else(|| ABSENT.to_string(), secs),
+        r.uptime.map_or_else(|| ABSENT.to_string(), secs_1dp),
         r.restarts.to_string(),
         r.msgs_per_s.map_or_else(|| ABSENT.to_string(), rate),
-        ms_opt(r.stage_p50_ns),
-        ms_opt(r.stage_p99_ns),
-        ms_opt(r.loop_p50_ns),
-        ms_opt(r.loop_p99_ns),
+        ms_3sig_or_absent(r.stage_p50_ns),
+        ms_3sig_or_absent(r.stage_p99_ns),
+        ms_3sig_or_absent(r.loop_p50_ns),
+        ms_3sig_or_absent(r.loop_p99_ns),
         r.cpu_percent.map_or_else(|| ABSENT.to_string(), percent),
         opt(r.core),
     ]
@@ -287,39 +286,6 @@ fn clean(s: &str) -> String {
 
 fn opt<T: ToString>(v: Option<T>) -> String {
     v.map_or_else(|| ABSENT.to_string(), |v| v.to_string())
-}
-
-fn ms_opt(ns: Option<u64>) -> String {
-    ns.map_or_else(|| ABSENT.to_string(), ms)
-}
-
-/// A latency in ms with about three significant digits, µs resolution below 1 ms (a stage
-/// taking 0.21 ms and a loop of 20 ms both read at a glance; the unit is in the header):
-/// `0`, `<0.001`, `0.213`, `1.23`, `20.4`, `123`, `18446744073710`.
-pub fn ms(ns: u64) -> String {
-    if ns == 0 {
-        return "0".into();
-    }
-    if ns < 500 {
-        // Would round to 0.000, which reads as "nothing" though something was measured.
-        return "<0.001".into();
-    }
-    let v = ns as f64 / 1e6;
-    let decimals = if v >= 99.95 {
-        0
-    } else if v >= 9.995 {
-        1
-    } else if v >= 0.9995 {
-        2
-    } else {
-        3
-    };
-    format!("{v:.decimals$}")
-}
-
-/// Seconds with one decimal (uptime, elapsed): `0.0`, `12.3`, `3600.0`.
-fn secs(d: Duration) -> String {
-    format!("{:.1}", d.as_secs_f64())
 }
 
 /// A message rate: one decimal below 100 msg/s, whole numbers above.
@@ -937,7 +903,7 @@ mod tests {
             (123_456_789, "123"),
         ];
         for (ns, want) in cases {
-            assert_eq!(ms(ns), want, "{ns} ns");
+            assert_eq!(momac_types::display::ms_3sig(ns), want, "{ns} ns");
         }
         assert_eq!(rate(99.94), "99.9");
         assert_eq!(rate(99.96), "100");

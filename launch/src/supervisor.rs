@@ -11,6 +11,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use momac_harness::{EventLoop, ExitReason, Interest, Process, ProcessOptions, Sub, Token, Wake};
+use momac_types::display::{ms_or_secs, ns_ms_or_secs};
 use momac_types::msg::{Heartbeat, ProcessStats, RunOutcome};
 use tracing::{error, info, warn};
 
@@ -128,14 +129,6 @@ impl Slot {
     }
 }
 
-fn ms(d: Duration) -> String {
-    if d < Duration::from_secs(10) {
-        format!("{} ms", d.as_millis())
-    } else {
-        format!("{:.1} s", d.as_secs_f64())
-    }
-}
-
 /// `success` / `failure`, as the report spells a [`RunOutcome`].
 pub fn outcome_name(outcome: RunOutcome) -> String {
     match outcome {
@@ -143,10 +136,6 @@ pub fn outcome_name(outcome: RunOutcome) -> String {
         RunOutcome::Failure => "failure",
     }
     .to_string()
-}
-
-fn ns_ms(ns: u64) -> String {
-    ms(Duration::from_nanos(ns))
 }
 
 /// How a run ended.
@@ -255,7 +244,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         opts.session.display(),
         run.iox_prefix,
         run.duration
-            .map_or(String::new(), |d| format!(", for {}", ms(d)))
+            .map_or(String::new(), |d| format!(", for {}", ms_or_secs(d)))
     );
     sup.advance(&mut lp);
 
@@ -271,7 +260,10 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
             Wake::Timer(t) if Some(t) == duration_token => {
                 sup.end(
                     lp,
-                    format!("duration {} reached", ms(run.duration.unwrap_or_default())),
+                    format!(
+                        "duration {} reached",
+                        ms_or_secs(run.duration.unwrap_or_default())
+                    ),
                 );
             }
             Wake::Readable(t) | Wake::Hangup(t) => sup.on_pidfd(lp, t),
@@ -429,7 +421,7 @@ impl Supervisor<'_> {
         match Child::spawn(&spawn) {
             Ok(child) => {
                 let since_death = slot.died_ns.take().map_or(String::new(), |d| {
-                    format!(", {} after the death", ns_ms(now - d))
+                    format!(", {} after the death", ns_ms_or_secs(now - d))
                 });
                 info!(
                     "{}: started (pid {}{}{since_death}), log {}",
@@ -487,7 +479,7 @@ impl Supervisor<'_> {
             tracing::debug!(
                 "{}: first heartbeat {} after the start",
                 slot.spec.name,
-                ns_ms(now - slot.started_ns)
+                ns_ms_or_secs(now - slot.started_ns)
             );
         }
         if let Some(t) = slot.health_timer.take() {
@@ -503,7 +495,7 @@ impl Supervisor<'_> {
                 "{}: up (pid {}, ready {} after the start)",
                 slot.spec.name,
                 hb.pid,
-                ns_ms(now - slot.started_ns)
+                ns_ms_or_secs(now - slot.started_ns)
             );
             self.advance(lp);
         }
@@ -572,11 +564,12 @@ impl Supervisor<'_> {
         } else {
             String::new()
         };
-        slot.exits.push(format!("{death} after {}", ms(ran)));
+        slot.exits
+            .push(format!("{death} after {}", ms_or_secs(ran)));
         let msg = format!(
             "{} (pid {pid}) {death} after {}{why}",
             slot.spec.name,
-            ms(ran)
+            ms_or_secs(ran)
         );
         if death.is_failure() {
             warn!("{msg}");
@@ -614,13 +607,13 @@ impl Supervisor<'_> {
         match p.decide(&mut slot.history, death, now) {
             Decision::Restart { delay, attempt } => {
                 slot.state = State::Backoff;
-                slot.note = format!("restart in {}", ms(delay));
+                slot.note = format!("restart in {}", ms_or_secs(delay));
                 info!(
                     "{}: restart {attempt} of at most {} within {} in {}",
                     slot.spec.name,
                     p.max_restarts,
-                    ms(p.window),
-                    ms(delay)
+                    ms_or_secs(p.window),
+                    ms_or_secs(delay)
                 );
                 slot.restart_timer = Some(lp.after(delay));
             }
@@ -643,11 +636,11 @@ impl Supervisor<'_> {
             }
             Decision::GiveUp { restarts } => {
                 slot.state = State::GaveUp;
-                slot.note = format!("{restarts} restarts in {}", ms(p.window));
+                slot.note = format!("{restarts} restarts in {}", ms_or_secs(p.window));
                 error!(
                     "{}: GIVING UP after {restarts} restarts within {} (max_restarts = {}); last: {death}; log {} — the others keep running",
                     slot.spec.name,
-                    ms(p.window),
+                    ms_or_secs(p.window),
                     p.max_restarts,
                     slot.log.display()
                 );
@@ -684,7 +677,7 @@ impl Supervisor<'_> {
                     "{} (pid {}): no heartbeat for {}: killing it (a hang is a crash)",
                     slot.spec.name,
                     c.pid(),
-                    ms(slot.spec.health_timeout)
+                    ms_or_secs(slot.spec.health_timeout)
                 );
                 slot.killed_for = Some(Death::Hung);
                 c.signal(libc::SIGKILL);
@@ -696,7 +689,7 @@ impl Supervisor<'_> {
                     "{} (pid {}): not ready after {}: killing it",
                     slot.spec.name,
                     c.pid(),
-                    ms(slot.spec.ready_timeout)
+                    ms_or_secs(slot.spec.ready_timeout)
                 );
                 slot.killed_for = Some(Death::NotReady);
                 c.signal(libc::SIGKILL);
@@ -802,7 +795,7 @@ impl Supervisor<'_> {
                     warn!(
                         "{} (pid {pid}): still running {} after SIGTERM: SIGKILL",
                         slot.spec.name,
-                        ms(grace)
+                        ms_or_secs(grace)
                     );
                     child.signal(libc::SIGKILL);
                     sent_kill = true;
@@ -830,7 +823,7 @@ impl Supervisor<'_> {
                 info!(
                     "{} (pid {pid}) stopped: {d}, {} after {}",
                     slot.spec.name,
-                    ms(t.elapsed()),
+                    ms_or_secs(t.elapsed()),
                     if kill_all { "SIGKILL" } else { "SIGTERM" }
                 );
                 slot.exits.push(format!("stopped by launch: {d}"));

@@ -26,5 +26,7 @@
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod display;
 pub mod geometry;
 pub mod msg;
+pub mod thesis;

@@ -1,5 +1,5 @@
 //! `benchmarks`: runs momac's benchmarks and writes `BENCHMARKS.md` from what they measured
-//! (issue #8: generated, never typed).
+//! (generated, never typed).
 //!
 //! `cargo run --release -p momac-benches --bin benchmarks [-- --quick] [--only NAME,…] [--out FILE]`
 //!
@@ -65,7 +65,7 @@ const BENCHES: &[Bench] = &[
     },
 ];
 
-/// The sections in page order (the issue's item order; they run in [`BENCHES`] order).
+/// The sections in page order (they run in [`BENCHES`] order).
 const PAGE_ORDER: &[&str] = &[
     "segment",
     "transport",

@@ -4,7 +4,9 @@
 //! [`ProcessOptions`], calls [`Process::start`] (iceoryx2 node in an isolated domain, stale
 //! nodes of dead processes removed, core pinning, SCHED_FIFO, heartbeat and stats publishers),
 //! opens typed ports ([`Process::publisher`], [`Process::subscriber`], the zero-copy
-//! [`Process::frame_publisher`]/[`Process::frame_subscriber`]), declares itself
+//! [`Process::frame_publisher`]/[`Process::frame_subscriber`], and a pipeline stage's output
+//! [`Process::stage_publisher`], which stamps the stage, publishes, records the stage latency
+//! and ticks the loop in one call), declares itself
 //! [`Process::ready`], and hands a handler to an [`EventLoop`]: woken by messages, deadlines
 //! (a silent upstream), periodic and one-shot timers, raw fds (serial port, pty), and
 //! SIGINT/SIGTERM, sleeping in `ppoll(2)` in between. Every stats period the loop publishes a
@@ -21,7 +23,7 @@
 //!     momac_harness::init_logging();
 //!     let process = Process::start(ProcessOptions::new("control"))?;
 //!     let estimates = process.subscriber::<TargetEstimate>()?;
-//!     let commands = process.publisher::<ActuatorCommand>()?;
+//!     let commands = process.stage_publisher::<ActuatorCommand>()?;
 //!     let mut lp = process.event_loop();
 //!     let tick = lp.every(Duration::from_millis(20));
 //!     let est = lp.watch(&estimates, Some(Duration::from_millis(200)));
@@ -32,8 +34,8 @@
 //!             Wake::Message(t) if t == est => latest = estimates.latest().or(latest),
 //!             Wake::Deadline(t) if t == est => latest = None, // upstream silent
 //!             Wake::Timer(t) if t == tick => {
-//!                 ctx.stats().loop_tick(ctx.now_ns());
-//!                 commands.publish(&ActuatorCommand::default())?;
+//!                 // Stamps Stage::Control, publishes, records the latency, ticks the loop.
+//!                 commands.publish(&mut ActuatorCommand::default(), ctx.now_ns())?;
 //!             }
 //!             _ => {}
 //!         }
@@ -52,6 +54,7 @@
 //! processes and finished runs.
 #![warn(missing_docs)]
 
+mod deadline;
 mod event_loop;
 mod exit;
 mod hlog;
@@ -61,8 +64,10 @@ mod ports;
 mod process;
 mod sched;
 mod signals;
+mod stage;
 mod stats;
 
+pub use deadline::Deadline;
 pub use event_loop::{EventLoop, ExitReason, Interest, Token, Wake};
 pub use exit::{EXIT_CONFIG, EXIT_FAILURE, Failure, exit, exit_code};
 pub use hlog::{
@@ -83,6 +88,7 @@ pub use sched::{current_policy, monotonic_ns};
 pub use signals::{
     drain_termination_fd, install_supervisor, termination_count, termination_fd, termination_signal,
 };
+pub use stage::{StageOutput, StagePub};
 pub use stats::{
     Counters, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG, HistogramPair, NamedHistogram, Stats, summarize,
 };

@@ -15,6 +15,7 @@ use crate::options::ProcessOptions;
 use crate::ports::{FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSub, Pub, Sub};
 use crate::sched::{monotonic_ns, pin_to, set_fifo};
 use crate::signals;
+use crate::stage::{StageOutput, StagePub};
 use crate::stats::{CpuMeter, Stats};
 
 /// A running momac process: its iceoryx2 node, heartbeat and stats publishers, and its figures.
@@ -168,6 +169,12 @@ impl Process {
     /// A publisher of `M` on `M::CHANNEL` (QoS from `M::CHANNEL.qos`).
     pub fn publisher<M: Message + 'static>(&self) -> Result<Pub<M>> {
         Pub::open(&self.node, self.stats.clone(), true).map_err(|e| anyhow!("{}: {e:#}", self.name))
+    }
+
+    /// The output port of a pipeline stage: a publisher of `M` that stamps `M::STAGE`, records
+    /// the stage latency and ticks the loop on every publish ([`StagePub::publish`]).
+    pub fn stage_publisher<M: StageOutput + 'static>(&self) -> Result<StagePub<M>> {
+        Ok(StagePub::new(self.publisher::<M>()?, self.stats.clone()))
     }
 
     /// A subscription to `M::CHANNEL`.

@@ -8,9 +8,10 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use common::Domain;
-use momac_harness::{ExitReason, Interest, Process, Wake, monotonic_ns, shm_bytes};
+use momac_harness::{Deadline, ExitReason, Interest, Process, Wake, monotonic_ns, shm_bytes};
 use momac_types::msg::{
-    Heartbeat, ProcessStats, Stage, StereoFrameHeader, TargetEstimate, Trace, WorldTruth, estimate,
+    BlobPair, Heartbeat, ProcessStats, Stage, StereoFrameHeader, TargetEstimate, Trace, WorldTruth,
+    estimate,
 };
 
 const GUARD: Duration = Duration::from_secs(5);
@@ -141,6 +142,52 @@ fn a_deadline_fires_when_the_publisher_goes_silent() {
     assert_eq!(sub.deadline_misses(), 1);
     assert_eq!(process.stats().counters().deadline_misses, 1);
     drop(lp);
+}
+
+#[test]
+fn a_deadline_wakes_once_at_the_earliest_instant_asked_for() {
+    let domain = Domain::new("deadline");
+    let process = Process::start(domain.opts("deadline")).unwrap();
+    let mut lp = process.event_loop();
+    let start_ns = lp.now_ns();
+    let mut deadline = Deadline::default();
+    deadline.set(&mut lp, Some(start_ns + 200_000_000));
+    // Asking again for the same instant keeps the timer; a later one never delays it.
+    deadline.set(&mut lp, Some(start_ns + 200_000_000));
+    deadline.bring_forward(&mut lp, Some(start_ns + 400_000_000));
+    deadline.bring_forward(&mut lp, None);
+    assert_eq!(deadline.due_ns(), Some(start_ns + 200_000_000));
+    deadline.bring_forward(&mut lp, Some(start_ns + 30_000_000));
+    assert_eq!(deadline.due_ns(), Some(start_ns + 30_000_000));
+    let end = lp.after(Duration::from_millis(300));
+    let mut woke_ns = Vec::new();
+    lp.run(|ctx, wake| {
+        match wake {
+            Wake::Timer(t) if deadline.is(t) => {
+                deadline.fired();
+                woke_ns.push(ctx.now_ns() - start_ns);
+            }
+            Wake::Timer(t) if t == end => ctx.stop(),
+            _ => {}
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(
+        woke_ns.len(),
+        1,
+        "one wake, at the earliest instant: {woke_ns:?}"
+    );
+    assert!(
+        woke_ns[0] >= 30_000_000 && woke_ns[0] < 200_000_000,
+        "{woke_ns:?}"
+    );
+    assert_eq!(deadline.due_ns(), None);
+    // `set(None)` disarms.
+    let soon_ns = lp.now_ns() + 1_000_000;
+    deadline.set(&mut lp, Some(soon_ns));
+    deadline.set(&mut lp, None);
+    assert_eq!(deadline.due_ns(), None);
 }
 
 #[test]
@@ -472,6 +519,42 @@ fn start_order_does_not_matter_and_a_late_subscriber_gets_the_history() {
     let c = subscriber_process.stats().counters();
     assert_eq!((c.messages_in, c.dropped), (5, 2));
     assert!(sub.latest().is_none());
+}
+
+#[test]
+fn a_stage_publisher_stamps_its_stage_publishes_and_records_latency_and_ticks() {
+    let domain = Domain::new("stage");
+    let process = Process::start(domain.opts("segment")).unwrap();
+    let sub = process.subscriber::<BlobPair>().unwrap();
+    let blobs = process.stage_publisher::<BlobPair>().unwrap();
+    assert_eq!(blobs.stage(), Stage::Segment);
+    let sent: Vec<BlobPair> = [(1, 10_000), (2, 30_000)]
+        .into_iter()
+        .map(|(frame, capture_ns)| {
+            let mut pair = BlobPair {
+                trace: Trace::for_frame(frame, capture_ns),
+                ..BlobPair::default()
+            };
+            assert_eq!(blobs.publish(&mut pair, capture_ns + 2_000).unwrap(), 1);
+            pair
+        })
+        .collect();
+    // The caller keeps the stamp it published.
+    assert_eq!(sent[1].trace.at(Stage::Segment), Some(32_000));
+    let mut got = Vec::new();
+    sub.drain(|m| got.push(m.trace));
+    assert_eq!(got.len(), 2);
+    assert_eq!(got[0].at(Stage::Segment), Some(12_000));
+    assert_eq!(got[1].frame_seq, 2);
+    assert_eq!(got[1].publish_seq, 2, "published through the harness");
+    let stats = process.stats();
+    let latency = stats.stage_latency_whole_run();
+    assert_eq!((latency.count, latency.max_ns), (2, 2_000));
+    // Two outputs are two loop ticks: one period, 20 µs (HDR rounding allowed).
+    let period = stats.loop_period_whole_run();
+    assert_eq!(period.count, 1);
+    assert!(period.max_ns.abs_diff(20_000) <= 20, "{period:?}");
+    assert_eq!(stats.counters().published, 2);
 }
 
 #[test]

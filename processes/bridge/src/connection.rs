@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use momac_types::config::{ControllerConfig, RobotConfig, SerialConfig};
-use momac_types::msg::{ActuatorCommand, LatencySummary, Stage, Trace};
+use momac_types::msg::{ActuatorCommand, Stage, Trace};
 
 use crate::backoff::Backoff;
 use crate::link::{Link, LinkConfig, LinkCounters, LinkEvent, OutFrame};
@@ -347,20 +347,4 @@ impl Connection {
             (a, b) => a.or(b),
         }
     }
-}
-
-/// `n, p50 …, p99 …, max … ms` of a whole-run latency summary, for the log.
-pub fn summary_ms(s: &LatencySummary) -> String {
-    if s.count == 0 {
-        return "no samples".into();
-    }
-    let ms = |ns: u64| ns as f64 / 1e6;
-    format!(
-        "n {}, p50 {:.2} ms, p99 {:.2} ms, p99.9 {:.2} ms, max {:.2} ms",
-        s.count,
-        ms(s.p50_ns),
-        ms(s.p99_ns),
-        ms(s.p999_ns),
-        ms(s.max_ns)
-    )
 }

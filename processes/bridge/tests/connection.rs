@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use momac_bridge::connection::{
-    CommandLatency, Connection, ConnectionEvent, PAUSE_MIN_BYTES, PortAction, summary_ms,
+    CommandLatency, Connection, ConnectionEvent, PAUSE_MIN_BYTES, PortAction,
 };
 use momac_bridge::link::{FrameKind, LinkEvent, LinkState};
 use momac_protocol::{
@@ -13,7 +13,7 @@ use momac_protocol::{
 };
 use momac_types::config::{ControllerConfig, RobotConfig, SerialConfig};
 use momac_types::msg::command::flags;
-use momac_types::msg::{ActuatorCommand, JointLaw, LatencySummary, Stage, Trace};
+use momac_types::msg::{ActuatorCommand, JointLaw, Stage, Trace};
 
 const MS: u64 = 1_000_000;
 
@@ -354,20 +354,4 @@ fn command_latency_is_an_average_with_weight_an_eighth() {
     assert_eq!(l.get(), 8_000);
     l.record(16_000);
     assert_eq!(l.get(), 8_000 - 1_000 + 2_000);
-}
-
-#[test]
-fn an_empty_summary_says_so() {
-    assert_eq!(summary_ms(&LatencySummary::default()), "no samples");
-    let s = LatencySummary {
-        count: 3,
-        p50_ns: 1_500_000,
-        p99_ns: 2 * MS,
-        p999_ns: 2 * MS,
-        max_ns: 3 * MS,
-    };
-    assert_eq!(
-        summary_ms(&s),
-        "n 3, p50 1.50 ms, p99 2.00 ms, p99.9 2.00 ms, max 3.00 ms"
-    );
 }

@@ -10,14 +10,15 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use momac_bridge::connection::{Connection, ConnectionEvent, PortAction, summary_ms};
+use momac_bridge::connection::{Connection, ConnectionEvent, PortAction};
 use momac_bridge::link::{FrameKind, LinkEvent};
 use momac_bridge::port::Port;
 use momac_harness::{
-    ConfigArgs, EventLoop, Interest, NamedHistogram, Process, ProcessOptions, SerialArgs, Stats,
-    Token, Wake,
+    ConfigArgs, Deadline, EventLoop, Interest, NamedHistogram, Process, ProcessOptions, SerialArgs,
+    Stats, Token, Wake,
 };
 use momac_types::config::{self, ConfigError};
+use momac_types::display::latency_summary_ms;
 use momac_types::msg::{ActuatorCommand, RobotTelemetry, Stage};
 use tracing::{debug, info, warn};
 
@@ -75,8 +76,8 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     );
     let mut serial = Serial::new(s.serial.port.clone(), s.serial.baud);
     // The first open attempt is due now: the first wake makes it.
-    let mut timer = Timer::default();
-    timer.arm(&mut lp, conn.next_deadline_ns());
+    let mut timer = Deadline::default();
+    timer.set(&mut lp, conn.next_deadline_ns());
 
     info!(
         "bridge: serial {} at {} baud, command timeout {:?}",
@@ -114,7 +115,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 &s.serial,
             );
         }
-        timer.arm(lp, conn.next_deadline_ns());
+        timer.set(lp, conn.next_deadline_ns());
         Ok(())
     });
     let exit = exit.context("bridge: event loop")?;
@@ -133,7 +134,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         ("port write", &figures.write_time),
         ("capture → on the wire (e2e)", &figures.e2e),
     ] {
-        info!("bridge: {what}: {}", summary_ms(&h.whole_run()));
+        info!("bridge: {what}: {}", latency_summary_ms(&h.whole_run()));
     }
     drop(lp);
     process.shutdown();
@@ -266,34 +267,6 @@ impl Serial {
                     f.e2e.record(ns);
                 }
             }
-        }
-    }
-}
-
-/// The one timer at the connection's next deadline.
-#[derive(Default)]
-struct Timer(Option<(Token, u64)>);
-
-impl Timer {
-    fn is(&self, token: Token) -> bool {
-        self.0.is_some_and(|(t, _)| t == token)
-    }
-
-    fn fired(&mut self) {
-        self.0 = None;
-    }
-
-    /// Re-arms the timer when the deadline changed.
-    fn arm(&mut self, lp: &mut EventLoop<'_>, due_ns: Option<u64>) {
-        if due_ns.is_some() && self.0.map(|(_, d)| d) == due_ns {
-            return;
-        }
-        if let Some((t, _)) = self.0.take() {
-            lp.unwatch(t);
-        }
-        if let Some(due) = due_ns {
-            let delay = Duration::from_nanos(due.saturating_sub(lp.now_ns()));
-            self.0 = Some((lp.after(delay), due));
         }
     }
 }

@@ -7,13 +7,10 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use momac_harness::{
-    ConfigArgs, EventLoop, Interest, Process, ProcessOptions, SerialArgs, Token, Wake,
-};
+use momac_harness::{ConfigArgs, Deadline, Interest, Process, ProcessOptions, SerialArgs, Wake};
 use momac_sim::body::{self, BodyParams};
 use momac_sim::main_controller::FirmwareConfig;
 use momac_sim::pty::Pty;
@@ -107,7 +104,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let tick = lp.every(PHYSICS_TICK);
     let truth_timer = lp.every(s.sim.truth_period);
     let pty_token = lp.watch_fd(pty.raw_fd(), Interest::Readable);
-    let mut line_timer = LineTimer::default();
+    let mut line_timer = Deadline::default();
     let mut buf = [0u8; 512];
     info!(
         "sim: robot at {} (pty {}), {} baud, scenario {:?}: {}",
@@ -158,7 +155,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 lp.stats().count_dropped((to_pc.len() - written) as u64);
             }
         }
-        line_timer.arm(lp, sim.next_line_wake_ns());
+        line_timer.bring_forward(lp, sim.next_line_wake_ns());
         Ok(())
     });
     let exit = exit.context("sim: event loop")?;
@@ -177,34 +174,6 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     drop(pty);
     process.shutdown();
     Ok(())
-}
-
-/// The one-shot timer at the end of the next frame on the line; bytes in between go at the
-/// physics tick.
-#[derive(Default)]
-struct LineTimer(Option<(Token, u64)>);
-
-impl LineTimer {
-    fn is(&self, token: Token) -> bool {
-        self.0.is_some_and(|(t, _)| t == token)
-    }
-
-    fn fired(&mut self) {
-        self.0 = None;
-    }
-
-    /// Arms the timer at `due_ns` unless it is armed for as soon or sooner.
-    fn arm(&mut self, lp: &mut EventLoop<'_>, due_ns: Option<u64>) {
-        let Some(due) = due_ns else { return };
-        if self.0.is_some_and(|(_, d)| d <= due) {
-            return;
-        }
-        if let Some((t, _)) = self.0.take() {
-            lp.unwatch(t);
-        }
-        let delay = Duration::from_nanos(due.saturating_sub(lp.now_ns()));
-        self.0 = Some((lp.after(delay), due));
-    }
 }
 
 /// Logs what the simulator reports.

@@ -16,7 +16,7 @@ use clap::Parser;
 use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
 use momac_triangulate::Triangulate;
 use momac_types::config::{Config, ConfigError};
-use momac_types::msg::{BlobPair, Stage, TargetEstimate};
+use momac_types::msg::{BlobPair, TargetEstimate};
 use tracing::info;
 
 /// Triangulation and motion filtering of the blob pairs.
@@ -44,8 +44,7 @@ fn run(opts: ProcessOptions, config: Config) -> Result<()> {
         .context("triangulate: rig.toml / controller.toml")?;
     let process = Process::start(opts)?;
     let blobs = process.subscriber::<BlobPair>()?;
-    let estimates = process.publisher::<TargetEstimate>()?;
-    let stats = process.stats();
+    let estimates = process.stage_publisher::<TargetEstimate>()?;
     let mut lp = process.event_loop();
     let blobs_token = lp.watch(&blobs, None);
     info!(
@@ -65,13 +64,7 @@ fn run(opts: ProcessOptions, config: Config) -> Result<()> {
                 return;
             }
             let mut estimate = stage.step(pair);
-            let now = lp.now_ns();
-            estimate.trace.stamp(Stage::Triangulate, now);
-            result = estimates.publish(&estimate).map(drop);
-            if let Some(ns) = estimate.trace.stage_latency_ns(Stage::Triangulate) {
-                stats.record_stage_latency_ns(ns);
-            }
-            stats.loop_tick(now);
+            result = estimates.publish(&mut estimate, lp.now_ns()).map(drop);
         });
         result
     })?;

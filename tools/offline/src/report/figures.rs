@@ -3,6 +3,8 @@
 //! topic). Drawing is [`super::chart`]'s job.
 
 use momac_recording_schema::json::{NodeTelemetryJson, RobotTelemetryJson, WorldTruthJson, Xyz};
+use momac_types::display::ms_1dp_unit_or_dash;
+use momac_types::thesis;
 
 use super::analysis::{Geometry, Latencies, distance, platform_error, quantile};
 use super::chart::{Mark, Panel, Series, palette, render};
@@ -45,11 +47,6 @@ pub(crate) struct Inputs<'a> {
     /// Control periods, ms.
     pub control_ms: &'a [f64],
 }
-
-/// The thesis's vision period, ms (§7.3).
-pub(crate) const THESIS_VISION_MS: f64 = 180.0;
-/// The thesis's control period, ms (§7.3).
-pub(crate) const THESIS_CONTROL_MS: f64 = 60.0;
 
 const TIME: &str = "time since the first message, s";
 const WIDE: (u32, u32) = (1100, 520);
@@ -575,10 +572,6 @@ fn outside(h: &Hist) -> String {
     }
 }
 
-fn fmt_ms(v: Option<f64>) -> String {
-    v.map_or_else(|| "–".to_owned(), |v| format!("{v:.1} ms"))
-}
-
 /// The empirical CDF of `samples`, thinned to at most ~400 points.
 fn cdf(samples: &[f64]) -> Vec<(f64, f64)> {
     let mut v: Vec<f64> = samples.iter().copied().filter(|x| x.is_finite()).collect();
@@ -625,8 +618,8 @@ fn latency(inp: &Inputs<'_>) -> Figure {
         } else {
             format!(
                 "{short}: p50 {}, p99 {}{}",
-                fmt_ms(quantile(v, 0.5)),
-                fmt_ms(quantile(v, 0.99)),
+                ms_1dp_unit_or_dash(quantile(v, 0.5)),
+                ms_1dp_unit_or_dash(quantile(v, 0.99)),
                 outside(&h)
             )
         });
@@ -679,7 +672,7 @@ fn period(inp: &Inputs<'_>, vision: bool) -> Figure {
     let (v, reference, id, title, what) = if vision {
         (
             inp.vision_ms,
-            THESIS_VISION_MS,
+            thesis::VISION_PERIOD_MS,
             "vision-period",
             "Vision period",
             "consecutive /vision/estimate capture stamps",
@@ -687,7 +680,7 @@ fn period(inp: &Inputs<'_>, vision: bool) -> Figure {
     } else {
         (
             inp.control_ms,
-            THESIS_CONTROL_MS,
+            thesis::CONTROL_PERIOD_MS,
             "control-period",
             "Control period",
             "consecutive /control/command control stamps",
@@ -708,9 +701,9 @@ fn period(inp: &Inputs<'_>, vision: bool) -> Figure {
         format!(
             "{} intervals: p50 {}, p99 {}, max {}{}",
             v.len(),
-            fmt_ms(quantile(v, 0.5)),
-            fmt_ms(quantile(v, 0.99)),
-            fmt_ms(quantile(v, 1.0)),
+            ms_1dp_unit_or_dash(quantile(v, 0.5)),
+            ms_1dp_unit_or_dash(quantile(v, 0.99)),
+            ms_1dp_unit_or_dash(quantile(v, 1.0)),
             outside(&h)
         )
     });

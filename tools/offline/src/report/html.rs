@@ -3,8 +3,11 @@
 
 use std::fmt::Write as _;
 
+use momac_types::display::ms_1dp_unit_or_dash;
+use momac_types::thesis::{CONTROL_PERIOD_MS, VISION_PERIOD_MS};
+
 use super::analysis::{Latencies, Summary, quantile};
-use super::figures::{Body, Figure, THESIS_CONTROL_MS, THESIS_VISION_MS};
+use super::figures::{Body, Figure};
 use super::load::Recording;
 
 /// Everything the page shows.
@@ -67,19 +70,15 @@ fn row(out: &mut String, key: &str, value: &str) {
     let _ = writeln!(out, "<tr><th>{}</th><td>{value}</td></tr>", esc(key));
 }
 
-fn ms(v: Option<f64>) -> String {
-    v.map_or_else(|| "–".to_owned(), |v| format!("{v:.1} ms"))
-}
-
 fn pct(samples: &[f64]) -> String {
     if samples.is_empty() {
         return "no samples".to_owned();
     }
     format!(
         "p50 {} · p99 {} · max {} ({} samples)",
-        ms(quantile(samples, 0.5)),
-        ms(quantile(samples, 0.99)),
-        ms(quantile(samples, 1.0)),
+        ms_1dp_unit_or_dash(quantile(samples, 0.5)),
+        ms_1dp_unit_or_dash(quantile(samples, 0.99)),
+        ms_1dp_unit_or_dash(quantile(samples, 1.0)),
         samples.len()
     )
 }
@@ -168,12 +167,12 @@ pub(crate) fn page(p: &Page<'_>) -> String {
     row(&mut out, e2e, &pct(&p.lat.e2e));
     row(
         &mut out,
-        &format!("Vision period (thesis {THESIS_VISION_MS:.0} ms)"),
+        &format!("Vision period (thesis {VISION_PERIOD_MS:.0} ms)"),
         &pct(p.vision_ms),
     );
     row(
         &mut out,
-        &format!("Control period (thesis {THESIS_CONTROL_MS:.0} ms)"),
+        &format!("Control period (thesis {CONTROL_PERIOD_MS:.0} ms)"),
         &pct(p.control_ms),
     );
     row(
