@@ -38,6 +38,7 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use momac_recording_file::Session;
+use momac_recording_file::frames::MessageCursor;
 use momac_types::msg::{FrameSource, StereoFrameHeader};
 
 use crate::source::{
@@ -45,13 +46,11 @@ use crate::source::{
 };
 
 mod index;
-mod stream;
 
 #[cfg(test)]
 mod tests;
 
 use index::{Frame, ImageRef, Index};
-use stream::FileStream;
 
 /// How fast frames are republished.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -288,12 +287,6 @@ pub enum ReplayError {
     },
 }
 
-/// The reading position while replaying: a file of the session and a cursor in it.
-struct Cursor {
-    file: usize,
-    stream: FileStream,
-}
-
 /// The first replayed frame: when it was republished and its recorded capture instant.
 #[derive(Debug, Clone, Copy)]
 struct Anchor {
@@ -307,7 +300,8 @@ pub struct ReplaySource {
     session: Session,
     options: ReplayOptions,
     index: Index,
-    cursor: Option<Cursor>,
+    /// The reading position while replaying (`None`: not started).
+    cursor: Option<MessageCursor>,
     next: usize,
     anchor: Option<Anchor>,
     /// With [`Rate::Max`]: the frame sent last whose blob pair has not arrived, and when it was
@@ -448,19 +442,15 @@ impl ReplaySource {
     fn copy_image(&mut self, at: ImageRef, dst: &mut [u8]) -> Result<(), String> {
         let files = self.session.files();
         let cursor = self.cursor.as_mut().ok_or("not started")?;
-        while cursor.file < at.file {
-            *cursor = Cursor {
-                file: cursor.file + 1,
-                stream: FileStream::new(),
-            };
+        while cursor.file() < at.file {
+            *cursor = MessageCursor::new(cursor.file() + 1);
         }
         let file = files
             .get(at.file)
             .ok_or("the frame list names a missing file")?;
         loop {
             let found = cursor
-                .stream
-                .next(file.bytes(), |m| {
+                .next(file, |m| {
                     if m.index < at.index {
                         return Ok(false);
                     }
@@ -477,7 +467,7 @@ impl ReplaySource {
                     dst.copy_from_slice(px);
                     Ok(true)
                 })
-                .map_err(|e| format!("{}: {e}", file.path().display()))?;
+                .map_err(|e| e.to_string())?;
             match found {
                 Some(Ok(true)) => return Ok(()),
                 Some(Ok(false)) => {}
@@ -520,10 +510,7 @@ impl StereoSource for ReplaySource {
 
     /// Rewinds to the first frame.
     fn start(&mut self) -> Result<(), SourceError> {
-        self.cursor = Some(Cursor {
-            file: 0,
-            stream: FileStream::new(),
-        });
+        self.cursor = Some(MessageCursor::new(0));
         self.next = 0;
         self.anchor = None;
         self.awaiting = None;

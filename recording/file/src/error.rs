@@ -23,6 +23,17 @@ pub enum RecordingError {
         /// What the MCAP reader or writer said.
         source: mcap::McapError,
     },
+    /// The file is cut short or damaged part-way, after `after_messages` messages were read
+    /// (a crash: `momac recover` makes it whole).
+    #[error("{}: after message {after_messages}: {source} (a file a crash cut short: run `momac recover` on it)", path.display())]
+    Damaged {
+        /// The file.
+        path: PathBuf,
+        /// Messages read before the damage.
+        after_messages: u64,
+        /// What the MCAP reader said.
+        source: mcap::McapError,
+    },
     /// No `*.mcap` file where a recording was expected.
     #[error("{}: no recording (*.mcap) here or in its recording/ folder", path.display())]
     NoRecording {

@@ -1,9 +1,11 @@
 //! # momac-recording-file
 //!
-//! momac's session files (issue #6): MCAP, written by the `recorder` process and read by
+//! momac's session files: MCAP, written by the `recorder` process and read by
 //! replay, the report and the checks.
 //!
 //! - [`read`]: a session folder's files in order, memory-mapped, their messages and metadata;
+//! - [`frames`]: the recorded stereo frames, each header paired with the two images just
+//!   before it, read through a zero-copy message cursor;
 //! - [`writer`]: chunked, compressed (lz4 by default, zstd or none) files flushed at least every
 //!   second, rotated by size or duration, locked while written;
 //! - [`mod@recover`]: a file a crash cut short (no summary, half a chunk) rewritten whole, with
@@ -14,6 +16,7 @@
 #![warn(missing_docs)]
 
 mod error;
+pub mod frames;
 pub mod read;
 pub mod recover;
 pub mod sink;

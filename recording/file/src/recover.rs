@@ -1,4 +1,4 @@
-//! Recovering recordings a crash cut short (issue #6): after `kill -9` of the recorder its open
+//! Recovering recordings a crash cut short: after `kill -9` of the recorder its open
 //! file has no summary or footer and may end in half a chunk. [`recover`] rewrites it whole with
 //! every record that reached the disk intact, and [`recover_incomplete_in`] does that for a
 //! folder when the recorder restarts.

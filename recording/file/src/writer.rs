@@ -1,4 +1,4 @@
-//! Writing recordings (issue #6): chunked MCAP, lz4 by default (zstd or none selectable),
+//! Writing recordings: chunked MCAP, lz4 by default (zstd or none selectable),
 //! flushed at least every [`WriterOptions::flush_every`] so a crash loses at most that much,
 //! rotated into a new file by size or duration, and locked (`flock`) while written so that
 //! recovery never touches a file a live recorder holds.
@@ -128,7 +128,7 @@ pub struct WriterOptions {
 impl WriterOptions {
     /// The default chunk size, 4 MiB.
     pub const DEFAULT_CHUNK_BYTES: u64 = 4 * 1024 * 1024;
-    /// The default flush period, 1 s (issue #6).
+    /// The default flush period, 1 s.
     pub const DEFAULT_FLUSH_EVERY: Duration = Duration::from_secs(1);
 
     /// Defaults for writing into `dir`: `recording-NNN.mcap`, lz4, 4 MiB chunks, flushed every

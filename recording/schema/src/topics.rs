@@ -129,6 +129,16 @@ pub const SCENE: Topic = proto("/scene", "foxglove.SceneUpdate", "");
 /// What the recorder missed, per channel.
 pub const MISSED: Topic = json("/recorder/missed", "momac.RecorderMissed", "");
 
+/// The three topics of a recorded stereo frame, in the order the recorder writes them (left
+/// image, right image, header: [`crate::tap::Tap::frame`]), for
+/// [`momac_recording_file::Session::frames`].
+pub const FRAME: momac_recording_file::frames::FrameTopics<'static> =
+    momac_recording_file::frames::FrameTopics {
+        left: LEFT_IMAGE.name,
+        right: RIGHT_IMAGE.name,
+        header: STEREO_FRAME.name,
+    };
+
 /// Every topic, in the order the recorder registers them.
 pub const ALL: [Topic; 13] = [
     LEFT_IMAGE,

@@ -1,4 +1,4 @@
-//! `momac replay --check FILE` (issue #6): re-runs the vision stages on a recording's frames
+//! `momac replay --check FILE`: re-runs the vision stages on a recording's frames
 //! and diffs what they compute against what was recorded, bit for bit.
 //!
 //! Live, segment skips a frame when a newer one arrives before it is done, and triangulate
@@ -36,6 +36,7 @@ use std::collections::{HashMap, HashSet};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+use momac_recording_file::frames::{FrameRead, ImageSide, MessageRef, RecordedFrame};
 use momac_recording_file::{RecordingError, Session};
 use momac_recording_schema::foxglove_msgs::decode_raw_image;
 use momac_recording_schema::json::{
@@ -293,36 +294,19 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
         },
         recorded,
     };
-    let mut pairing = Pairing::default();
-    for file in session.files() {
-        let path = file.path();
-        let mut index = 0u64;
-        let mut failure: Option<CheckError> = None;
-        let walked = file.for_each_message(|m| {
-            let i = index;
-            index += 1;
-            let topic = m.topic;
-            match pairing.message(&mut rerun, topic, m.data, path, i) {
-                Ok(()) => Ok(()),
-                Err(e) => {
-                    // Stops the walk; `failure` is what is reported.
-                    let stop = RecordingError::BadMessage {
-                        path: path.to_owned(),
-                        topic: topic.to_owned(),
-                        index: i,
-                        reason: e.to_string(),
-                    };
-                    failure = Some(e);
-                    Err(stop)
-                }
-            }
-        });
-        if let Some(e) = failure {
-            return Err(e);
+    let mut headers = 0u64;
+    for frame in session.frames(topics::FRAME, FrameReader) {
+        headers += 1;
+        if let RecordedFrame::Complete {
+            header: (header, file),
+            left,
+            right,
+        } = frame?
+        {
+            rerun.recorded_frame();
+            rerun.frame(&header, &left, &right, session.files()[file].path())?;
         }
-        walked?;
     }
-    let headers = pairing.headers;
     if headers == 0 {
         return Err(CheckError::Nothing {
             path: recording.to_owned(),
@@ -414,64 +398,46 @@ struct Image {
     index: u64,
 }
 
-/// Second pass: pairs each header with the left and right image written just before it.
-#[derive(Default)]
-struct Pairing {
-    left: Option<Image>,
-    right: Option<Image>,
-    headers: u64,
+fn bad_message(m: &MessageRef<'_>, topic: &'static str, message: String) -> CheckError {
+    CheckError::BadMessage {
+        file: m.path.to_owned(),
+        topic,
+        index: m.index,
+        message,
+    }
 }
 
-impl Pairing {
-    fn message(
-        &mut self,
-        rerun: &mut Rerun,
-        topic: &str,
-        data: &[u8],
-        file: &Path,
-        index: u64,
-    ) -> Result<(), CheckError> {
-        let bad = |topic: &'static str, message: String| CheckError::BadMessage {
-            file: file.to_owned(),
-            topic,
-            index,
-            message,
+/// Second pass: what a frame's messages become, for [`Session::frames`] to pair (the pixels
+/// copied: segment takes both images as one payload).
+struct FrameReader;
+
+impl FrameRead for FrameReader {
+    type Image = Image;
+    /// The header, and which file of the session its message is in.
+    type Header = (StereoFrameHeader, usize);
+    type Error = CheckError;
+
+    fn image(&mut self, side: ImageSide, m: &MessageRef<'_>) -> Result<Image, CheckError> {
+        let topic = match side {
+            ImageSide::Left => topics::LEFT_IMAGE.name,
+            ImageSide::Right => topics::RIGHT_IMAGE.name,
         };
-        let image = |topic: &'static str| -> Result<Image, CheckError> {
-            let m = decode_raw_image(data).map_err(|e| bad(topic, format!("protobuf: {e}")))?;
-            Ok(Image {
-                data: m.data.to_vec(),
-                width: m.width,
-                height: m.height,
-                step: m.step,
-                encoding: m.encoding,
-                index,
-            })
-        };
-        if topic == topics::LEFT_IMAGE.name {
-            self.left = Some(image(topics::LEFT_IMAGE.name)?);
-            self.right = None;
-        } else if topic == topics::RIGHT_IMAGE.name {
-            let img = image(topics::RIGHT_IMAGE.name)?;
-            if self.left.is_some() && self.right.is_none() {
-                self.right = Some(img);
-            } else {
-                (self.left, self.right) = (None, None);
-            }
-        } else if topic == topics::STEREO_FRAME.name {
-            self.headers += 1;
-            let j: StereoFrameJson = serde_json::from_slice(data)
-                .map_err(|e| bad(topics::STEREO_FRAME.name, format!("JSON: {e}")))?;
-            let header = StereoFrameHeader::from(&j);
-            if let (Some(l), Some(r)) = (self.left.take(), self.right.take()) {
-                rerun.recorded_frame();
-                rerun.frame(&header, &l, &r, file)?;
-            }
-            self.right = None;
-        } else {
-            (self.left, self.right) = (None, None);
-        }
-        Ok(())
+        let img = decode_raw_image(m.data)
+            .map_err(|e| bad_message(m, topic, format!("protobuf: {e}")))?;
+        Ok(Image {
+            data: img.data.to_vec(),
+            width: img.width,
+            height: img.height,
+            step: img.step,
+            encoding: img.encoding,
+            index: m.index,
+        })
+    }
+
+    fn header(&mut self, m: &MessageRef<'_>) -> Result<(StereoFrameHeader, usize), CheckError> {
+        let j: StereoFrameJson = serde_json::from_slice(m.data)
+            .map_err(|e| bad_message(m, topics::STEREO_FRAME.name, format!("JSON: {e}")))?;
+        Ok((StereoFrameHeader::from(&j), m.file))
     }
 }
 

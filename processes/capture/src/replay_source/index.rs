@@ -1,20 +1,21 @@
-//! The frame list of a recording: one pass over every file, pairing each `/stereo/frame`
-//! header with the left and right images the recorder wrote just before it, and checking
-//! that every image is the mono8 image of the header's size.
+//! The frame list of a recording: one pass over every file, the frames paired by
+//! [`Session::frames`] (each `/stereo/frame` header with the left and right images the
+//! recorder wrote just before it), checking that every image is the mono8 image of the
+//! header's size.
 //!
 //! The list holds headers and positions only (file, message index, pixel byte range inside
 //! the message), not pixels: a recording can be far larger than memory.
 
 use std::collections::HashSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use momac_recording_file::Session;
+use momac_recording_file::frames::{FrameRead, ImageSide, MessageRef, RecordedFrame};
+use momac_recording_file::{RecordingError, Session};
 use momac_recording_schema::json::StereoFrameJson;
 use momac_recording_schema::topics;
 use momac_types::msg::{Encoding, StereoFrameHeader};
 use serde::Deserialize;
 
-use super::stream::{FileStream, Kind};
 use super::{FrameSelection, ReplayError};
 use crate::source::FrameGeometry;
 
@@ -159,6 +160,112 @@ struct Pending {
     step: u32,
 }
 
+/// The topic of an image side.
+fn image_topic(side: ImageSide) -> &'static str {
+    match side {
+        ImageSide::Left => topics::LEFT_IMAGE.name,
+        ImageSide::Right => topics::RIGHT_IMAGE.name,
+    }
+}
+
+fn bad(m: &MessageRef<'_>, topic: &'static str, message: String) -> ReplayError {
+    ReplayError::BadMessage {
+        file: m.path.to_owned(),
+        topic,
+        index: m.index,
+        message,
+    }
+}
+
+/// What the frame list reads of each message: image positions and sizes, headers, and the
+/// frames segment answered; with the counts of what it saw.
+struct Reader {
+    selection: FrameSelection,
+    processed: HashSet<u64>,
+    saw_blobs: bool,
+    images: u64,
+}
+
+impl FrameRead for Reader {
+    type Image = Pending;
+    /// The header, and the file and index of its message.
+    type Header = (StereoFrameHeader, usize, u64);
+    type Error = ReplayError;
+
+    fn image(&mut self, side: ImageSide, m: &MessageRef<'_>) -> Result<Pending, ReplayError> {
+        self.images += 1;
+        let topic = image_topic(side);
+        let f = scan_raw_image(m.data).map_err(|e| bad(m, topic, e))?;
+        if f.encoding != b"mono8" {
+            return Err(bad(
+                m,
+                topic,
+                format!(
+                    "encoding `{}`: replay needs mono8",
+                    String::from_utf8_lossy(f.encoding)
+                ),
+            ));
+        }
+        Ok(Pending {
+            at: ImageRef {
+                file: m.file,
+                index: m.index,
+                start: f.data.start,
+                end: f.data.end,
+            },
+            width: f.width,
+            height: f.height,
+            step: f.step,
+        })
+    }
+
+    fn header(
+        &mut self,
+        m: &MessageRef<'_>,
+    ) -> Result<(StereoFrameHeader, usize, u64), ReplayError> {
+        let j: StereoFrameJson = serde_json::from_slice(m.data)
+            .map_err(|e| bad(m, topics::STEREO_FRAME.name, format!("JSON: {e}")))?;
+        Ok((StereoFrameHeader::from(&j), m.file, m.index))
+    }
+
+    fn other(&mut self, m: &MessageRef<'_>) -> Result<(), ReplayError> {
+        if m.topic != topics::BLOBS.name {
+            return Ok(());
+        }
+        self.saw_blobs = true;
+        if self.selection == FrameSelection::Processed {
+            let b: BlobSeq = serde_json::from_slice(m.data)
+                .map_err(|e| bad(m, topics::BLOBS.name, format!("JSON: {e}")))?;
+            self.processed.insert(b.trace.frame_seq);
+        }
+        Ok(())
+    }
+}
+
+impl From<RecordingError> for ReplayError {
+    fn from(e: RecordingError) -> Self {
+        match e {
+            RecordingError::Damaged {
+                path,
+                after_messages,
+                source,
+            } => ReplayError::Damaged {
+                file: path,
+                message: format!("after message {after_messages}: {source}"),
+            },
+            RecordingError::Mcap { path, source } => ReplayError::Damaged {
+                file: path,
+                message: source.to_string(),
+            },
+            // The frame iterator reports only damage; anything else names its own file.
+            other => ReplayError::Damaged {
+                file: PathBuf::new(),
+                message: other.to_string(),
+            },
+        }
+    }
+}
+
 /// Builds the frame list of `session` (opened from `path`).
 pub(super) fn build(
     session: &Session,
@@ -166,108 +273,46 @@ pub(super) fn build(
     selection: FrameSelection,
 ) -> Result<Index, ReplayError> {
     let mut frames: Vec<Frame> = Vec::new();
-    let mut processed: HashSet<u64> = HashSet::new();
-    let mut saw_blobs = false;
-    let (mut headers, mut images, mut incomplete) = (0u64, 0u64, 0u64);
-    let mut first: Option<(StereoFrameHeader, &Path, u64)> = None;
-    // The images of the frame being assembled: left, then right, then its header.
-    let (mut left, mut right): (Option<Pending>, Option<Pending>) = (None, None);
-
-    for (file_no, file) in session.files().iter().enumerate() {
-        let fpath = file.path();
-        let bad = |topic: &'static str, index: u64, message: String| ReplayError::BadMessage {
-            file: fpath.to_owned(),
-            topic,
-            index,
-            message,
-        };
-        let mut stream = FileStream::new();
-        loop {
-            let step = stream.next(file.bytes(), |m| -> Result<(), ReplayError> {
-                match m.kind {
-                    Kind::Left | Kind::Right => {
-                        images += 1;
-                        let f =
-                            scan_raw_image(m.data).map_err(|e| bad(m.kind.topic(), m.index, e))?;
-                        if f.encoding != b"mono8" {
-                            return Err(bad(
-                                m.kind.topic(),
-                                m.index,
-                                format!(
-                                    "encoding `{}`: replay needs mono8",
-                                    String::from_utf8_lossy(f.encoding)
-                                ),
-                            ));
-                        }
-                        let p = Pending {
-                            at: ImageRef {
-                                file: file_no,
-                                index: m.index,
-                                start: f.data.start,
-                                end: f.data.end,
-                            },
-                            width: f.width,
-                            height: f.height,
-                            step: f.step,
-                        };
-                        if m.kind == Kind::Left {
-                            (left, right) = (Some(p), None);
-                        } else if left.is_some() && right.is_none() {
-                            right = Some(p);
-                        } else {
-                            (left, right) = (None, None);
-                        }
-                    }
-                    Kind::Header => {
-                        headers += 1;
-                        let j: StereoFrameJson = serde_json::from_slice(m.data).map_err(|e| {
-                            bad(topics::STEREO_FRAME.name, m.index, format!("JSON: {e}"))
-                        })?;
-                        let header = StereoFrameHeader::from(&j);
-                        let (Some(l), Some(r)) = (left.take(), right.take()) else {
-                            (left, right) = (None, None);
-                            incomplete += 1;
-                            return Ok(());
-                        };
-                        check_frame(&header, &[&l, &r], fpath, m.index)?;
-                        match first {
-                            None => first = Some((header, fpath, m.index)),
-                            Some((f, _, _)) => {
-                                check_same_size(&f, &header, fpath, m.index)?;
-                            }
-                        }
-                        frames.push(Frame {
-                            header,
-                            left: l.at,
-                            right: r.at,
-                        });
-                    }
-                    Kind::Blobs => {
-                        saw_blobs = true;
-                        (left, right) = (None, None);
-                        if selection == FrameSelection::Processed {
-                            let b: BlobSeq = serde_json::from_slice(m.data).map_err(|e| {
-                                bad(topics::BLOBS.name, m.index, format!("JSON: {e}"))
-                            })?;
-                            processed.insert(b.trace.frame_seq);
-                        }
-                    }
-                    Kind::Other => (left, right) = (None, None),
-                }
-                Ok(())
-            });
-            match step {
-                Ok(Some(r)) => r?,
-                Ok(None) => break,
-                Err(e) => {
-                    return Err(ReplayError::Damaged {
-                        file: fpath.to_owned(),
-                        message: format!("after message {}: {e}", stream.next_index()),
-                    });
-                }
+    let (mut headers, mut incomplete) = (0u64, 0u64);
+    let mut first: Option<StereoFrameHeader> = None;
+    let reader = Reader {
+        selection,
+        processed: HashSet::new(),
+        saw_blobs: false,
+        images: 0,
+    };
+    let mut recorded_frames = session.frames(topics::FRAME, reader);
+    for frame in recorded_frames.by_ref() {
+        headers += 1;
+        let ((header, file, index), l, r) = match frame? {
+            RecordedFrame::Complete {
+                header,
+                left,
+                right,
+            } => (header, left, right),
+            RecordedFrame::Incomplete { .. } => {
+                incomplete += 1;
+                continue;
             }
+        };
+        let header_file = session.files()[file].path();
+        check_frame(&header, &[&l, &r], header_file, index)?;
+        match &first {
+            None => first = Some(header),
+            Some(f) => check_same_size(f, &header, header_file, index)?,
         }
+        frames.push(Frame {
+            header,
+            left: l.at,
+            right: r.at,
+        });
     }
+    let Reader {
+        processed,
+        saw_blobs,
+        images,
+        ..
+    } = recorded_frames.into_reader();
 
     let missing = |topic: &'static str, why: &'static str| ReplayError::MissingTopic {
         path: path.to_owned(),
