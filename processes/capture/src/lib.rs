@@ -4,7 +4,8 @@
 //!
 //! - [`source`]: the [`StereoSource`](source::StereoSource) trait every producer of frames
 //!   implements — fill two caller-provided buffers (the halves of a loaned `stereo/frames`
-//!   sample) and say the frame's sequence, capture time and left/right skew — with the
+//!   sample) and say the frame's sequence, capture time and left/right skew, and pace itself
+//!   (when the next frame is due, what inputs it listens to) — with the
 //!   [`FrameGeometry`](source::FrameGeometry) it announces and the typed
 //!   [`SourceError`](source::SourceError).
 //! - [`camera`]: the [`CameraSource`](camera::CameraSource): two cameras by V4L2 index or
@@ -15,7 +16,7 @@
 //! - [`sim_source`]: the simulated stereo camera — the [`SimRenderer`] drawing the
 //!   simulator's LED and distractors through the full rig model, and the [`SimSource`]
 //!   rendering the world truth at each frame's capture instant.
-//! - [`replay_source`]: the [`ReplaySource`] republishing a recording's frames (issue #6), at
+//! - [`replay_source`]: the [`ReplaySource`] republishing a recording's frames, at
 //!   the recorded pace (scaled) or as fast as segment takes them, with the recorded stamps
 //!   shifted to now or fresh ones.
 //!

@@ -1,4 +1,4 @@
-//! Replay: the frames of a recording (issue #6) republished as if the cameras delivered them,
+//! Replay: the frames of a recording republished as if the cameras delivered them,
 //! so segment, triangulate and control run on real recorded data.
 //!
 //! [`ReplaySource::open`] reads the recording once (a `.mcap` file or a session folder, through
@@ -28,7 +28,8 @@
 //!   ([`ReplaySource::acknowledge`]), or after [`ReplayOptions::stall`] without one (a stall,
 //!   counted).
 //!
-//! [`ReplaySource::next_due_ns`] says when the next frame is due, for the capture process's
+//! The pacing and stamping rules are [`ReplayPacing`]'s, fed with instants.
+//! [`StereoSource::next_due_ns`] says when the next frame is due, for the capture process's
 //! timer; [`StereoSource::next_into`] also waits for it when called early. At the end of the
 //! recording `next_into` returns `Ok(None)`.
 
@@ -42,15 +43,17 @@ use momac_recording_file::frames::MessageCursor;
 use momac_types::msg::{FrameSource, StereoFrameHeader};
 
 use crate::source::{
-    CaptureInfo, FrameGeometry, Side, SourceError, StereoSource, monotonic_now_ns,
+    CaptureInfo, FrameGeometry, Side, SourceError, SourceNeeds, StereoSource, monotonic_now_ns,
 };
 
 mod index;
+pub mod pacing;
 
 #[cfg(test)]
 mod tests;
 
-use index::{Frame, ImageRef, Index};
+use index::{ImageRef, Index};
+pub use pacing::ReplayPacing;
 
 /// How fast frames are republished.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -287,13 +290,6 @@ pub enum ReplayError {
     },
 }
 
-/// The first replayed frame: when it was republished and its recorded capture instant.
-#[derive(Debug, Clone, Copy)]
-struct Anchor {
-    start_ns: u64,
-    capture0_ns: u64,
-}
-
 /// A [`StereoSource`] replaying a recording (see the module docs).
 pub struct ReplaySource {
     path: PathBuf,
@@ -303,11 +299,8 @@ pub struct ReplaySource {
     /// The reading position while replaying (`None`: not started).
     cursor: Option<MessageCursor>,
     next: usize,
-    anchor: Option<Anchor>,
-    /// With [`Rate::Max`]: the frame sent last whose blob pair has not arrived, and when it was
-    /// sent.
-    awaiting: Option<(u64, u64)>,
-    stalls: u64,
+    pacing: ReplayPacing,
+    warned_stall: bool,
 }
 
 impl fmt::Debug for ReplaySource {
@@ -344,9 +337,8 @@ impl ReplaySource {
             index,
             cursor: None,
             next: 0,
-            anchor: None,
-            awaiting: None,
-            stalls: 0,
+            pacing: ReplayPacing::new(options),
+            warned_stall: false,
         })
     }
 
@@ -394,36 +386,7 @@ impl ReplaySource {
     /// With [`Rate::Max`]: frames sent after the stall timeout without segment's answer to the
     /// previous one.
     pub fn stalls(&self) -> u64 {
-        self.stalls
-    }
-
-    /// When the next frame is due, `CLOCK_MONOTONIC` ns (0: now); `None` at the end.
-    pub fn next_due_ns(&self) -> Option<u64> {
-        self.index.frames.get(self.next).map(|f| self.due_ns(f))
-    }
-
-    fn due_ns(&self, frame: &Frame) -> u64 {
-        match self.options.rate {
-            Rate::Factor(rate) => self.anchor.map_or(0, |a| {
-                let dt_ns = frame.header.capture_ns().saturating_sub(a.capture0_ns);
-                a.start_ns.saturating_add(scale_ns(dt_ns, rate))
-            }),
-            Rate::Max => self.awaiting.map_or(0, |(_, sent_ns)| {
-                sent_ns.saturating_add(self.options.stall.as_nanos() as u64)
-            }),
-        }
-    }
-
-    /// With [`Rate::Max`]: segment's blob pair of frame `frame_seq` arrived. `true` when that
-    /// was the answer awaited and a next frame exists: it is due now.
-    pub fn acknowledge(&mut self, frame_seq: u64) -> bool {
-        match self.awaiting {
-            Some((seq, _)) if seq == frame_seq && self.options.rate == Rate::Max => {
-                self.awaiting = None;
-                !self.is_finished()
-            }
-            _ => false,
-        }
+        self.pacing.stalls()
     }
 
     fn vanished(&self, which: Side, reason: String) -> SourceError {
@@ -484,21 +447,6 @@ impl ReplaySource {
     }
 }
 
-/// `dt_ns / rate`, rounded; exact for the rate 1.
-fn scale_ns(dt_ns: u64, rate: f64) -> u64 {
-    if rate == 1.0 {
-        dt_ns
-    } else {
-        (dt_ns as f64 / rate).round() as u64
-    }
-}
-
-/// `capture_ns` moved by `start_ns − capture0_ns` (kept at least 1: 0 means "not stamped").
-fn shifted_ns(capture_ns: u64, capture0_ns: u64, start_ns: u64) -> u64 {
-    let v = i128::from(capture_ns) - i128::from(capture0_ns) + i128::from(start_ns);
-    v.clamp(1, i128::from(u64::MAX)) as u64
-}
-
 impl StereoSource for ReplaySource {
     fn kind(&self) -> FrameSource {
         FrameSource::Replay
@@ -512,9 +460,8 @@ impl StereoSource for ReplaySource {
     fn start(&mut self) -> Result<(), SourceError> {
         self.cursor = Some(MessageCursor::new(0));
         self.next = 0;
-        self.anchor = None;
-        self.awaiting = None;
-        self.stalls = 0;
+        self.pacing.restart();
+        self.warned_stall = false;
         Ok(())
     }
 
@@ -532,32 +479,19 @@ impl StereoSource for ReplaySource {
         let Some(&frame) = self.index.frames.get(self.next) else {
             return Ok(None);
         };
-        let due_ns = self.due_ns(&frame);
+        let recorded_ns = frame.header.capture_ns();
+        let due_ns = self.pacing.due_ns(recorded_ns);
         let mut now_ns = monotonic_now_ns();
         if now_ns < due_ns {
             std::thread::sleep(Duration::from_nanos(due_ns - now_ns));
             now_ns = monotonic_now_ns();
         }
-        if self.awaiting.is_some() {
-            self.stalls += 1;
-        }
         self.copy_image(frame.left, left)
             .map_err(|e| self.vanished(Side::Left, e))?;
         self.copy_image(frame.right, right)
             .map_err(|e| self.vanished(Side::Right, e))?;
-        let recorded_ns = frame.header.capture_ns();
-        let anchor = *self.anchor.get_or_insert(Anchor {
-            start_ns: now_ns,
-            capture0_ns: recorded_ns,
-        });
-        let capture_ns = match self.options.stamps {
-            Stamps::Recorded => shifted_ns(recorded_ns, anchor.capture0_ns, anchor.start_ns),
-            Stamps::Replay => now_ns,
-        };
         let sequence = frame.header.sequence();
-        if self.options.rate == Rate::Max {
-            self.awaiting = Some((sequence, now_ns));
-        }
+        let capture_ns = self.pacing.send(sequence, recorded_ns, now_ns);
         self.next += 1;
         Ok(Some(CaptureInfo {
             sequence,
@@ -569,5 +503,55 @@ impl StereoSource for ReplaySource {
     /// Releases the reader's buffers (the files stay mapped for a restart).
     fn stop(&mut self) {
         self.cursor = None;
+    }
+
+    /// Segment's blob pairs with [`Rate::Max`]; a frame service of the recording's size.
+    fn needs(&self) -> SourceNeeds {
+        SourceNeeds {
+            blob_pairs: self.options.rate == Rate::Max,
+            payload_beyond_default: true,
+            ..SourceNeeds::default()
+        }
+    }
+
+    /// When the next frame is due (0: now); `None` at the end.
+    fn next_due_ns(&self) -> Option<u64> {
+        self.index
+            .frames
+            .get(self.next)
+            .map(|f| self.pacing.due_ns(f.header.capture_ns()))
+    }
+
+    /// With [`Rate::Max`]: `true` when that was the answer awaited and a next frame exists.
+    fn acknowledge(&mut self, frame_seq: u64) -> bool {
+        self.pacing.acknowledge(frame_seq) && !self.is_finished()
+    }
+
+    fn late_frames(&self) -> u64 {
+        self.pacing.stalls()
+    }
+
+    /// The first stall, once.
+    fn take_warning(&mut self) -> Option<String> {
+        if self.pacing.stalls() == 0 || self.warned_stall {
+            return None;
+        }
+        self.warned_stall = true;
+        let last = self
+            .next
+            .checked_sub(1)
+            .map_or(0, |k| self.index.frames[k].header.sequence());
+        Some(format!(
+            "replay: no blob pair from segment within {} ms of a frame: frame {last} sent anyway (stalls are counted; logged once)",
+            self.options.stall.as_millis()
+        ))
+    }
+
+    fn end_summary(&self) -> String {
+        format!(
+            "the replay has ended: {} frames republished, {} stalls",
+            self.frames_sent(),
+            self.stalls()
+        )
     }
 }

@@ -1,6 +1,12 @@
 //! The capture source trait: what every producer of stereo frames implements — the real
-//! cameras ([`crate::camera`]), and beside it (issue #5) the simulator's renderer and MCAP
-//! replay.
+//! cameras ([`crate::camera`]), the simulator's renderer ([`crate::sim_source`]) and replay
+//! ([`crate::replay_source`]).
+//!
+//! Each source also paces itself, so the capture process has one path for all of them: it
+//! asks [`StereoSource::next_due_ns`] when to call [`StereoSource::next_into`] next (the
+//! simulated rig by its frame period, a replay by its recorded instants or segment's
+//! answers; a camera blocks in `next_into` until its next exposure), and feeds the source the
+//! inputs it asks for in [`StereoSource::needs`].
 //!
 //! A source *fills buffers the caller provides*. That is what lets the `capture` process hand
 //! it the two halves of the payload of a sample loaned from the `stereo/frames` service, so the
@@ -9,7 +15,7 @@
 
 use std::fmt;
 
-use momac_types::msg::{Encoding, FrameSource, StereoFrameHeader};
+use momac_types::msg::{Encoding, FrameSource, StereoFrameHeader, WorldTruth};
 
 /// Which camera of the pair.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -116,6 +122,19 @@ impl CaptureInfo {
     }
 }
 
+/// What a source needs from the capture process besides buffers to fill.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SourceNeeds {
+    /// The simulator's world truth, fed through [`StereoSource::observe_truth`].
+    pub world_truth: bool,
+    /// Segment's blob pairs, fed through [`StereoSource::acknowledge`] (a replay paced by
+    /// the pipeline).
+    pub blob_pairs: bool,
+    /// A frame service sized to this source's payload even beyond the default capacity (a
+    /// recording's frames may be larger than any configured camera's).
+    pub payload_beyond_default: bool,
+}
+
 /// A producer of stereo frames (STYLE.md §2 lifecycle: construct = validate, [`start`] = open
 /// devices or files, [`next_into`] per frame, [`stop`] = release).
 ///
@@ -157,6 +176,46 @@ pub trait StereoSource {
 
     /// Releases devices and files. Idempotent.
     fn stop(&mut self) {}
+
+    /// The inputs this source listens to (none by default).
+    fn needs(&self) -> SourceNeeds {
+        SourceNeeds::default()
+    }
+
+    /// When [`StereoSource::next_into`] should be called next, `CLOCK_MONOTONIC` ns (at or
+    /// before now: at once). `None` (the default): at once, the source blocks until its frame
+    /// exists, or it has ended.
+    fn next_due_ns(&self) -> Option<u64> {
+        None
+    }
+
+    /// The simulator's latest world truth (when [`SourceNeeds::world_truth`]).
+    fn observe_truth(&mut self, truth: &WorldTruth) {
+        let _ = truth;
+    }
+
+    /// Segment's blob pair of frame `frame_seq` arrived (when [`SourceNeeds::blob_pairs`]).
+    /// `true`: the next frame is due now, whatever [`StereoSource::next_due_ns`] said before.
+    fn acknowledge(&mut self, frame_seq: u64) -> bool {
+        let _ = frame_seq;
+        false
+    }
+
+    /// Frames sent late since [`StereoSource::start`] (a replay's stalls): the process counts
+    /// each as a deadline miss.
+    fn late_frames(&self) -> u64 {
+        0
+    }
+
+    /// A condition worth one log line, once (frames without a target yet, a first stall).
+    fn take_warning(&mut self) -> Option<String> {
+        None
+    }
+
+    /// What to log when the source has ended.
+    fn end_summary(&self) -> String {
+        "the source has ended".into()
+    }
 
     /// [`StereoSource::next_into`] on a whole `stereo/frames` payload (left image then right
     /// image), as the capture process holds it in its loaned sample.

@@ -1,5 +1,4 @@
-//! The camera source driven from two video files and from two image sequences (issue #7,
-//! "checked by"): frames written with OpenCV's `VideoWriter`/`imwrite`, each with a bright LED
+//! The camera source driven from two video files and from two image sequences: frames written with OpenCV's `VideoWriter`/`imwrite`, each with a bright LED
 //! blob where the test drew it, read back by `CameraSource`, stamped into a
 //! `StereoFrameHeader` and segmented by `momac_segment::StereoSegmenter` as the `segment`
 //! process would.

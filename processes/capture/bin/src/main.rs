@@ -105,34 +105,7 @@ struct Args {
     stall_ms: u64,
 }
 
-/// The configured source.
-enum Source {
-    Sim(Box<SimSource>),
-    Camera(Box<CameraSource>),
-    Replay(Box<ReplaySource>),
-}
-
-impl Source {
-    fn as_dyn(&mut self) -> &mut dyn StereoSource {
-        match self {
-            Source::Sim(s) => s.as_mut(),
-            Source::Camera(c) => c.as_mut(),
-            Source::Replay(r) => r.as_mut(),
-        }
-    }
-
-    /// When the next frame is due, for a source paced by the process (`None`: the source
-    /// blocks until its next frame exists).
-    fn next_due_ns(&self) -> Option<u64> {
-        match self {
-            Source::Sim(s) => s.next_due_ns(),
-            Source::Camera(_) => None,
-            Source::Replay(r) => r.next_due_ns(),
-        }
-    }
-}
-
-fn load(args: &Args) -> Result<Source, ConfigError> {
+fn load(args: &Args) -> Result<Box<dyn StereoSource>, ConfigError> {
     let config = Config::load(&args.config.paths())?;
     Ok(match &args.source {
         SourceKind::Sim => {
@@ -153,14 +126,14 @@ fn load(args: &Args) -> Result<Source, ConfigError> {
                 .map_err(|e| {
                     ConfigError::whole_file(args.config.paths().controller, e.to_string())
                 })?;
-            Source::Sim(Box::new(sim))
+            Box::new(sim)
         }
         SourceKind::Camera => {
             let path = args.config.file("cameras.toml");
             let cameras = load_cameras(&path, &config.rig)?;
             let camera = CameraSource::new(cameras)
                 .map_err(|e| ConfigError::whole_file(&path, e.to_string()))?;
-            Source::Camera(Box::new(camera))
+            Box::new(camera)
         }
         SourceKind::Replay(path) => {
             let options = ReplayOptions {
@@ -181,7 +154,7 @@ fn load(args: &Args) -> Result<Source, ConfigError> {
                 options.frames,
                 options.stamps
             );
-            Source::Replay(Box::new(replay))
+            Box::new(replay)
         }
     })
 }
@@ -193,32 +166,26 @@ fn main() -> ExitCode {
     momac_harness::exit_code("capture", load(&args), |s| run(opts, s))
 }
 
-fn run(opts: ProcessOptions, mut source: Source) -> Result<()> {
+fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {
     let process = Process::start(opts)?;
-    let geometry: FrameGeometry = source.as_dyn().geometry();
-    let frames = match source {
-        Source::Replay(_) => {
-            process.frame_publisher_with_max(geometry.payload_len().max(FRAME_MAX_PAYLOAD_BYTES))?
-        }
-        _ => process.frame_publisher()?,
+    let geometry: FrameGeometry = source.geometry();
+    let needs = source.needs();
+    let frames = if needs.payload_beyond_default {
+        process.frame_publisher_with_max(geometry.payload_len().max(FRAME_MAX_PAYLOAD_BYTES))?
+    } else {
+        process.frame_publisher()?
     };
-    let truth = match source {
-        Source::Sim(_) => Some(process.subscriber::<WorldTruth>()?),
-        Source::Camera(_) | Source::Replay(_) => None,
-    };
-    // `--rate max`: segment's answers pace the replay.
-    let answers = match &source {
-        Source::Replay(r) if r.options().rate == Rate::Max => {
-            Some(process.subscriber::<BlobPair>()?)
-        }
-        _ => None,
-    };
+    let truth = needs
+        .world_truth
+        .then(|| process.subscriber::<WorldTruth>())
+        .transpose()?;
+    let answers = needs
+        .blob_pairs
+        .then(|| process.subscriber::<BlobPair>())
+        .transpose()?;
     let stats = process.stats();
-    let kind: FrameSource = source.as_dyn().kind();
-    source
-        .as_dyn()
-        .start()
-        .context("capture: starting the source")?;
+    let kind: FrameSource = source.kind();
+    source.start().context("capture: starting the source")?;
     let template = CaptureInfo {
         sequence: 0,
         capture_ns: 0,
@@ -236,47 +203,31 @@ fn run(opts: ProcessOptions, mut source: Source) -> Result<()> {
     };
     let answers_token = answers.as_ref().map(|a| lp.watch(a, None));
     let mut next = lp.after(delay_to(&lp, source.next_due_ns()));
-    let mut without_truth_warned = false;
     process.ready()?;
 
     let exit = lp.run(|lp, wake| {
-        if let (Some(answers), Source::Replay(replay)) = (&answers, &mut source)
+        if let Some(answers) = &answers
             && Some(wake) == answers_token.map(Wake::Message)
         {
             let mut release = false;
-            answers.drain(|pair| release |= replay.acknowledge(pair.trace.frame_seq));
+            answers.drain(|pair| release |= source.acknowledge(pair.trace.frame_seq));
             if release {
                 next = lp.after(Duration::ZERO);
             }
             return Ok(());
         }
-        let Wake::Timer(t) = wake else {
-            return Ok(());
-        };
-        if t != next {
+        if wake != Wake::Timer(next) {
             return Ok(());
         }
-        let stalls = match &source {
-            Source::Replay(r) => r.stalls(),
-            _ => 0,
-        };
-        if let (Some(truth), Source::Sim(sim)) = (&truth, &mut source) {
-            truth.drain(|w| {
-                sim.observe(w);
-            });
-            if !sim.has_truth() && !without_truth_warned {
-                warn!("capture: no world truth from sim yet: frames show no target");
-                without_truth_warned = true;
-            }
+        let late_before = source.late_frames();
+        if let Some(truth) = &truth {
+            truth.drain(|w| source.observe_truth(w));
         }
         let mut failure: Option<SourceError> = None;
         let sent =
             frames.publish_if(
                 template,
-                |h: &mut StereoFrameHeader, left, right| match source
-                    .as_dyn()
-                    .next_into(left, right)
-                {
+                |h: &mut StereoFrameHeader, left, right| match source.next_into(left, right) {
                     Ok(Some(info)) => {
                         *h = info.header(&geometry, kind);
                         Some(info)
@@ -291,41 +242,28 @@ fn run(opts: ProcessOptions, mut source: Source) -> Result<()> {
         if let Some(e) = failure {
             return Err(e).context("capture");
         }
+        if let Some(warning) = source.take_warning() {
+            warn!("capture: {warning}");
+        }
         match sent {
             Some(info) => {
                 let now = lp.now_ns();
                 stats.record_stage_latency_ns(now.saturating_sub(info.capture_ns));
                 stats.loop_tick(info.capture_ns);
-                if let Source::Replay(r) = &source
-                    && r.stalls() > stalls
-                {
-                    if stalls == 0 {
-                        warn!(
-                            "capture: replay: no blob pair from segment within {} ms of a frame: frame {} sent anyway (stalls are counted; logged once)",
-                            r.options().stall.as_millis(),
-                            info.sequence
-                        );
-                    }
+                for _ in late_before..source.late_frames() {
                     stats.count_deadline_miss();
                 }
                 next = lp.after(delay_to(lp, source.next_due_ns()));
             }
             None => {
-                match &source {
-                    Source::Replay(r) => info!(
-                        "capture: the replay has ended: {} frames republished, {} stalls",
-                        r.frames_sent(),
-                        r.stalls()
-                    ),
-                    _ => info!("capture: the source has ended"),
-                }
+                info!("capture: {}", source.end_summary());
                 lp.process().announce_done(RunOutcome::Success)?;
             }
         }
         Ok(())
     })?;
     info!("capture: stopping ({exit:?})");
-    source.as_dyn().stop();
+    source.stop();
     drop(lp);
     drop((frames, truth, answers));
     process.shutdown();

@@ -280,10 +280,8 @@ pub struct RenderStats {
 /// Renders a [`Scene`] into a left and a right mono8 image through the full rig model
 /// (distortion included), on a moving, seeded noise background. Construction does the
 /// expensive part once (undistorting every pixel of both cameras); a frame then costs one
-/// background copy per image plus the pixels near the objects. Measured (release, the
-/// `render_time` test, 3000 frames): 12 µs a stereo frame for the background alone, 60 µs
-/// with an LED 0.6 m away or the 60 mm capsule at 1.2 m, 85 µs for an LED and two
-/// distractors (p99 ≤ 110 µs); construction ≈ 80 ms.
+/// background copy per image plus the pixels near the objects (the ignored `render_time`
+/// test measures it).
 #[derive(Debug, Clone)]
 pub struct SimRenderer {
     rig: StereoRig,

@@ -11,7 +11,9 @@ use super::SimOptions;
 use super::render::SimRenderer;
 use super::scene::{Scene, left_from_world};
 use super::truth::TruthHistory;
-use crate::source::{CaptureInfo, FrameGeometry, SourceError, StereoSource, monotonic_now_ns};
+use crate::source::{
+    CaptureInfo, FrameGeometry, SourceError, SourceNeeds, StereoSource, monotonic_now_ns,
+};
 
 /// The simulated stereo camera: a [`SimRenderer`] fed with the simulator's world truth
 /// (`sim/world`, 200 Hz) and paced like a camera.
@@ -37,6 +39,7 @@ pub struct SimSource {
     next_due_ns: Option<u64>,
     sequence: u64,
     missed_slots: u64,
+    warned_without_truth: bool,
 }
 
 impl SimSource {
@@ -82,6 +85,7 @@ impl SimSource {
             next_due_ns: None,
             sequence: 0,
             missed_slots: 0,
+            warned_without_truth: false,
         })
     }
 
@@ -209,5 +213,29 @@ impl StereoSource for SimSource {
 
     fn stop(&mut self) {
         self.next_due_ns = None;
+    }
+
+    fn needs(&self) -> SourceNeeds {
+        SourceNeeds {
+            world_truth: true,
+            ..SourceNeeds::default()
+        }
+    }
+
+    /// The frame grid's next slot.
+    fn next_due_ns(&self) -> Option<u64> {
+        self.next_due_ns
+    }
+
+    fn observe_truth(&mut self, truth: &WorldTruth) {
+        self.observe(truth);
+    }
+
+    fn take_warning(&mut self) -> Option<String> {
+        if self.has_truth() || self.warned_without_truth {
+            return None;
+        }
+        self.warned_without_truth = true;
+        Some("no world truth from sim yet: frames show no target".into())
     }
 }

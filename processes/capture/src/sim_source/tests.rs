@@ -810,7 +810,7 @@ fn render_time() {
 /// The distractor-1500 scenario's geometry along a straight approach: a small lamp on the
 /// floor ahead-right starts smaller than the LED and, nearer, outgrows it mid-approach — so
 /// `Selection::Largest` jumps to it — while `Selection::Tracking` stays on the LED in both
-/// cameras all the way (issue #5; the closed-loop test grips in this scenario).
+/// cameras all the way (the closed-loop test grips in this scenario).
 #[test]
 fn tracking_stays_on_the_led_where_the_nearer_lamp_outgrows_it() {
     let led = Point3::new(1650.0, 39.0, 150.0);
