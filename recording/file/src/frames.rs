@@ -392,6 +392,9 @@ mod tests {
         header: "/h",
     };
 
+    /// A frame as [`Bytes`] reads it: images as (index, bytes), the header as bytes.
+    type Frame = RecordedFrame<(u64, Vec<u8>), Vec<u8>>;
+
     /// Reads each message as its bytes, counting the others.
     #[derive(Default)]
     struct Bytes {
@@ -457,23 +460,14 @@ mod tests {
         rec.finish().unwrap();
     }
 
-    fn read_all(
-        dir: &Path,
-    ) -> (
-        Vec<Result<RecordedFrame<(u64, Vec<u8>), Vec<u8>>, RecordingError>>,
-        u64,
-    ) {
+    fn read_all(dir: &Path) -> (Vec<Result<Frame, RecordingError>>, u64) {
         let session = Session::open(dir).unwrap();
         let mut frames = session.frames(TOPICS, Bytes::default());
         let items: Vec<_> = frames.by_ref().collect();
         (items, frames.into_reader().others)
     }
 
-    fn complete(
-        header: &[u8],
-        left: (u64, &[u8]),
-        right: (u64, &[u8]),
-    ) -> RecordedFrame<(u64, Vec<u8>), Vec<u8>> {
+    fn complete(header: &[u8], left: (u64, &[u8]), right: (u64, &[u8])) -> Frame {
         RecordedFrame::Complete {
             header: header.to_vec(),
             left: (left.0, left.1.to_vec()),

@@ -1,4 +1,4 @@
-//! Foxglove's well-known messages for a momac recording (issue #6): the camera images as
+//! Foxglove's well-known messages for a momac recording: the camera images as
 //! `foxglove.RawImage`, the frame tree as `foxglove.FrameTransforms` and the scene as
 //! `foxglove.SceneUpdate`, so Foxglove's Image and 3D panels show a run without a momac plugin.
 //!

@@ -1,6 +1,6 @@
 //! # momac-recording-schema
 //!
-//! What a momac recording holds and how Foxglove shows it (issue #6). The `recorder` process
+//! What a momac recording holds and how Foxglove shows it. The `recorder` process
 //! subscribes to every channel and hands each sample to this library, which turns it into MCAP
 //! message bytes:
 //!
