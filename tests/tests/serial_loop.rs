@@ -132,7 +132,7 @@ fn commanded_wheel_speeds_move_the_robot_as_dead_reckoning_predicts() {
     let mut c = Control::new(&run);
     c.hold(Duration::from_millis(200), [0.0, 0.0], None);
     c.wait_link_up();
-    let drive: DriveGeometry = RobotConfig::default().drive;
+    let drive: DriveGeometry = RobotConfig::default().drive();
     for (wheels, what) in [
         ([100.0, 100.0], "straight"),
         ([60.0, 140.0], "arc to the left"),

@@ -23,8 +23,8 @@ impl Units {
     /// From the robot file.
     pub fn new(robot: &RobotConfig) -> Self {
         Self {
-            wheel_radius_mm: robot.drive.wheel_radius_mm,
-            emf_counts_per_rad_s: robot.wheel_emf_counts_per_rad_s,
+            wheel_radius_mm: robot.drive().wheel_radius_mm,
+            emf_counts_per_rad_s: robot.wheel_emf_counts_per_rad_s(),
         }
     }
 

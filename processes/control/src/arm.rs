@@ -88,12 +88,12 @@ impl ArmSolver {
     /// The solver of a (validated) robot.
     pub fn new(robot: &RobotConfig) -> Self {
         Self {
-            geometry: robot.arm,
-            pots: robot.pots,
-            plane_offset_mm: robot.mount.plane_offset_mm,
-            pitch_servo: robot.pitch_servo,
-            roll_servo: robot.roll_servo,
-            fingers: robot.fingers,
+            geometry: robot.arm(),
+            pots: robot.pots(),
+            plane_offset_mm: robot.mount().plane_offset_mm,
+            pitch_servo: robot.pitch_servo(),
+            roll_servo: robot.roll_servo(),
+            fingers: robot.fingers(),
         }
     }
 
@@ -194,6 +194,7 @@ impl ArmSolver {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use momac_types::geometry::ArmMount;
     use proptest::prelude::*;
 
     fn solver() -> ArmSolver {
@@ -204,7 +205,8 @@ mod tests {
     /// base: link 1 swings the whole arm (ρ), link 2 only itself (l2).
     fn quantisation_bound_mm(rho: f64) -> f64 {
         let r = RobotConfig::default();
-        0.5 * (r.pots[0].rad_per_count.abs() * rho + r.pots[1].rad_per_count.abs() * r.arm.l2_mm)
+        0.5 * (r.pots()[0].rad_per_count.abs() * rho
+            + r.pots()[1].rad_per_count.abs() * r.arm().l2_mm)
     }
 
     #[test]
@@ -253,8 +255,11 @@ mod tests {
 
     #[test]
     fn lateral_offset_is_reported_not_reached() {
-        let mut robot = RobotConfig::default();
-        robot.mount.plane_offset_mm = 20.0;
+        let mount = ArmMount {
+            plane_offset_mm: 20.0,
+            ..RobotConfig::default().mount()
+        };
+        let robot = RobotConfig::default().with_mount(mount).unwrap();
         let s = ArmSolver::new(&robot);
         let t = s.plane_target(&Point3::new(400.0, -50.0, 35.0));
         assert_eq!((t.x_mm, t.y_mm, t.lateral_mm), (400.0, -50.0, 15.0));

@@ -10,7 +10,6 @@ use momac_types::msg::{ActuatorCommand, JointLaw, Phase, TargetEstimate, Trace};
 use nalgebra::Point3;
 
 use crate::arm::{ArmSolver, GripShape, JointTarget, ReachError};
-use crate::error::{ControlError, check};
 use crate::platform::{PlatformLaws, WheelSpeeds, floor_distance_mm};
 use crate::reference::{ReferenceColumnModel, in_common_field_of_view, target_column_px};
 use crate::sequencer::{ArmMode, Decision, Observation, PlatformMode, Sequencer};
@@ -69,23 +68,17 @@ struct Seen {
 impl Controller {
     /// A controller for `robot` seen through `rig`, with the laws of `cfg`.
     ///
-    /// The controller configuration is valid by construction (loaded, or set through its
-    /// checked setters), and a fixed reference column was checked against the rig when the
-    /// files were loaded together. The robot is checked here — arm lengths, pots, servo ranges —
-    /// because [`RobotConfig`] is still a plain struct that code builds by hand. No I/O.
-    pub fn new(
-        robot: &RobotConfig,
-        rig: &StereoRig,
-        cfg: &ControllerConfig,
-    ) -> Result<Self, ControlError> {
-        validate(robot)?;
+    /// Both configurations are valid by construction (loaded, or set through their checked
+    /// setters), and a fixed reference column was checked against the rig when the files were
+    /// loaded together, so nothing is checked again here. No I/O.
+    pub fn new(robot: &RobotConfig, rig: &StereoRig, cfg: &ControllerConfig) -> Self {
         let p = &cfg.platform;
         let s = &cfg.sequencer;
-        Ok(Self {
+        Self {
             laws: PlatformLaws::new(p),
             reference: ReferenceColumnModel::new(
                 p.reference_column(),
-                robot.mount.plane_offset_mm,
+                robot.mount().plane_offset_mm,
                 rig,
             ),
             rig: rig.clone(),
@@ -100,7 +93,7 @@ impl Controller {
             held: None,
             measured: None,
             grip: (GripShape::Compact, 0.0),
-        })
+        }
     }
 
     /// The sequencer's current phase.
@@ -313,55 +306,6 @@ impl Controller {
     }
 }
 
-fn validate(robot: &RobotConfig) -> Result<(), ControlError> {
-    let positive = |v: f64| v > 0.0;
-    check("robot.arm.l1_mm", robot.arm.l1_mm, "positive", positive)?;
-    check("robot.arm.l2_mm", robot.arm.l2_mm, "positive", positive)?;
-    check(
-        "robot.mount.plane_offset_mm",
-        robot.mount.plane_offset_mm,
-        "finite",
-        |_| true,
-    )?;
-    for (key_slope, key_offset, pot) in [
-        (
-            "robot.pots[0].rad_per_count",
-            "robot.pots[0].offset_rad",
-            &robot.pots[0],
-        ),
-        (
-            "robot.pots[1].rad_per_count",
-            "robot.pots[1].offset_rad",
-            &robot.pots[1],
-        ),
-    ] {
-        check(key_slope, pot.rad_per_count, "non-zero", |v| v != 0.0)?;
-        check(key_offset, pot.offset_rad, "finite", |_| true)?;
-    }
-    for (key_rad, key_pulse, servo) in [
-        (
-            "robot.pitch_servo.max_rad",
-            "robot.pitch_servo.max_pulse_us",
-            &robot.pitch_servo,
-        ),
-        (
-            "robot.roll_servo.max_rad",
-            "robot.roll_servo.max_pulse_us",
-            &robot.roll_servo,
-        ),
-    ] {
-        check(key_rad, servo.min_rad, "finite", |_| true)?;
-        check(key_rad, servo.max_rad, "greater than min_rad", |v| {
-            v > servo.min_rad
-        })?;
-        let requirement = "greater than min_pulse_us";
-        check(key_pulse, servo.max_pulse_us as f64, requirement, |v| {
-            v > servo.min_pulse_us as f64
-        })?;
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -375,7 +319,7 @@ mod tests {
             sequencer: SequencerConfig::default().with_mode(mode),
             ..ControllerConfig::default()
         };
-        Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg).unwrap()
+        Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg)
     }
 
     /// A noiseless, unpredicted estimate of a target at `p` (in `Fm`), captured at `t_ms`.
@@ -401,19 +345,6 @@ mod tests {
             trace: Trace::for_frame(frame, t_ms * MS),
             ..TargetEstimate::default()
         }
-    }
-
-    #[test]
-    fn rejects_robots_the_laws_cannot_use() {
-        let rig = StereoRig::thesis();
-        let mut bad = RobotConfig::default();
-        bad.pitch_servo.max_pulse_us = 900;
-        let err = Controller::new(&bad, &rig, &ControllerConfig::default()).unwrap_err();
-        assert!(
-            err.to_string()
-                .starts_with("control(config): robot.pitch_servo"),
-            "{err}"
-        );
     }
 
     #[test]
@@ -598,14 +529,14 @@ mod tests {
         e.elongation = 3.0;
         e.orientation_rad = 0.25;
         let out = c.step(0, Some(&e));
-        let servo = RobotConfig::default().pitch_servo;
+        let servo = RobotConfig::default().pitch_servo();
         assert_eq!(
             out.servo_pulse_us[0],
             servo.pulse_us(-std::f64::consts::FRAC_PI_2 - q.theta1_rad - q.theta2_rad)
         );
         assert_eq!(
             out.servo_pulse_us[1],
-            RobotConfig::default().roll_servo.pulse_us(0.25)
+            RobotConfig::default().roll_servo().pulse_us(0.25)
         );
         let mut c = controller(SequencerMode::Sequential);
         let out = c.step(0, Some(&estimate(1, 0, p)));

@@ -41,7 +41,7 @@
 //!
 //! let rig = StereoRig::thesis();
 //! let mut control =
-//!     Controller::new(&RobotConfig::default(), &rig, &ControllerConfig::default()).unwrap();
+//!     Controller::new(&RobotConfig::default(), &rig, &ControllerConfig::default());
 //!
 //! // Nothing seen yet: the platform stands still.
 //! let cmd = control.step(0, None);
@@ -72,7 +72,6 @@
 
 pub mod arm;
 mod controller;
-mod error;
 pub mod platform;
 pub mod prediction;
 pub mod reference;
@@ -80,4 +79,3 @@ pub mod sequencer;
 pub mod workspace;
 
 pub use controller::{Controller, UNCOMMANDED_JOINT_COUNTS};
-pub use error::ControlError;

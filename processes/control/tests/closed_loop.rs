@@ -38,7 +38,7 @@ impl World {
     fn with_config(cfg: &ControllerConfig, pose: Pose2) -> Self {
         let robot = RobotConfig::default();
         let rig = StereoRig::thesis();
-        let controller = Controller::new(&robot, &rig, cfg).unwrap();
+        let controller = Controller::new(&robot, &rig, cfg);
         // The arm starts folded up: link 1 up, link 2 folded back.
         let arm = ArmSolver::new(&robot);
         let joints = arm.solve(&Point3::new(60.0, 150.0, 0.0)).unwrap().counts;
@@ -54,7 +54,7 @@ impl World {
 
     fn target_in_arm(&self, world: &Point3<f64>) -> Point3<f64> {
         let arm_from_world =
-            (world_from_vehicle(self.pose) * self.robot.mount.vehicle_from_arm()).inverse();
+            (world_from_vehicle(self.pose) * self.robot.mount().vehicle_from_arm()).inverse();
         arm_from_world * world
     }
 
@@ -109,7 +109,7 @@ impl World {
         };
         self.pose = self
             .robot
-            .drive
+            .drive()
             .integrate(self.pose, l, r, CONTROL_MS as f64 * 1e-3);
         // The arm moves at most 8 counts a tick toward active references (~30 rpm on link 1).
         if cmd.has(flags::ARM_ACTIVE) && !cmd.has(flags::STOP) {
@@ -128,7 +128,7 @@ fn sequential_run_turns_toward_stops_at_the_stopping_distance_and_grips() {
     let mut w = World::new(SequencerMode::Sequential, Pose2::default());
     let world = world_from_arm_point(
         Pose2::default(),
-        &w.robot.mount,
+        &w.robot.mount(),
         &Point3::new(1600.0, -100.0, 350.0),
     );
     let mut reach_at = None;
@@ -185,7 +185,7 @@ fn losing_the_target_in_approach_stops_then_resumes() {
     let mut w = World::new(SequencerMode::Sequential, Pose2::default());
     let visible = world_from_arm_point(
         Pose2::default(),
-        &w.robot.mount,
+        &w.robot.mount(),
         &Point3::new(1500.0, -100.0, 100.0),
     );
     // Behind the robot: never seen.
@@ -227,7 +227,7 @@ fn cooperative_run_shares_a_receding_target() {
     let mut w = World::with_config(&cfg, Pose2::default());
     let start = world_from_arm_point(
         Pose2::default(),
-        &w.robot.mount,
+        &w.robot.mount(),
         &Point3::new(560.0, -100.0, 0.0),
     );
     let mut k = 0;

@@ -32,7 +32,7 @@
 //! let (ctrl, robot) = (ControllerConfig::default(), RobotConfig::default());
 //!
 //! // The two link nodes, running the thesis's P + bias law (the default).
-//! let [mut link1, _link2] = JointServo::links(&ctrl.joints, robot.pwm_limit)?;
+//! let [mut link1, _link2] = JointServo::links(&ctrl.joints, robot.pwm_limit())?;
 //! assert_eq!(link1.law(), JointLaw::PBias);
 //! // Reference 500, potentiometer at 420 ADC counts: 1200·80/256 + u1+(420) = 375 − 162.76.
 //! let effort = link1.step(500, 420);
@@ -45,7 +45,7 @@
 //! assert_eq!(link1.step(500, 420), 376); // (1200·80 + 4·80)/256
 //!
 //! // A wheel node's velocity PI saturates at the PWM limit.
-//! let mut wheel = PiLaw::new(ctrl.wheel_pi, robot.pwm_limit)?;
+//! let mut wheel = PiLaw::new(ctrl.wheel_pi, robot.pwm_limit())?;
 //! assert_eq!(wheel.step(900, 0), 512);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```

@@ -189,7 +189,7 @@ fn the_time_limit_fails_the_run_once() {
 fn a_grip_held_long_enough_succeeds_the_run_once() {
     let robot = RobotConfig::default();
     let mut sim = simulator(60.0);
-    let closed = robot.fingers.closed_us;
+    let closed = robot.fingers().closed_us;
     let pulses = sim.body().servo_pulse_us();
     let hello = ToRobot::Hello {
         version: PROTOCOL_VERSION,

@@ -267,12 +267,12 @@ impl SceneModel {
         let robot = &config.robot;
         let rig = &config.rig;
         Self {
-            arm: robot.arm,
-            mount: robot.mount,
-            drive: robot.drive,
-            pots: robot.pots,
-            pitch_servo: robot.pitch_servo,
-            roll_servo: robot.roll_servo,
+            arm: robot.arm(),
+            mount: robot.mount(),
+            drive: robot.drive(),
+            pots: robot.pots(),
+            pitch_servo: robot.pitch_servo(),
+            roll_servo: robot.roll_servo(),
             arm_from_left: rig.arm_from_left,
             arm_from_right: rig.arm_from_left * rig.left_from_right(),
             left: rig.left,
@@ -807,15 +807,20 @@ mod tests {
     /// frame placed in the wrong parent or with a swapped axis shows.
     fn odd_config() -> Config {
         let mut c = config();
-        c.robot.mount = ArmMount {
-            forward_mm: 130.0,
-            height_mm: 270.0,
-            plane_offset_mm: 25.0,
-        };
-        c.robot.arm = ArmGeometry {
-            l1_mm: 310.0,
-            l2_mm: 240.0,
-        };
+        c.robot = c
+            .robot
+            .with_mount(ArmMount {
+                forward_mm: 130.0,
+                height_mm: 270.0,
+                plane_offset_mm: 25.0,
+            })
+            .and_then(|r| {
+                r.with_arm(ArmGeometry {
+                    l1_mm: 310.0,
+                    l2_mm: 240.0,
+                })
+            })
+            .unwrap();
         c
     }
 
@@ -831,13 +836,13 @@ mod tests {
         pitch_rad: f64,
         target_arm_mm: [f64; 3],
     ) -> WorldTruth {
-        let (x, y) = c.robot.arm.forward(JointAngles {
+        let (x, y) = c.robot.arm().forward(JointAngles {
             theta1_rad: q[0],
             theta2_rad: q[1],
         });
-        let wrist_arm = Point3::new(x, y, c.robot.mount.plane_offset_mm);
-        let gripper = world_from_arm_point(pose, &c.robot.mount, &wrist_arm);
-        let target = world_from_arm_point(pose, &c.robot.mount, &Point3::from(target_arm_mm));
+        let wrist_arm = Point3::new(x, y, c.robot.mount().plane_offset_mm);
+        let gripper = world_from_arm_point(pose, &c.robot.mount(), &wrist_arm);
+        let target = world_from_arm_point(pose, &c.robot.mount(), &Point3::from(target_arm_mm));
         WorldTruth {
             robot_pose: [pose.x_mm, pose.y_mm, pose.theta_rad],
             joint_rad: q,
@@ -1038,9 +1043,9 @@ mod tests {
         t.nodes[node::LINK2].measured_counts = 300;
         t.servo_pulse_us = [2000, 1500, 1000];
         let a = model.arm_pose_from_telemetry(&t);
-        assert!((a.joint_rad[0] - c.robot.pots[0].angle_rad(400.0)).abs() < 1e-12);
-        assert!((a.joint_rad[1] - c.robot.pots[1].angle_rad(300.0)).abs() < 1e-12);
-        assert!((a.pitch_rad - c.robot.pitch_servo.max_rad).abs() < 1e-12);
+        assert!((a.joint_rad[0] - c.robot.pots()[0].angle_rad(400.0)).abs() < 1e-12);
+        assert!((a.joint_rad[1] - c.robot.pots()[1].angle_rad(300.0)).abs() < 1e-12);
+        assert!((a.pitch_rad - c.robot.pitch_servo().max_rad).abs() < 1e-12);
         let cmd = ActuatorCommand {
             joint_ref_counts: [400, 300],
             servo_pulse_us: [2000, 1500, 1000],
@@ -1052,7 +1057,7 @@ mod tests {
         let tf = model.transforms_with_arm(None, Some(&a), None, 1);
         let g =
             compose_mm(&tf, frame::ARM_BASE, frame::GRIPPER).expect("gripper") * Point3::origin();
-        let (x, y) = c.robot.arm.forward(JointAngles {
+        let (x, y) = c.robot.arm().forward(JointAngles {
             theta1_rad: a.joint_rad[0],
             theta2_rad: a.joint_rad[1],
         });

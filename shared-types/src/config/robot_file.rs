@@ -2,6 +2,7 @@
 
 use serde::Deserialize;
 
+use super::rules;
 use super::source::{Checker, ConfigError, Source};
 use super::typed::{FingerPulses, RobotConfig, ServoRange};
 use crate::geometry::{ArmGeometry, ArmMount, DriveGeometry, PotCalibration};
@@ -72,43 +73,14 @@ struct RawServo {
     max_pulse_us: i64,
 }
 
-/// Hobby-servo pulses outside this are not servo pulses (thesis §2.3: 1–2 ms, some servos
-/// accept 0.5–2.5 ms).
-const PULSE_RANGE_US: (i64, i64) = (500, 2500);
-
 fn servo(c: &mut Checker, key: &str, raw: &RawServo) -> ServoRange {
-    c.within(&format!("{key}.min_deg"), raw.min_deg, -360.0, 360.0, "deg");
-    c.within(&format!("{key}.max_deg"), raw.max_deg, -360.0, 360.0, "deg");
-    c.require(raw.max_deg > raw.min_deg, &format!("{key}.max_deg"), || {
-        format!(
-            "must be above min_deg = {} (got {})",
-            raw.min_deg, raw.max_deg
-        )
-    });
-    for (k, v) in [
-        ("min_pulse_us", raw.min_pulse_us),
-        ("max_pulse_us", raw.max_pulse_us),
-    ] {
-        c.require(
-            (PULSE_RANGE_US.0..=PULSE_RANGE_US.1).contains(&v),
-            &format!("{key}.{k}"),
-            || {
-                format!(
-                    "must be a servo pulse of {}..={} µs (got {v})",
-                    PULSE_RANGE_US.0, PULSE_RANGE_US.1
-                )
-            },
-        );
-    }
-    c.require(
-        raw.max_pulse_us > raw.min_pulse_us,
-        &format!("{key}.max_pulse_us"),
-        || {
-            format!(
-                "must be above min_pulse_us = {} (got {})",
-                raw.min_pulse_us, raw.max_pulse_us
-            )
-        },
+    rules::servo(
+        c,
+        key,
+        raw.min_deg,
+        raw.max_deg,
+        raw.min_pulse_us,
+        raw.max_pulse_us,
     );
     ServoRange {
         min_rad: raw.min_deg.to_radians(),
@@ -119,17 +91,7 @@ fn servo(c: &mut Checker, key: &str, raw: &RawServo) -> ServoRange {
 }
 
 fn pot(c: &mut Checker, key: &str, raw: &RawPot) -> PotCalibration {
-    c.require(
-        raw.rad_per_count.is_finite() && raw.rad_per_count != 0.0,
-        &format!("{key}.rad_per_count"),
-        || {
-            format!(
-                "must be a finite, non-zero slope (got {})",
-                raw.rad_per_count
-            )
-        },
-    );
-    c.finite(&format!("{key}.offset_rad"), raw.offset_rad);
+    rules::pot(c, key, raw.rad_per_count, raw.offset_rad);
     PotCalibration {
         rad_per_count: raw.rad_per_count,
         offset_rad: raw.offset_rad,
@@ -140,66 +102,29 @@ fn pot(c: &mut Checker, key: &str, raw: &RawPot) -> PotCalibration {
 pub fn parse_robot(source: &Source) -> Result<RobotConfig, ConfigError> {
     let raw: RawRobot = source.parse()?;
     let mut c = Checker::default();
-    c.above("arm.l1_mm", raw.arm.l1_mm, 0.0, "mm");
-    c.above("arm.l2_mm", raw.arm.l2_mm, 0.0, "mm");
-    c.finite("mount.forward_mm", raw.mount.forward_mm);
-    c.above("mount.height_mm", raw.mount.height_mm, 0.0, "mm");
-    c.finite("mount.plane_offset_mm", raw.mount.plane_offset_mm);
-    c.above(
-        "drive.wheel_radius_mm",
-        raw.drive.wheel_radius_mm,
-        0.0,
-        "mm",
-    );
-    c.above("drive.track_width_mm", raw.drive.track_width_mm, 0.0, "mm");
-    c.above(
-        "drive.emf_counts_per_rad_s",
-        raw.drive.emf_counts_per_rad_s,
-        0.0,
-        "counts per rad/s",
-    );
+    rules::arm(&mut c, raw.arm.l1_mm, raw.arm.l2_mm);
+    let m = &raw.mount;
+    rules::mount(&mut c, m.forward_mm, m.height_mm, m.plane_offset_mm);
+    rules::drive(&mut c, raw.drive.wheel_radius_mm, raw.drive.track_width_mm);
+    rules::emf_counts_per_rad_s(&mut c, raw.drive.emf_counts_per_rad_s);
     let pots = [
         pot(&mut c, "pots.link1", &raw.pots.link1),
         pot(&mut c, "pots.link2", &raw.pots.link2),
     ];
     let s = &raw.servos;
-    c.require((1..=512).contains(&s.pwm_limit), "servos.pwm_limit", || {
-        format!(
-            "must be 1..=512 PWM counts (the PWM has 1024 slots, ±512) (got {})",
-            s.pwm_limit
-        )
-    });
+    rules::pwm_limit(&mut c, s.pwm_limit);
     let pitch_servo = servo(&mut c, "servos.pitch", &s.pitch);
     let roll_servo = servo(&mut c, "servos.roll", &s.roll);
-    for (k, v) in [
-        ("servos.finger_open_us", s.finger_open_us),
-        ("servos.finger_closed_us", s.finger_closed_us),
-    ] {
-        c.require(
-            (PULSE_RANGE_US.0..=PULSE_RANGE_US.1).contains(&v),
-            k,
-            || {
-                format!(
-                    "must be a servo pulse of {}..={} µs (got {v})",
-                    PULSE_RANGE_US.0, PULSE_RANGE_US.1
-                )
-            },
-        );
-    }
-    c.require(
-        s.finger_open_us != s.finger_closed_us,
-        "servos.finger_closed_us",
-        || "must differ from finger_open_us (the fingers would never move)".into(),
-    );
+    rules::fingers(&mut c, s.finger_open_us, s.finger_closed_us);
     c.finish(source, || RobotConfig {
         arm: ArmGeometry {
             l1_mm: raw.arm.l1_mm,
             l2_mm: raw.arm.l2_mm,
         },
         mount: ArmMount {
-            forward_mm: raw.mount.forward_mm,
-            height_mm: raw.mount.height_mm,
-            plane_offset_mm: raw.mount.plane_offset_mm,
+            forward_mm: m.forward_mm,
+            height_mm: m.height_mm,
+            plane_offset_mm: m.plane_offset_mm,
         },
         drive: DriveGeometry {
             wheel_radius_mm: raw.drive.wheel_radius_mm,

@@ -1,6 +1,6 @@
-//! The rules of the `controller.toml` values that code may also set (the typed configs'
-//! `with_*` setters): one function per rule, called by the loader and by the setters alike,
-//! so a value built in code passes exactly the checks a value read from the file does.
+//! The rules of the `robot.toml` and `controller.toml` values that code may also set (the typed
+//! configs' `with_*` setters): one function per rule, called by the loader and by the setters
+//! alike, so a value built in code passes exactly the checks a value read from the file does.
 
 use super::controller_file::millis;
 use super::source::Checker;
@@ -87,4 +87,103 @@ pub(super) fn fixed_column_px(c: &mut Checker, column_px: f64) {
 /// `sequencer.grip_dwell_ms`.
 pub(super) fn grip_dwell_ms(c: &mut Checker, ms: f64) -> std::time::Duration {
     millis(c, "sequencer.grip_dwell_ms", ms, 0.0, 60_000.0)
+}
+
+/// `arm.l1_mm` and `arm.l2_mm`: the IK (eq 7.37–7.39) divides by both.
+pub(super) fn arm(c: &mut Checker, l1_mm: f64, l2_mm: f64) {
+    c.above("arm.l1_mm", l1_mm, 0.0, "mm");
+    c.above("arm.l2_mm", l2_mm, 0.0, "mm");
+}
+
+/// `mount.*`: the arm base sits above the floor.
+pub(super) fn mount(c: &mut Checker, forward_mm: f64, height_mm: f64, plane_offset_mm: f64) {
+    c.finite("mount.forward_mm", forward_mm);
+    c.above("mount.height_mm", height_mm, 0.0, "mm");
+    c.finite("mount.plane_offset_mm", plane_offset_mm);
+}
+
+/// `drive.wheel_radius_mm` and `drive.track_width_mm`: the wheel mixing (eq 7.30) divides by
+/// both.
+pub(super) fn drive(c: &mut Checker, wheel_radius_mm: f64, track_width_mm: f64) {
+    c.above("drive.wheel_radius_mm", wheel_radius_mm, 0.0, "mm");
+    c.above("drive.track_width_mm", track_width_mm, 0.0, "mm");
+}
+
+/// `drive.emf_counts_per_rad_s`: positive, so a forward wheel reads positive counts.
+pub(super) fn emf_counts_per_rad_s(c: &mut Checker, counts_per_rad_s: f64) {
+    c.above(
+        "drive.emf_counts_per_rad_s",
+        counts_per_rad_s,
+        0.0,
+        "counts per rad/s",
+    );
+}
+
+/// `pots.link1` / `pots.link2` under `key`: counts → angle (eq 6.10–6.11) is inverted, so the
+/// slope must not be zero.
+pub(super) fn pot(c: &mut Checker, key: &str, rad_per_count: f64, offset_rad: f64) {
+    c.require(
+        rad_per_count.is_finite() && rad_per_count != 0.0,
+        &format!("{key}.rad_per_count"),
+        || format!("must be a finite, non-zero slope (got {rad_per_count})"),
+    );
+    c.finite(&format!("{key}.offset_rad"), offset_rad);
+}
+
+/// `servos.pwm_limit`.
+pub(super) fn pwm_limit(c: &mut Checker, pwm_limit: i64) {
+    c.require((1..=512).contains(&pwm_limit), "servos.pwm_limit", || {
+        format!("must be 1..=512 PWM counts (the PWM has 1024 slots, ±512) (got {pwm_limit})")
+    });
+}
+
+/// Hobby-servo pulses outside this are not servo pulses (thesis §2.3: 1–2 ms, some servos
+/// accept 0.5–2.5 ms).
+const PULSE_RANGE_US: (i64, i64) = (500, 2500);
+
+/// One servo pulse under `key`.
+fn pulse_us(c: &mut Checker, key: &str, pulse_us: i64) {
+    c.require(
+        (PULSE_RANGE_US.0..=PULSE_RANGE_US.1).contains(&pulse_us),
+        key,
+        || {
+            format!(
+                "must be a servo pulse of {}..={} µs (got {pulse_us})",
+                PULSE_RANGE_US.0, PULSE_RANGE_US.1
+            )
+        },
+    );
+}
+
+/// `servos.pitch` / `servos.roll` under `key`: a non-empty angle range mapped onto a
+/// non-empty pulse range (the servo's line divides by both spans).
+pub(super) fn servo(
+    c: &mut Checker,
+    key: &str,
+    min_deg: f64,
+    max_deg: f64,
+    min_pulse_us: i64,
+    max_pulse_us: i64,
+) {
+    c.within(&format!("{key}.min_deg"), min_deg, -360.0, 360.0, "deg");
+    c.within(&format!("{key}.max_deg"), max_deg, -360.0, 360.0, "deg");
+    c.require(max_deg > min_deg, &format!("{key}.max_deg"), || {
+        format!("must be above min_deg = {min_deg} (got {max_deg})")
+    });
+    pulse_us(c, &format!("{key}.min_pulse_us"), min_pulse_us);
+    pulse_us(c, &format!("{key}.max_pulse_us"), max_pulse_us);
+    c.require(
+        max_pulse_us > min_pulse_us,
+        &format!("{key}.max_pulse_us"),
+        || format!("must be above min_pulse_us = {min_pulse_us} (got {max_pulse_us})"),
+    );
+}
+
+/// `servos.finger_open_us` and `servos.finger_closed_us`.
+pub(super) fn fingers(c: &mut Checker, open_us: i64, closed_us: i64) {
+    pulse_us(c, "servos.finger_open_us", open_us);
+    pulse_us(c, "servos.finger_closed_us", closed_us);
+    c.require(open_us != closed_us, "servos.finger_closed_us", || {
+        "must differ from finger_open_us (the fingers would never move)".into()
+    });
 }

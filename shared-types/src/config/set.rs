@@ -92,7 +92,7 @@ impl Config {
     /// whose values depend on the others.
     fn cross_check(&self, controller_src: &Source) -> Result<(), ConfigError> {
         let mut c = Checker::default();
-        let reach = self.robot.arm.reach_mm();
+        let reach = self.robot.arm().reach_mm();
         let p = &self.controller.platform;
         // The platform stops at d_r (a floor-plane distance from the arm base): the arm must
         // reach that far, or the robot parks where it cannot grip.

@@ -172,6 +172,119 @@ fn values_the_stages_cannot_use_are_refused_by_loading() {
     }
 }
 
+/// The robot values `control` used to refuse when a robot was built by hand: the loader
+/// refuses them, naming key and line, and [`RobotConfig`] cannot hold them any other way.
+#[test]
+fn robots_the_laws_cannot_use_are_refused_by_loading() {
+    let pitch =
+        "pitch = { min_deg = -90.0, max_deg = 90.0, min_pulse_us = 1000, max_pulse_us = 2000 }";
+    let cases: [(&str, &str, &str); 7] = [
+        ("l2_mm = 250.0", "l2_mm = 0.0", "arm.l2_mm"),
+        (
+            "plane_offset_mm = 0.0",
+            "plane_offset_mm = nan",
+            "mount.plane_offset_mm",
+        ),
+        (
+            "rad_per_count = 0.0087",
+            "rad_per_count = 0.0",
+            "pots.link1.rad_per_count",
+        ),
+        (
+            "offset_rad = -3.3175",
+            "offset_rad = inf",
+            "pots.link2.offset_rad",
+        ),
+        (
+            pitch,
+            "pitch = { min_deg = -90.0, max_deg = 90.0, min_pulse_us = 1000, max_pulse_us = 900 }",
+            "servos.pitch.max_pulse_us",
+        ),
+        (
+            pitch,
+            "pitch = { min_deg = 90.0, max_deg = 90.0, min_pulse_us = 1000, max_pulse_us = 2000 }",
+            "servos.pitch.max_deg",
+        ),
+        (
+            "finger_closed_us = 2000",
+            "finger_closed_us = 1000",
+            "servos.finger_closed_us",
+        ),
+    ];
+    for (find, replace, key) in cases {
+        let (source, line) = edit("robot.toml", find, replace);
+        let err = parse_robot(&source).expect_err(replace);
+        assert_names(&err, key, line);
+    }
+}
+
+#[test]
+fn robot_setters_apply_the_loaders_rules() {
+    use crate::geometry::{ArmGeometry, ArmMount, DriveGeometry, PotCalibration};
+
+    let robot = RobotConfig::default();
+    let short = ServoRange {
+        max_pulse_us: 900,
+        ..ServoRange::HOBBY_180
+    };
+    let err = robot.clone().with_pitch_servo(short).unwrap_err();
+    assert!(
+        err.to_string()
+            .starts_with("(set in code): `servos.pitch.max_pulse_us`: must be"),
+        "{err}"
+    );
+    let empty = ServoRange {
+        max_rad: ServoRange::HOBBY_180.min_rad,
+        ..ServoRange::HOBBY_180
+    };
+    assert!(
+        robot
+            .clone()
+            .with_roll_servo(empty)
+            .unwrap_err()
+            .mentions("servos.roll.max_deg")
+    );
+    assert!(robot.clone().with_roll_servo(ServoRange::HOBBY_180).is_ok());
+    let arm = ArmGeometry {
+        l1_mm: 300.0,
+        l2_mm: -1.0,
+    };
+    assert!(
+        robot
+            .clone()
+            .with_arm(arm)
+            .unwrap_err()
+            .mentions("arm.l2_mm")
+    );
+    let mount = ArmMount {
+        plane_offset_mm: f64::NAN,
+        ..robot.mount()
+    };
+    assert!(robot.clone().with_mount(mount).is_err());
+    let drive = DriveGeometry {
+        wheel_radius_mm: 0.0,
+        ..robot.drive()
+    };
+    assert!(robot.clone().with_drive(drive).is_err());
+    assert!(robot.clone().with_wheel_emf_counts_per_rad_s(0.0).is_err());
+    let flat = PotCalibration {
+        rad_per_count: 0.0,
+        offset_rad: 0.0,
+    };
+    let err = robot
+        .clone()
+        .with_pots([robot.pots()[0], flat])
+        .unwrap_err();
+    assert!(err.mentions("pots.link2.rad_per_count"), "{err}");
+    let stuck = FingerPulses {
+        open_us: 1500,
+        closed_us: 1500,
+    };
+    assert!(robot.clone().with_fingers(stuck).is_err());
+    assert!(robot.clone().with_pwm_limit(0).is_err());
+    assert_eq!(robot.clone().with_pwm_limit(256).unwrap().pwm_limit(), 256);
+}
+
 #[test]
 fn a_fixed_reference_column_outside_the_image_is_refused() {
     let dir = tempdir("column");

@@ -15,29 +15,155 @@ use crate::msg::{CameraBlob, JointLaw, Predictor, Triangulation};
 pub const WHEEL_EMF_COUNTS_PER_RAD_S: f64 = 61.44;
 
 /// `robot.toml`: the robot's geometry and calibration.
+///
+/// Holds only values the loader accepts, as [`SegmentConfig`]: [`parse_robot`](super::parse_robot)
+/// builds it from `robot.toml`, code starts from [`Default`] (the thesis's robot) and changes it
+/// with the checked `with_*` setters, which apply the loader's own rules. The stages use it
+/// without checking again: arm lengths are positive, pot slopes non-zero, servo ranges
+/// non-empty, so no law divides by zero or takes a NaN.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotConfig {
-    /// Link lengths.
-    pub arm: ArmGeometry,
-    /// Where the arm base sits on the vehicle.
-    pub mount: ArmMount,
-    /// Wheels and axle.
-    pub drive: DriveGeometry,
+    pub(super) arm: ArmGeometry,
+    pub(super) mount: ArmMount,
+    pub(super) drive: DriveGeometry,
+    pub(super) wheel_emf_counts_per_rad_s: f64,
+    pub(super) pots: [PotCalibration; 2],
+    pub(super) pitch_servo: ServoRange,
+    pub(super) roll_servo: ServoRange,
+    pub(super) fingers: FingerPulses,
+    pub(super) pwm_limit: i16,
+}
+
+impl RobotConfig {
+    /// Link lengths (both above 0 mm).
+    pub fn arm(&self) -> ArmGeometry {
+        self.arm
+    }
+
+    /// Where the arm base sits on the vehicle (finite, base above the floor).
+    pub fn mount(&self) -> ArmMount {
+        self.mount
+    }
+
+    /// Wheels and axle (radius and track above 0 mm).
+    pub fn drive(&self) -> DriveGeometry {
+        self.drive
+    }
+
     /// Back-EMF velocity calibration of the wheel nodes: signed ADC counts of the EMF estimate
     /// (eq 2.1–2.2: armature voltage through gain 1/6 and a 2.5 V bias into the 10-bit ADC) per
-    /// rad/s of the wheel. The wheel PI loops run on these counts; `bridge` converts rim mm/s
-    /// with it.
-    pub wheel_emf_counts_per_rad_s: f64,
-    /// Potentiometer calibration of link 1 and link 2 (eq 6.10–6.11).
-    pub pots: [PotCalibration; 2],
-    /// Gripper pitch servo.
-    pub pitch_servo: ServoRange,
-    /// Gripper roll servo.
-    pub roll_servo: ServoRange,
-    /// Finger servo pulses.
-    pub fingers: FingerPulses,
-    /// PWM saturation, counts either side of zero (±512 = ±12 V).
-    pub pwm_limit: i16,
+    /// rad/s of the wheel, above 0. The wheel PI loops run on these counts; `bridge` converts
+    /// rim mm/s with it.
+    pub fn wheel_emf_counts_per_rad_s(&self) -> f64 {
+        self.wheel_emf_counts_per_rad_s
+    }
+
+    /// Potentiometer calibration of link 1 and link 2 (eq 6.10–6.11): finite, non-zero slopes.
+    pub fn pots(&self) -> [PotCalibration; 2] {
+        self.pots
+    }
+
+    /// Gripper pitch servo (a non-empty angle and pulse range).
+    pub fn pitch_servo(&self) -> ServoRange {
+        self.pitch_servo
+    }
+
+    /// Gripper roll servo (a non-empty angle and pulse range).
+    pub fn roll_servo(&self) -> ServoRange {
+        self.roll_servo
+    }
+
+    /// Finger servo pulses (two different servo pulses).
+    pub fn fingers(&self) -> FingerPulses {
+        self.fingers
+    }
+
+    /// PWM saturation, counts either side of zero (1..=512; ±512 = ±12 V).
+    pub fn pwm_limit(&self) -> i16 {
+        self.pwm_limit
+    }
+
+    /// With other link lengths (`arm.l1_mm`, `arm.l2_mm`).
+    pub fn with_arm(self, arm: ArmGeometry) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::arm(&mut c, arm.l1_mm, arm.l2_mm);
+        c.in_code(|| Self { arm, ..self })
+    }
+
+    /// With another arm mount (`mount.*`).
+    pub fn with_mount(self, mount: ArmMount) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::mount(
+            &mut c,
+            mount.forward_mm,
+            mount.height_mm,
+            mount.plane_offset_mm,
+        );
+        c.in_code(|| Self { mount, ..self })
+    }
+
+    /// With other wheels and axle (`drive.wheel_radius_mm`, `drive.track_width_mm`).
+    pub fn with_drive(self, drive: DriveGeometry) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::drive(&mut c, drive.wheel_radius_mm, drive.track_width_mm);
+        c.in_code(|| Self { drive, ..self })
+    }
+
+    /// With another EMF calibration (`drive.emf_counts_per_rad_s`).
+    pub fn with_wheel_emf_counts_per_rad_s(
+        self,
+        counts_per_rad_s: f64,
+    ) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::emf_counts_per_rad_s(&mut c, counts_per_rad_s);
+        c.in_code(|| Self {
+            wheel_emf_counts_per_rad_s: counts_per_rad_s,
+            ..self
+        })
+    }
+
+    /// With other pot calibrations (`pots.link1`, `pots.link2`).
+    pub fn with_pots(self, pots: [PotCalibration; 2]) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        for (key, pot) in ["pots.link1", "pots.link2"].into_iter().zip(&pots) {
+            rules::pot(&mut c, key, pot.rad_per_count, pot.offset_rad);
+        }
+        c.in_code(|| Self { pots, ..self })
+    }
+
+    /// With another pitch servo (`servos.pitch`).
+    pub fn with_pitch_servo(self, servo: ServoRange) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        servo.check(&mut c, "servos.pitch");
+        c.in_code(|| Self {
+            pitch_servo: servo,
+            ..self
+        })
+    }
+
+    /// With another roll servo (`servos.roll`).
+    pub fn with_roll_servo(self, servo: ServoRange) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        servo.check(&mut c, "servos.roll");
+        c.in_code(|| Self {
+            roll_servo: servo,
+            ..self
+        })
+    }
+
+    /// With other finger pulses (`servos.finger_open_us`, `servos.finger_closed_us`).
+    pub fn with_fingers(self, fingers: FingerPulses) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::fingers(&mut c, fingers.open_us.into(), fingers.closed_us.into());
+        c.in_code(|| Self { fingers, ..self })
+    }
+
+    /// With another PWM saturation (`servos.pwm_limit`).
+    pub fn with_pwm_limit(self, pwm_limit: i16) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::pwm_limit(&mut c, pwm_limit.into());
+        c.in_code(|| Self { pwm_limit, ..self })
+    }
 }
 
 impl Default for RobotConfig {
@@ -92,6 +218,18 @@ impl ServoRange {
             0.5
         };
         (self.min_pulse_us as f64 + t * span).round() as u16
+    }
+
+    /// The loader's rules for a servo under `key` (`servos.pitch`), on the range in code.
+    fn check(&self, c: &mut Checker, key: &str) {
+        rules::servo(
+            c,
+            key,
+            self.min_rad.to_degrees(),
+            self.max_rad.to_degrees(),
+            self.min_pulse_us.into(),
+            self.max_pulse_us.into(),
+        );
     }
 
     /// The angle a pulse commands, rad (pulses outside the range are clamped).

@@ -52,7 +52,7 @@ impl SimSource {
         frame_period: Duration,
         options: &SimOptions,
     ) -> Result<Self, SourceError> {
-        Self::from_renderer(SimRenderer::new(rig, options)?, robot.mount, frame_period)
+        Self::from_renderer(SimRenderer::new(rig, options)?, robot.mount(), frame_period)
     }
 
     /// A simulated camera around an existing renderer (building one undistorts every pixel

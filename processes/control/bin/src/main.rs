@@ -13,7 +13,7 @@
 
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Parser, ValueEnum};
 use momac_control::Controller;
 use momac_control::prediction::extrapolate;
@@ -73,8 +73,7 @@ fn joint_counts(t: &RobotTelemetry) -> Option<[u16; 2]> {
 }
 
 fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
-    let controller = Controller::new(&config.robot, &config.rig, &config.controller)
-        .context("control: robot.toml / rig.toml / controller.toml")?;
+    let controller = Controller::new(&config.robot, &config.rig, &config.controller);
     let period = config.timing.control_period;
     let max_extrapolation = config.controller.prediction.max_extrapolation();
     let rig = config.rig.clone();

@@ -208,7 +208,7 @@ fn breakaway(
 ) -> Result<Ramp, IdentifyError> {
     let other = 1 - link;
     let mut joint_rad = [0.0; 2];
-    joint_rad[link] = robot.pots[link].angle_rad(f64::from(position_counts));
+    joint_rad[link] = robot.pots()[link].angle_rad(f64::from(position_counts));
     joint_rad[other] = plan.other_link_rad[link];
     let start = BodyStart {
         pose: Pose2::default(),
@@ -276,7 +276,11 @@ pub fn predicted_breakaway(
     link: usize,
     joint_rad: [f64; 2],
 ) -> (f64, f64) {
-    let arm = super::arm::Arm::new(params.links, [robot.arm.l1_mm, robot.arm.l2_mm], joint_rad);
+    let arm = super::arm::Arm::new(
+        params.links,
+        [robot.arm().l1_mm, robot.arm().l2_mm],
+        joint_rad,
+    );
     let load = arm.static_load(joint_rad)[link];
     let friction = arm.breakaway(joint_rad)[link];
     let p = &params.links[link];

@@ -14,7 +14,7 @@
 //! let mut body = Body::new(&params, &robot, &ctrl, start)?;
 //!
 //! // 200 mm/s on both rims, in the wheels' back-EMF velocity counts.
-//! let counts = (200.0 / robot.drive.wheel_radius_mm * params.emf_counts_per_rad_s()).round();
+//! let counts = (200.0 / robot.drive().wheel_radius_mm * params.emf_counts_per_rad_s()).round();
 //! body.set_wheel_refs([counts as i16; 2]);
 //! body.step(1.0);
 //! let t = body.nodes();
@@ -336,7 +336,7 @@ impl Body {
         {
             return Err(BodyError::StartNotFinite);
         }
-        let lengths = [robot.arm.l1_mm, robot.arm.l2_mm];
+        let lengths = [robot.arm().l1_mm, robot.arm().l2_mm];
         for (i, link) in params.links.iter().enumerate() {
             let n = i as u8 + 1;
             if link.com_mm > lengths[i] {
@@ -347,7 +347,7 @@ impl Body {
                 });
             }
             for stop in [link.min_rad, link.max_rad] {
-                let counts = robot.pots[i].counts_exact(stop);
+                let counts = robot.pots()[i].counts_exact(stop);
                 if !(0.0..=f64::from(ADC_MAX_COUNTS)).contains(&counts) {
                     return Err(BodyError::StopOutsidePot {
                         link: n,
@@ -367,9 +367,9 @@ impl Body {
             }
         }
         let wheel_pi =
-            PiLaw::new(controller.wheel_pi, robot.pwm_limit).map_err(BodyError::WheelGains)?;
+            PiLaw::new(controller.wheel_pi, robot.pwm_limit()).map_err(BodyError::WheelGains)?;
         let polarity = [params.links[0].polarity, params.links[1].polarity];
-        let servos = JointServo::links_wired(&controller.joints, robot.pwm_limit, polarity)?;
+        let servos = JointServo::links_wired(&controller.joints, robot.pwm_limit(), polarity)?;
         let t = params.timing;
         let step_s = f64::from(t.physics_step_us) * 1e-6;
         let resistance = [
@@ -398,26 +398,27 @@ impl Body {
                 duty_override: None,
             }
         };
-        let rest = Gripper::rest_pulses(&robot.pitch_servo, &robot.roll_servo, &robot.fingers);
+        let rest =
+            Gripper::rest_pulses(&robot.pitch_servo(), &robot.roll_servo(), &robot.fingers());
         Ok(Self {
             params: params.clone(),
-            pots: robot.pots,
-            pwm_limit: robot.pwm_limit,
+            pots: robot.pots(),
+            pwm_limit: robot.pwm_limit(),
             front_end: FrontEnd::new(params.sensing, resistance, step_s),
-            platform: Platform::new(&params.platform, params.wheels, robot.drive, start.pose),
+            platform: Platform::new(&params.platform, params.wheels, robot.drive(), start.pose),
             arm: Arm::new(params.links, lengths, start.joint_rad),
             gripper: Gripper::new(
                 &params.servos,
-                robot.pitch_servo,
-                robot.roll_servo,
-                robot.fingers,
+                robot.pitch_servo(),
+                robot.roll_servo(),
+                robot.fingers(),
                 rest,
             ),
             channels: [Channel::default(); 4],
             wheels: [wheel(wheel_pi.clone()), wheel(wheel_pi)],
             links: [
-                link(s1, &robot.pots[0], start.joint_rad[0]),
-                link(s2, &robot.pots[1], start.joint_rad[1]),
+                link(s1, &robot.pots()[0], start.joint_rad[0]),
+                link(s2, &robot.pots()[1], start.joint_rad[1]),
             ],
             volts: [0.0; 4],
             step_ns: u64::from(t.physics_step_us) * 1000,

@@ -151,7 +151,7 @@ impl Scenario {
     /// business, so `source` (the scenario's file) is used to find them.
     pub fn check_robot(&self, robot: &RobotConfig, source: &Source) -> Result<(), ConfigError> {
         let mut c = Checker::default();
-        for (i, (angle, pot)) in self.arm_start_rad.iter().zip(&robot.pots).enumerate() {
+        for (i, (angle, pot)) in self.arm_start_rad.iter().zip(&robot.pots()).enumerate() {
             c.require(pot.counts(*angle).is_some(), &format!("robot.arm_start_deg[{i}]"), || {
                 format!(
                     "{:.2}° is outside link {}'s potentiometer range ({:.2}°..{:.2}° by robot.toml)",

@@ -113,7 +113,7 @@ fn shipped_kinds_are_what_their_names_say() {
 
 /// The frame chain `F0 → Fv → Fm → FL`: a world point in the left camera frame.
 fn world_to_left(rig: &StereoRig, robot: &RobotConfig, pose: Pose2, p: [f64; 3]) -> Point3<f64> {
-    let arm_in_world = world_from_vehicle(pose) * robot.mount.vehicle_from_arm();
+    let arm_in_world = world_from_vehicle(pose) * robot.mount().vehicle_from_arm();
     rig.arm_to_left(&arm_in_world.inverse_transform_point(&Point3::from(p)))
 }
 
@@ -231,7 +231,7 @@ fn shipped_targets_start_inside_both_images_at_the_named_distance() {
         let s = load_scenario(&path).unwrap();
         let name = s.name.clone();
         let pose = s.robot_start;
-        let arm_in_world = world_from_vehicle(pose) * robot.mount.vehicle_from_arm();
+        let arm_in_world = world_from_vehicle(pose) * robot.mount().vehicle_from_arm();
 
         let pixels = start_view(&s, &robot, &rig, min_radius_px).unwrap_or_else(|e| panic!("{e}"));
         let centre = s.target_position_at(0.0);

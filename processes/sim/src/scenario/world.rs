@@ -121,8 +121,8 @@ impl World {
         let axis = scenario.target.shape.axis().unwrap_or([0.0, 0.0, 1.0]);
         let trajectory = Trajectory::new(scenario.target.start_mm, &scenario.motion);
         Self {
-            arm: robot.arm,
-            mount: robot.mount,
+            arm: robot.arm(),
+            mount: robot.mount(),
             target: trajectory.position_at(0.0),
             trajectory,
             shape: scenario.target.shape,

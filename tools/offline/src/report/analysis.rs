@@ -59,9 +59,9 @@ impl Geometry {
             notes.push("d_r is Table 7.2's 500 mm".to_owned());
         }
         Self {
-            arm: robot.arm,
-            mount: robot.mount,
-            pots: robot.pots,
+            arm: robot.arm(),
+            mount: robot.mount(),
+            pots: robot.pots(),
             stop_distance_mm: stop.unwrap_or(500.0),
             source: notes.join("; "),
         }

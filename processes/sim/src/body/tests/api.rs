@@ -1,6 +1,7 @@
 //! The `Body` API the main controller's emulation drives.
 
 use momac_types::config::BiasLine;
+use momac_types::geometry::ArmGeometry;
 
 use super::*;
 use crate::body::{BodyError, NoSuchNode, SetLawError};
@@ -36,7 +37,7 @@ fn joint_references_follow_and_hold_arm_freezes_them() {
     body.hold_arm();
     let held = body.nodes().map(|n| n.reference_counts);
     let now = body.state().joint_rad;
-    let pots = RobotConfig::default().pots;
+    let pots = RobotConfig::default().pots();
     assert_eq!(held[node::LINK1], pots[0].counts(now[0]).unwrap() as i16);
     assert_eq!(held[node::LINK2], pots[1].counts(now[1]).unwrap() as i16);
     body.step(2.0);
@@ -160,8 +161,13 @@ fn bad_starts_are_refused() {
         Body::new(&p, &r, &c, start([3.0, 0.0])).unwrap_err(),
         BodyError::StartOutsideStops { link: 1, .. }
     ));
-    let mut short = r.clone();
-    short.arm.l2_mm = 150.0;
+    let short = r
+        .clone()
+        .with_arm(ArmGeometry {
+            l2_mm: 150.0,
+            ..r.arm()
+        })
+        .unwrap();
     assert!(matches!(
         Body::new(&p, &short, &c, start([0.0, 0.0])).unwrap_err(),
         BodyError::ComBeyondLink { link: 2, .. }

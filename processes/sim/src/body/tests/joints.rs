@@ -141,7 +141,8 @@ fn a_direct_node_on_a_reversed_motor_runs_away() {
     wrong.set_joint_refs([450, 754]);
     wrong.step(4.0);
     let m = wrong.nodes()[node::LINK1].measured_counts;
-    let stop = RobotConfig::default().pots[0].counts_exact(BodyParams::default().links[0].min_rad);
+    let stop =
+        RobotConfig::default().pots()[0].counts_exact(BodyParams::default().links[0].min_rad);
     assert!(
         f64::from(m) < stop + 2.0,
         "a mis-wired node drives the link to its stop, got {m}"

@@ -30,7 +30,7 @@ pub fn body_with(params: &BodyParams, ctrl: &ControllerConfig, q: [f64; 2]) -> B
 
 /// The angle of a potentiometer reading.
 pub fn angle(link: usize, counts: f64) -> f64 {
-    RobotConfig::default().pots[link].angle_rad(counts)
+    RobotConfig::default().pots()[link].angle_rad(counts)
 }
 
 /// One sample of a node's loop: time, reference, measured, effort.

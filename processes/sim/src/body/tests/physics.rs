@@ -121,17 +121,17 @@ fn a_link_at_rest_below_breakaway_stays_at_rest() {
 fn servos_track_with_their_time_constant_after_the_next_frame() {
     let mut body = body_at([0.0, 0.0]);
     let robot = RobotConfig::default();
-    assert_eq!(body.servo_pulse_us(), [1500, 1500, robot.fingers.open_us]);
+    assert_eq!(body.servo_pulse_us(), [1500, 1500, robot.fingers().open_us]);
     body.step(0.010);
     // A small step (slew limit not reached): 1500 → 1550 µs is 9° of pitch.
-    body.set_servo_pulses([1550, 1500, robot.fingers.open_us]);
+    body.set_servo_pulses([1550, 1500, robot.fingers().open_us]);
     body.step(0.001);
     assert_eq!(
         body.servo_pulse_us()[servo::PITCH],
         1500,
         "not before the next frame"
     );
-    let target = robot.pitch_servo.angle_rad(1550);
+    let target = robot.pitch_servo().angle_rad(1550);
     let mut t_frame = None;
     let mut t63 = None;
     for _ in 0..2000 {
@@ -157,9 +157,12 @@ fn servos_track_with_their_time_constant_after_the_next_frame() {
         t63 - 0.040
     );
     // The fingers close to 0 from the open angle; pulses outside the range are clamped.
-    body.set_servo_pulses([2600, 10, robot.fingers.closed_us]);
+    body.set_servo_pulses([2600, 10, robot.fingers().closed_us]);
     body.step(2.0);
-    assert_eq!(body.servo_pulse_us(), [2000, 1000, robot.fingers.closed_us]);
+    assert_eq!(
+        body.servo_pulse_us(),
+        [2000, 1000, robot.fingers().closed_us]
+    );
     let g = body.state().gripper_rad;
     assert!(g[servo::FINGERS].abs() < 1e-3, "{g:?}");
     assert!((g[servo::PITCH] - std::f64::consts::FRAC_PI_2).abs() < 1e-3);
