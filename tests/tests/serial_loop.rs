@@ -368,7 +368,7 @@ fn the_bridge_watchdog_stops_the_wheels_when_commands_stop() {
                 .map(|_| quiet.elapsed())
         },
     );
-    let timeout = TimingConfig::default().command_timeout;
+    let timeout = TimingConfig::default().command_timeout();
     println!(
         "Stop flagged {flagged:?} and obeyed {obeyed:?} after the last command (the last one was sent up to 20 ms before; timeout {timeout:?})"
     );

@@ -765,21 +765,49 @@ impl Default for JointsConfig {
 }
 
 /// `timing.toml`: loop periods and watchdogs.
+///
+/// Holds only values the loader accepts, as [`RobotConfig`]: [`parse_timing`](super::parse_timing)
+/// builds it from `timing.toml` and code starts from [`Default`] or [`TimingConfig::thesis`].
+/// Its rules tie the fields together (control no slower than vision, the firmware watchdog
+/// longer than a control period), so there are no per-field setters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimingConfig {
-    /// Camera frame period (vision period), e.g. 180 ms in thesis mode.
-    pub frame_period: Duration,
-    /// Control period, e.g. 60 ms in thesis mode.
-    pub control_period: Duration,
-    /// Bridge watchdog: no fresh command for this long → Stop (default 3 control periods).
-    pub command_timeout: Duration,
-    /// Firmware watchdog: the PC silent this long → wheels stop (250 ms).
-    pub firmware_watchdog: Duration,
-    /// Heartbeat and stats interval.
-    pub stats_period: Duration,
+    pub(super) frame_period: Duration,
+    pub(super) control_period: Duration,
+    pub(super) command_timeout: Duration,
+    pub(super) firmware_watchdog: Duration,
+    pub(super) stats_period: Duration,
 }
 
 impl TimingConfig {
+    /// Camera frame period (vision period), e.g. 180 ms in thesis mode (1 ms to 10 s).
+    pub fn frame_period(&self) -> Duration {
+        self.frame_period
+    }
+
+    /// Control period, e.g. 60 ms in thesis mode; never longer than
+    /// [`frame_period`](Self::frame_period).
+    pub fn control_period(&self) -> Duration {
+        self.control_period
+    }
+
+    /// Bridge watchdog: no fresh command for this long → Stop (1 to 100 control periods,
+    /// default 3).
+    pub fn command_timeout(&self) -> Duration {
+        self.command_timeout
+    }
+
+    /// Firmware watchdog: the PC silent this long → wheels stop (250 ms); longer than a
+    /// control period.
+    pub fn firmware_watchdog(&self) -> Duration {
+        self.firmware_watchdog
+    }
+
+    /// Heartbeat and stats interval (10 ms to 60 s).
+    pub fn stats_period(&self) -> Duration {
+        self.stats_period
+    }
+
     /// The thesis's timing: vision 180 ms, control 60 ms.
     pub fn thesis() -> Self {
         Self {

@@ -68,7 +68,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let command_token = lp.watch(&commands, None);
     let mut conn = Connection::new(
         &s.serial,
-        s.timing.command_timeout,
+        s.timing.command_timeout(),
         &s.robot,
         &s.controller,
         lp.now_ns(),
@@ -82,7 +82,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         "bridge: serial {} at {} baud, command timeout {:?}",
         serial.path.display(),
         serial.baud,
-        s.timing.command_timeout
+        s.timing.command_timeout()
     );
     process.ready()?;
 
@@ -110,7 +110,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 event,
                 &telemetry,
                 &figures,
-                s.timing.command_timeout,
+                s.timing.command_timeout(),
                 &s.serial,
             );
         }

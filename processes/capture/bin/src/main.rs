@@ -146,7 +146,7 @@ fn load(args: &Args) -> Result<Source, ConfigError> {
                     SimSource::new(
                         &config.rig,
                         &config.robot,
-                        config.timing.frame_period,
+                        config.timing.frame_period(),
                         &options,
                     )
                 })

@@ -74,7 +74,7 @@ fn joint_counts(t: &RobotTelemetry) -> Option<[u16; 2]> {
 
 fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     let controller = Controller::new(&config.robot, &config.rig, &config.controller);
-    let period = config.timing.control_period;
+    let period = config.timing.control_period();
     let max_extrapolation = config.controller.prediction.max_extrapolation();
     let rig = config.rig.clone();
 

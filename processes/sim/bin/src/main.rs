@@ -82,7 +82,7 @@ fn main() -> ExitCode {
 fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let firmware = FirmwareConfig {
         telemetry_period: s.sim.telemetry_period,
-        watchdog: s.timing.firmware_watchdog,
+        watchdog: s.timing.firmware_watchdog(),
     };
     let mut sim = Simulator::new(
         &s.physics,
