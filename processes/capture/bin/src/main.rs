@@ -119,7 +119,7 @@ fn load(args: &Args) -> Result<Box<dyn StereoSource>, ConfigError> {
                     SimSource::new(
                         &config.rig,
                         &config.robot,
-                        config.timing.frame_period,
+                        config.timing.frame_period(),
                         &options,
                     )
                 })

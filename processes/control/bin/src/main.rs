@@ -15,7 +15,7 @@ mod tick;
 
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Parser, ValueEnum};
 use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
 use momac_types::config::{Config, ConfigError};
@@ -56,9 +56,8 @@ fn main() -> ExitCode {
 }
 
 fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
-    let mut control =
-        ControlTick::new(&config).context("control: robot.toml / rig.toml / controller.toml")?;
-    let period = config.timing.control_period;
+    let mut control = ControlTick::new(&config);
+    let period = config.timing.control_period();
     let process = Process::start(opts)?;
     let estimates = process.subscriber::<TargetEstimate>()?;
     let telemetry = process.subscriber::<RobotTelemetry>()?;

@@ -3,8 +3,8 @@
 
 use std::time::Duration;
 
+use momac_control::Controller;
 use momac_control::prediction::extrapolate;
-use momac_control::{ControlError, Controller};
 use momac_types::config::Config;
 use momac_types::geometry::StereoRig;
 use momac_types::msg::telemetry::node;
@@ -26,15 +26,15 @@ pub struct ControlTick {
 
 impl ControlTick {
     /// The controller for `config` (robot, rig, controller files); no I/O.
-    pub fn new(config: &Config) -> Result<Self, ControlError> {
-        Ok(Self {
-            controller: Controller::new(&config.robot, &config.rig, &config.controller)?,
+    pub fn new(config: &Config) -> Self {
+        Self {
+            controller: Controller::new(&config.robot, &config.rig, &config.controller),
             rig: config.rig.clone(),
             max_extrapolation: config.controller.prediction.max_extrapolation(),
             estimate: None,
             command_latency_ns: 0,
             phase: Phase::Search,
-        })
+        }
     }
 
     /// One telemetry sample: the joints' measured positions and bridge's command latency.
