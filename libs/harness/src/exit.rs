@@ -1,4 +1,4 @@
-//! The exit-code policy of every momac program (STYLE.md §4), written once: `0` after a clean
+//! The exit-code policy of every momac program, written once: `0` after a clean
 //! stop (SIGINT/SIGTERM, or the program decided it was done), `2` when its configuration,
 //! arguments or input cannot be used (restarting will not help: `launch` gives up on a process
 //! that exits so), `1` when it failed at run time (`launch` restarts it). Errors print as

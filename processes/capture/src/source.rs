@@ -135,7 +135,7 @@ pub struct SourceNeeds {
     pub payload_beyond_default: bool,
 }
 
-/// A producer of stereo frames (STYLE.md §2 lifecycle: construct = validate, [`start`] = open
+/// A producer of stereo frames (lifecycle: construct = validate, [`start`] = open
 /// devices or files, [`next_into`] per frame, [`stop`] = release).
 ///
 /// [`start`]: StereoSource::start
@@ -161,7 +161,7 @@ pub trait StereoSource {
     /// (a camera's next exposure, a replay's next due time); never spins.
     ///
     /// `Ok(None)` when the source has ended (the end of a video file): nothing to do is not an
-    /// error (STYLE.md §3). A live camera never ends; it fails with
+    /// error. A live camera never ends; it fails with
     /// [`SourceError::Vanished`].
     ///
     /// # Errors

@@ -1,4 +1,4 @@
-//! The `triangulate` stage: one [`BlobPair`] in, one [`TargetEstimate`] out (STYLE.md §1).
+//! The `triangulate` stage: one [`BlobPair`] in, one [`TargetEstimate`] out.
 //!
 //! No IPC here: the process binary's harness receives the blob pair, calls
 //! [`Triangulate::step`], stamps `Stage::Triangulate` and publishes the estimate.
@@ -44,7 +44,7 @@ pub struct Triangulate {
 impl Triangulate {
     /// Builds the stage from the rig and the controller configuration (its `triangulation`,
     /// `prediction` and `segment`, whose elongation rule it applies). Checks the rig; does no
-    /// I/O (STYLE.md §2).
+    /// I/O.
     pub fn new(rig: StereoRig, config: &ControllerConfig) -> Result<Self, ConfigError> {
         Self::from_parts(
             rig,
@@ -97,7 +97,7 @@ impl Triangulate {
     /// Triangulates one blob pair.
     ///
     /// Always returns an estimate: not seen, undistortion failure and no solution are flags
-    /// (STYLE.md §3), and every number in the message is finite. The trace is the blob pair's,
+    /// in the message, and every number in the message is finite. The trace is the blob pair's,
     /// unchanged; the caller stamps `Stage::Triangulate` when it publishes.
     ///
     /// - `point_left_mm`, `point_arm_mm`: the raw triangulated point (with `VALID`), eq 7.22 for

@@ -135,7 +135,7 @@ impl Triangulator {
 
     /// Triangulates a blob pair: undistorts both centroids and intersects the rays.
     ///
-    /// Never fails: "not seen", "undistortion failed" and "no solution" are flags (STYLE.md §3).
+    /// Never fails: "not seen", "undistortion failed" and "no solution" are flags.
     pub fn triangulate_pair(&self, pair: &BlobPair) -> Outcome {
         let seen = |blob: &CameraBlob, flag: u32| if blob.is_seen() { flag } else { 0 };
         let mut bits = seen(&pair.left, flags::SEEN_LEFT) | seen(&pair.right, flags::SEEN_RIGHT);
