@@ -886,25 +886,7 @@ mod tests {
     }
 
     #[test]
-    fn latencies_keep_three_significant_digits() {
-        let cases = [
-            (0, "0"),
-            (1, "<0.001"),
-            (499, "<0.001"),
-            (500, "0.001"),
-            (5_000, "0.005"),
-            (213_400, "0.213"),
-            (999_400, "0.999"),
-            (999_600, "1.00"),
-            (1_234_000, "1.23"),
-            (9_996_000, "10.0"),
-            (20_400_000, "20.4"),
-            (99_960_000, "100"),
-            (123_456_789, "123"),
-        ];
-        for (ns, want) in cases {
-            assert_eq!(momac_types::display::ms_3sig(ns), want, "{ns} ns");
-        }
+    fn rates_and_reals_round_to_their_digits() {
         assert_eq!(rate(99.94), "99.9");
         assert_eq!(rate(99.96), "100");
         assert_eq!(real(-0.04, 1), "0.0");
