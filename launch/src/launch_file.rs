@@ -13,6 +13,7 @@
 //! binary = "sim"                  # beside launch (same target dir), else on PATH
 //! config = "config"               # passed as --config DIR
 //! cpu = 1
+//! required = true                 # given up → the run ends as a failure
 //! ```
 //!
 //! Loading is two steps: [`LaunchFile::parse`] reads and checks the values (unknown keys, bad
@@ -69,6 +70,7 @@ struct RawProcess {
     ready_timeout_ms: Option<u64>,
     heartbeat: Option<bool>,
     wait_ready: Option<bool>,
+    required: Option<bool>,
 }
 
 impl RawProcess {
@@ -100,6 +102,7 @@ impl RawProcess {
             ready_timeout_ms: self.ready_timeout_ms.or(d.ready_timeout_ms),
             heartbeat: self.heartbeat.or(d.heartbeat),
             wait_ready: self.wait_ready.or(d.wait_ready),
+            required: self.required.or(d.required),
         }
     }
 }
@@ -166,6 +169,40 @@ pub struct ProcessSpec {
     pub heartbeat: bool,
     /// Start the next process only once this one is up.
     pub wait_ready: bool,
+    /// The run cannot do without it: when it is given up, the run ends as a failure.
+    pub required: bool,
+}
+
+impl ProcessSpec {
+    /// The harness flags launch gives a momac process before its own `args` (`--name`,
+    /// `--cpu`, `--priority`, `--config`, `--timing`); none for another program.
+    pub fn harness_args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if !self.heartbeat {
+            return args;
+        }
+        args.extend(["--name".to_string(), self.name.clone()]);
+        if let Some(c) = self.cpu {
+            args.extend(["--cpu".to_string(), c.to_string()]);
+        }
+        if let Some(p) = self.priority {
+            args.extend(["--priority".to_string(), p.to_string()]);
+        }
+        if let Some(d) = &self.config {
+            args.extend(["--config".to_string(), d.display().to_string()]);
+        }
+        if let Some(f) = &self.timing {
+            args.extend(["--timing".to_string(), f.display().to_string()]);
+        }
+        args
+    }
+
+    /// Its whole command line after the binary: [`ProcessSpec::harness_args`], then `args`.
+    pub fn command_args(&self) -> Vec<String> {
+        let mut args = self.harness_args();
+        args.extend(self.args.iter().cloned());
+        args
+    }
 }
 
 /// A validated launch file.
@@ -404,6 +441,7 @@ impl LaunchFile {
                 ready_timeout: ms(ready_ms),
                 heartbeat,
                 wait_ready: p.wait_ready.unwrap_or(true),
+                required: p.required.unwrap_or(false),
             });
         }
         c.finish(source, || LaunchFile {
@@ -626,6 +664,47 @@ max_restarts = 3
         );
         assert_eq!(f.processes[0].cpu, None);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn required_defaults_to_false_and_merges_from_defaults() {
+        let f = parse(GOOD).unwrap();
+        assert!(f.processes.iter().all(|p| !p.required));
+        let f = parse(&GOOD.replace(
+            "restart = \"always\"",
+            "restart = \"always\"\nrequired = true",
+        ))
+        .unwrap();
+        assert!(f.processes.iter().all(|p| p.required));
+        let f = parse(&GOOD.replace("cpu = 1", "cpu = 1\nrequired = true")).unwrap();
+        assert_eq!(
+            f.processes.iter().map(|p| p.required).collect::<Vec<_>>(),
+            [true, false]
+        );
+        let e = parse(&GOOD.replace("cpu = 1", "cpu = 1\nrequired = \"yes\"")).unwrap_err();
+        assert!(e.to_string().contains("test.toml:14"), "{e}");
+    }
+
+    #[test]
+    fn the_command_line_puts_the_harness_flags_first() {
+        let mut f = parse(GOOD).unwrap();
+        f.processes[0].args = vec!["--scenario".into(), "x.toml".into()];
+        f.processes[0].config = Some("config".into());
+        assert_eq!(
+            f.processes[0].command_args(),
+            [
+                "--name",
+                "sim",
+                "--cpu",
+                "1",
+                "--config",
+                "config",
+                "--scenario",
+                "x.toml"
+            ]
+        );
+        f.processes[0].heartbeat = false;
+        assert_eq!(f.processes[0].command_args(), ["--scenario", "x.toml"]);
     }
 
     #[test]

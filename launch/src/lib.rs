@@ -4,6 +4,8 @@
 //!
 //! - [`launch_file`]: the launch file (TOML) — processes, their binaries, arguments, cores,
 //!   priorities, restart policies and health checks — validated with errors that name the line;
+//! - [`preflight`]: every process's configuration checked by its own binary
+//!   (`--check-config`) before anything starts;
 //! - [`policy`]: restart decisions (backoff doubling, at most `max_restarts` per window), pure;
 //! - [`child`]: one child process (own process group, pidfd, group signals, its log);
 //! - [`supervisor`]: the run itself — start order, heartbeats, health checks, restarts, stop;
@@ -14,6 +16,7 @@
 pub mod child;
 pub mod launch_file;
 pub mod policy;
+pub mod preflight;
 pub mod report;
 pub mod status;
 pub mod supervisor;

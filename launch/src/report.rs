@@ -111,6 +111,12 @@ pub struct RunInfo {
     /// run ended otherwise (Ctrl-C, duration).
     #[serde(default)]
     pub outcome: Option<String>,
+    /// Why, as a code name (`never_seen`, `process_gave_up`, `stopped`, …; `None`: none given).
+    #[serde(default)]
+    pub reason: Option<String>,
+    /// Why, as the line launch prints (`the target was never seen (LED r 3 mm at 2.7 m: …)`).
+    #[serde(default)]
+    pub reason_text: Option<String>,
     /// Every process, in launch-file order.
     pub processes: Vec<ProcessSummary>,
 }
@@ -132,6 +138,12 @@ pub struct RunSection {
     pub end_reason: String,
     /// `"success"`/`"failure"` when a process ended the run and said how.
     pub outcome: Option<String>,
+    /// Why, as a code name (`never_seen`, `lost`, `process_gave_up`, `stopped`, …).
+    #[serde(default)]
+    pub reason: Option<String>,
+    /// Why, as one line a person can act on.
+    #[serde(default)]
+    pub reason_text: Option<String>,
 }
 
 /// The row groups of the report.
@@ -542,6 +554,8 @@ pub fn build(session_dir: &Path, run: &RunInfo) -> Result<Report> {
             duration_s: run.duration.as_secs_f64(),
             end_reason: run.end_reason.clone(),
             outcome: run.outcome.clone(),
+            reason: run.reason.clone(),
+            reason_text: run.reason_text.clone(),
         },
         stages: take(Group::Stage),
         end_to_end: take(Group::EndToEnd),
@@ -585,6 +599,9 @@ impl Report {
         let _ = writeln!(t, "  ended        {}", r.end_reason);
         if let Some(outcome) = &r.outcome {
             let _ = writeln!(t, "  outcome      {outcome}");
+        }
+        if let Some(why) = &r.reason_text {
+            let _ = writeln!(t, "  reason       {why}");
         }
         let _ = writeln!(t);
         let _ = writeln!(
@@ -775,6 +792,8 @@ mod tests {
             duration: Duration::from_millis(12_345),
             end_reason: "run done (bridge)".to_string(),
             outcome: None,
+            reason: Some("never_seen".to_string()),
+            reason_text: Some("the target was never seen (LED r 3 mm at 2.7 m)".to_string()),
             processes,
         }
     }
@@ -1038,6 +1057,14 @@ mod tests {
         assert_eq!(json["stages"][0]["tag"], "triangulate");
         assert_eq!(json["stages"][0]["thesis"]["loop_name"], "vision");
         assert_eq!(json["run"]["duration_ns"], 12_345_000_000u64);
+        assert_eq!(json["run"]["reason"], "never_seen");
+        assert!(
+            report
+                .text()
+                .contains("  reason       the target was never seen (LED r 3 mm"),
+            "{}",
+            report.text()
+        );
 
         report.write(&session).unwrap();
         let on_disk: Report =

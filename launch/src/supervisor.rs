@@ -12,7 +12,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, bail};
 use momac_harness::{EventLoop, ExitReason, Interest, Process, ProcessOptions, Sub, Token, Wake};
 use momac_types::display::{ms_or_secs, ns_ms_or_secs};
-use momac_types::msg::{Heartbeat, ProcessStats, RunOutcome};
+use momac_types::msg::{Heartbeat, OutcomeReason, ProcessStats, RunOutcome, RunReason};
 use tracing::{error, info, warn};
 
 use crate::child::{Child, SpawnSpec, last_line, mark_log, wait_readable};
@@ -143,8 +143,11 @@ pub fn outcome_name(outcome: RunOutcome) -> String {
 pub struct Outcome {
     /// Why it ended ("SIGINT", "duration 10 s reached", "sim announced the run is done").
     pub end_reason: String,
-    /// How the process that ended the run said it went (`None`: it was not ended that way).
+    /// How the run went: as the process that ended it said, or a failure when a required
+    /// process was given up (`None`: it was stopped from outside, or nothing was left).
     pub run_outcome: Option<RunOutcome>,
+    /// Why: as announced, or launch's own (a process given up, stopped from outside).
+    pub reason: RunReason,
     /// What happened to each process.
     pub processes: Vec<ProcessSummary>,
     /// Run information for the report.
@@ -158,6 +161,7 @@ struct Supervisor<'a> {
     next_start: usize,
     end_reason: Option<String>,
     run_outcome: Option<RunOutcome>,
+    reason: Option<RunReason>,
     console: &'a Console,
     run_start_ns: u64,
 }
@@ -222,6 +226,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         next_start: 0,
         end_reason: None,
         run_outcome: None,
+        reason: None,
         console,
         run_start_ns: momac_harness::monotonic_ns(),
     };
@@ -283,6 +288,11 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         }
         ExitReason::Stopped => sup.end_reason.clone().unwrap_or_else(|| "stopped".into()),
     };
+    // Ended from outside (a signal, the duration): that is the reason, unless a process had
+    // already said how the run went.
+    let reason = sup
+        .reason
+        .unwrap_or_else(|| RunReason::new(OutcomeReason::Stopped).with_detail(&end_reason));
     drop(lp);
     info!("launch: stopping ({end_reason})");
     sup.stop_all(&stats);
@@ -332,10 +342,13 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
             duration,
             end_reason: end_reason.clone(),
             outcome: sup.run_outcome.map(outcome_name),
+            reason: (!reason.name().is_empty()).then(|| reason.name().to_string()),
+            reason_text: Some(reason.to_string()),
             processes: processes.clone(),
         },
         end_reason,
         run_outcome: sup.run_outcome,
+        reason,
         processes,
     })
 }
@@ -346,6 +359,22 @@ impl Supervisor<'_> {
             self.end_reason = Some(reason);
         }
         lp.stop();
+    }
+
+    /// Ends the run with `outcome` and `reason`, unless it has already ended: the first
+    /// outcome stays.
+    fn end_with(
+        &mut self,
+        lp: &mut EventLoop<'_>,
+        outcome: Option<RunOutcome>,
+        reason: RunReason,
+        end_reason: String,
+    ) {
+        if self.end_reason.is_none() {
+            self.run_outcome = outcome;
+            self.reason = Some(reason);
+        }
+        self.end(lp, end_reason);
     }
 
     /// Starts processes in file order, each once the one before it is up.
@@ -364,23 +393,7 @@ impl Supervisor<'_> {
         let run = &self.opts.file.run;
         let slot = &mut self.slots[i];
         let spec = &slot.spec;
-        let mut args = Vec::new();
-        if spec.heartbeat {
-            args.extend(["--name".to_string(), spec.name.clone()]);
-            if let Some(c) = spec.cpu {
-                args.extend(["--cpu".to_string(), c.to_string()]);
-            }
-            if let Some(p) = spec.priority {
-                args.extend(["--priority".to_string(), p.to_string()]);
-            }
-            if let Some(d) = &spec.config {
-                args.extend(["--config".to_string(), d.display().to_string()]);
-            }
-            if let Some(f) = &spec.timing {
-                args.extend(["--timing".to_string(), f.display().to_string()]);
-            }
-        }
-        args.extend(spec.args.iter().cloned());
+        let args = spec.command_args();
         let mut env = vec![
             ("MOMAC_IOX_PREFIX".to_string(), run.iox_prefix.clone()),
             (
@@ -507,10 +520,13 @@ impl Supervisor<'_> {
                 Some(RunOutcome::Failure) => "failure",
                 None => "no outcome given",
             };
-            if self.end_reason.is_none() {
-                self.run_outcome = outcome;
-            }
-            self.end(lp, format!("{name} announced the run is done: {how}"));
+            let reason = hb.run_reason;
+            self.end_with(
+                lp,
+                outcome,
+                reason,
+                format!("{name} announced the run is done: {how}"),
+            );
         }
     }
 
@@ -629,22 +645,44 @@ impl Supervisor<'_> {
                 slot.state = State::GaveUp;
                 slot.note = "bad configuration".into();
                 error!(
-                    "{}: GIVING UP: its configuration or arguments are unusable (exit 2; the reason is in {}); fix them and start the run again — the others keep running",
+                    "{}: GIVING UP: its configuration or arguments are unusable (exit 2; the reason is in {}); fix them and start the run again — {}",
                     slot.spec.name,
-                    slot.log.display()
+                    slot.log.display(),
+                    if slot.spec.required {
+                        "the run cannot do without it: ending it"
+                    } else {
+                        "the others keep running"
+                    }
                 );
             }
             Decision::GiveUp { restarts } => {
                 slot.state = State::GaveUp;
                 slot.note = format!("{restarts} restarts in {}", ms_or_secs(p.window));
                 error!(
-                    "{}: GIVING UP after {restarts} restarts within {} (max_restarts = {}); last: {death}; log {} — the others keep running",
+                    "{}: GIVING UP after {restarts} restarts within {} (max_restarts = {}); last: {death}; log {} — {}",
                     slot.spec.name,
                     ms_or_secs(p.window),
                     p.max_restarts,
-                    slot.log.display()
+                    slot.log.display(),
+                    if slot.spec.required {
+                        "the run cannot do without it: ending it"
+                    } else {
+                        "the others keep running"
+                    }
                 );
             }
+        }
+        let slot = &self.slots[i];
+        if slot.state == State::GaveUp && slot.spec.required {
+            let reason = gave_up_reason(&slot.spec.name, &slot.note, death, last_line(&slot.log));
+            let name = slot.spec.name.clone();
+            self.end_with(
+                lp,
+                Some(RunOutcome::Failure),
+                reason,
+                format!("{name} was given up, and it is required"),
+            );
+            return;
         }
         self.advance(lp);
         if self.next_start == self.slots.len()
@@ -653,7 +691,20 @@ impl Supervisor<'_> {
                 .iter()
                 .all(|s| matches!(s.state, State::Ended | State::GaveUp))
         {
-            self.end(lp, "no process is left running".into());
+            // Nothing runs any more; if it came to that by giving up on processes, the run
+            // failed (a run of processes that each finished is merely over).
+            match self.slots.iter().find(|s| s.state == State::GaveUp) {
+                Some(s) => {
+                    let reason = gave_up_reason(&s.spec.name, &s.note, death, last_line(&s.log));
+                    self.end_with(
+                        lp,
+                        Some(RunOutcome::Failure),
+                        reason,
+                        "no process is left running".into(),
+                    );
+                }
+                None => self.end(lp, "no process is left running".into()),
+            }
         }
     }
 
@@ -838,6 +889,24 @@ impl Supervisor<'_> {
             stats.drain(|s| self.on_stats(s));
         }
     }
+}
+
+/// The reason of a run that lost process `name` (`note`: why it was given up, its last death
+/// and the last line it logged).
+fn gave_up_reason(name: &str, note: &str, death: Death, last_words: Option<String>) -> RunReason {
+    let mut detail = if death == Death::Exited(crate::policy::EXIT_CONFIG) {
+        death.to_string()
+    } else {
+        format!("{note}; last {death}")
+    };
+    // What a process said last explains an exit it chose; after a signal it is noise.
+    if matches!(death, Death::Exited(c) if c != 0)
+        && let Some(l) = last_words
+    {
+        detail.push_str(": ");
+        detail.push_str(l.trim());
+    }
+    RunReason::process_gave_up(name).with_detail(&detail)
 }
 
 /// Checks that the run's iceoryx2 domain is free: removes what dead processes of an earlier run

@@ -171,6 +171,8 @@ fn python_hdrh_reads_the_merged_log_with_the_reports_p99() {
         duration: Duration::from_secs(9),
         end_reason: "run done (bridge)".into(),
         outcome: None,
+        reason: None,
+        reason_text: None,
         processes: vec![summary("segment", 1), summary("bridge", 2)],
     };
     let rep = report::build(&session, &run).unwrap();

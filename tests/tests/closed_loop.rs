@@ -250,6 +250,7 @@ impl Trial {
             code,
             truths,
             log,
+            out: self.launch.out(),
             report,
             session,
             _run: self.run,
@@ -262,6 +263,8 @@ struct Finished {
     code: Option<i32>,
     truths: Vec<WorldTruth>,
     log: String,
+    /// launch's stdout: the report, then the line saying how the run went and why.
+    out: String,
     report: serde_json::Value,
     session: PathBuf,
     _run: Run,
@@ -364,6 +367,14 @@ fn assert_gripped(f: &Finished, limit_s: f64) -> Outcome {
         "report.json: {}",
         f.report
     );
+    assert_eq!(f.report["run"]["reason"], "gripped", "{}", f.report);
+    // The last line on the terminal says so, with the time to grip.
+    let last = f.out.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("success: the target was gripped after "),
+        "{}",
+        f.out
+    );
     o
 }
 
@@ -391,6 +402,54 @@ fn the_default_scenario_orients_approaches_and_grips() {
         let row = report_row(&f.report, tag);
         assert!(row["count"].as_u64().unwrap() > 100, "{tag}: {row}");
     }
+}
+
+/// An LED too small for its range (r 2 mm at 2.9 m: a pixel or two, below `min_area_px`) is
+/// never seen: the run fails at the scenario's time limit, and launch's last line says why in
+/// terms a person can act on — the LED, its range and segment's threshold.
+#[test]
+fn a_target_too_small_to_see_fails_with_the_reason_on_the_terminal() {
+    let scenario_dir = std::env::temp_dir().join(format!("momac-cl-tiny-{}", std::process::id()));
+    std::fs::create_dir_all(&scenario_dir).unwrap();
+    let scenario = scenario_dir.join("tiny-far.toml");
+    let text = std::fs::read_to_string(workspace().join("config/scenarios/static-1500-ahead.toml"))
+        .unwrap()
+        .replace("name = \"static-1500-ahead\"", "name = \"tiny-far\"")
+        .replace("time_limit_s = 60.0", "time_limit_s = 12.0")
+        .replace(
+            "position_mm = [1650.0, 39.0, 150.0]",
+            "position_mm = [2900.0, 39.0, 150.0]",
+        )
+        .replace("radius_mm = 10.0 ", "radius_mm = 2.0 ");
+    std::fs::write(&scenario, text).unwrap();
+    let trial = Trial::start(
+        "cl-tiny",
+        &Setup {
+            scenario: scenario.to_str().unwrap(),
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    let _ = std::fs::remove_dir_all(&scenario_dir);
+    assert_eq!(f.code, Some(1), "launch:\n{}\n{}", f.log, f.out);
+    assert_eq!(f.report["run"]["outcome"], "failure", "{}", f.report);
+    let last = f.out.lines().last().unwrap_or_default();
+    println!("{last}");
+    // Control may judge such a target unreachable before the time limit; otherwise sim, at
+    // the limit, names what segment found.
+    match f.report["run"]["reason"].as_str() {
+        Some("never_seen") => {
+            assert!(
+                last.starts_with("failure: the target was never seen (LED r 2 mm at 2.9 m"),
+                "{}",
+                f.out
+            );
+            assert!(last.contains("min_area_px = 12"), "{last}");
+        }
+        Some("unreachable") => assert!(last.starts_with("failure: the target cannot be reached")),
+        other => panic!("reason {other:?}: {}", f.report),
+    }
+    assert!(f.log.contains("the run failed: "), "{}", f.log);
 }
 
 #[test]

@@ -301,13 +301,23 @@ fn a_malformed_launch_file_names_the_line_and_starts_nothing() {
     assert!(momac_harness::prefix_files(&run.prefix).is_empty());
 }
 
-/// The shipped launch files are valid: values, binaries, config paths.
+/// The shipped launch files are valid: values, binaries, config paths, and every process's
+/// configuration. The robot's file needs the cameras: a build without OpenCV refuses it, and
+/// says so.
 #[test]
 fn the_shipped_launch_files_validate() {
     let run = Run::new("launch-files");
     for f in ["launch/sim.toml", "launch/thesis.toml", "launch/robot.toml"] {
         let mut launch = Launch::start(&run, Path::new(f), &["--check"]);
-        let code = launch.wait(Duration::from_secs(20));
+        let code = launch.wait(Duration::from_secs(60));
+        if f == "launch/robot.toml" && code == Some(2) {
+            let err = launch.log();
+            assert!(
+                err.contains("capture") && err.contains("--features opencv"),
+                "{f}: {err}"
+            );
+            continue;
+        }
         assert_eq!(code, Some(0), "{f}: {}\n{}", launch.log(), launch.out());
         assert!(
             launch.out().contains(&format!("{f}: ok")),
@@ -315,6 +325,181 @@ fn the_shipped_launch_files_validate() {
             launch.out()
         );
     }
+}
+
+/// A copy of `config/` in the run's folder with one edit of `file`; the edited line's number.
+fn config_with(run: &Run, file: &str, old: &str, new: &str) -> (PathBuf, usize) {
+    let dir = run.dir.join("config");
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir(workspace().join("config"))
+        .unwrap()
+        .flatten()
+    {
+        if e.path().is_file() {
+            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+        }
+    }
+    let path = dir.join(file);
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains(old), "{file} has no {old:?}");
+    let text = text.replacen(old, new, 1);
+    let line = 1 + text.lines().position(|l| l.contains(new)).unwrap();
+    std::fs::write(&path, text).unwrap();
+    (dir, line)
+}
+
+/// The pipeline's processes (sim, bridge, segment, triangulate, control; all required) on
+/// `config`, sim on `scenario`.
+fn pipeline_file(run: &Run, config: &Path, scenario: &Path) -> PathBuf {
+    let port = run.port();
+    let processes = format!(
+        r#"[defaults]
+config = "{config}"
+required = true
+
+[[process]]
+name = "sim"
+binary = "sim"
+args = ["--port", "{port}", "--scenario", "{scenario}"]
+
+[[process]]
+name = "bridge"
+binary = "bridge"
+args = ["--port", "{port}"]
+
+[[process]]
+name = "segment"
+binary = "segment"
+
+[[process]]
+name = "triangulate"
+binary = "triangulate"
+
+[[process]]
+name = "control"
+binary = "control"
+"#,
+        config = config.display(),
+        port = port.display(),
+        scenario = scenario.display(),
+    );
+    bare_launch_file(run, "pipeline", "heartbeat_period_ms = 100", &processes)
+}
+
+/// Launch refused to start: exit 2, `want` (a file:line) in what it printed, nothing started.
+fn assert_refused(run: &Run, launch: &mut Launch, want: &str) {
+    let code = launch.wait(Duration::from_secs(60));
+    let err = launch.log();
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains(want), "{want} not in:\n{err}");
+    assert!(err.contains("nothing was started"), "{err}");
+    assert!(
+        !run.dir.join("sessions").exists(),
+        "a session folder was created"
+    );
+    assert!(!run.port().exists(), "sim was started");
+    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+}
+
+/// A bad value in controller.toml (read by every pipeline process): launch checks each
+/// process's configuration with its own binary first, starts nothing and exits 2 with the
+/// file:line — instead of each process exiting 2 in turn and launch exiting 0.
+#[test]
+fn a_bad_controller_value_starts_nothing_and_names_the_line() {
+    let run = Run::new("launch-badcfg");
+    let (config, line) = config_with(
+        &run,
+        "controller.toml",
+        "min_area_px = 12",
+        "min_area_px = 0",
+    );
+    let file = pipeline_file(
+        &run,
+        &config,
+        &workspace().join("config/scenarios/static-1500-ahead.toml"),
+    );
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let want = format!("{}:{line}", config.join("controller.toml").display());
+    assert_refused(&run, &mut launch, &want);
+    let err = launch.log();
+    assert!(err.contains("segment.min_area_px"), "{err}");
+    // Every process that reads the file said so, each in its own words.
+    for name in ["sim", "bridge", "segment", "triangulate", "control"] {
+        assert!(
+            err.contains(&format!("\n  {name}: ")),
+            "{name} not in:\n{err}"
+        );
+    }
+}
+
+/// A bad scenario file (sim's alone): nothing starts — not the rest of the loop without a
+/// robot — and the file:line is shown.
+#[test]
+fn a_bad_scenario_starts_nothing_and_names_the_line() {
+    let run = Run::new("launch-badscn");
+    let scenario = run.dir.join("bad-scenario.toml");
+    let text = std::fs::read_to_string(workspace().join("config/scenarios/static-1500-ahead.toml"))
+        .unwrap()
+        .replace("time_limit_s = 60.0", "time_limit_s = -5.0");
+    let line = 1 + text
+        .lines()
+        .position(|l| l.contains("time_limit_s"))
+        .unwrap();
+    std::fs::write(&scenario, text).unwrap();
+    let file = pipeline_file(&run, &workspace().join("config"), &scenario);
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    assert_refused(&run, &mut launch, &format!("{}:{line}", scenario.display()));
+    assert!(launch.log().contains("\n  sim: "), "{}", launch.log());
+}
+
+/// A required process that crash-loops: given up after max_restarts, and the run ends at once
+/// as a failure naming it (exit 1, the reason on launch's last line and in report.json); a
+/// process that is not required is given up and the run goes on (the crash-loop test above).
+#[test]
+fn a_required_process_given_up_fails_the_run_and_names_it() {
+    let run = Run::new("launch-required");
+    let crasher = r#"
+[[process]]
+name = "crasher"
+binary = "sh"
+heartbeat = false
+required = true
+args = ["-c", "echo 'crasher: the camera is gone' >&2; exit 1"]
+restart = "always"
+restart_delay_ms = 20
+max_restarts = 2
+restart_window_s = 30
+"#;
+    let file = launch_file(&run, "", "", crasher);
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let code = launch.wait(Duration::from_secs(60));
+    let (err, out) = (launch.log(), launch.out());
+    assert_eq!(code, Some(1), "{err}\n{out}");
+    assert!(err.contains("crasher: GIVING UP"), "{err}");
+    assert!(
+        err.contains("the run cannot do without it: ending it"),
+        "{err}"
+    );
+    let last = out.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("failure: crasher was given up, and the run cannot do without it"),
+        "{out}"
+    );
+    assert!(last.contains("the camera is gone"), "{last}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(session(&run).join("report.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["run"]["outcome"], "failure", "{json}");
+    assert_eq!(json["run"]["reason"], "process_gave_up", "{json}");
+    assert!(
+        json["run"]["reason_text"]
+            .as_str()
+            .unwrap()
+            .contains("crasher"),
+        "{json}"
+    );
+    // The others were stopped, their shared memory removed.
+    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
 }
 
 /// A run of fixed duration ends on its own with exit 0 and writes the report; the HDR logs it

@@ -77,3 +77,69 @@ fn sim_refuses_a_bad_physics_file_and_a_missing_scenario() {
     // Nothing was created: no pty symlink at the configured port.
     assert!(!run.port().exists());
 }
+
+/// Every process binary honours `--check-config`: with the shipped configuration it says so
+/// and exits 0, with a bad one it exits 2 naming file and line — and in neither case does it
+/// start: no iceoryx2 node in the run's root, no pty, no recording written. capture is checked
+/// with each of its sources (a replay of a recording that is not there is refused).
+#[test]
+fn every_process_binary_checks_its_configuration_and_starts_nothing() {
+    let run = Run::new("cli-check");
+    let bad = config_with(
+        &run,
+        "controller.toml",
+        "min_area_px = 12",
+        "min_area_px = 0",
+    );
+    let line = 1 + std::fs::read_to_string(bad.join("controller.toml"))
+        .unwrap()
+        .lines()
+        .position(|l| l.contains("min_area_px = 0"))
+        .unwrap();
+    let port = run.port();
+    let out = run.dir.join("recording");
+    let missing = run.dir.join("no-such-recording.mcap");
+    let replay = format!("replay:{}", missing.display());
+    let cases: [(&str, Vec<&str>); 9] = [
+        ("recorder", vec!["--out", out.to_str().unwrap()]),
+        ("sim", vec!["--port", port.to_str().unwrap()]),
+        ("bridge", vec!["--port", port.to_str().unwrap()]),
+        ("capture", vec!["--source", "sim"]),
+        ("capture", vec!["--source", "camera"]),
+        ("capture", vec!["--source", &replay]),
+        ("segment", vec![]),
+        ("triangulate", vec![]),
+        ("control", vec![]),
+    ];
+    for (bin, args) in &cases {
+        let mut good: Vec<&str> = args.clone();
+        good.push("--check-config");
+        let (code, err) = run_bin(&run, bin, &good);
+        let source = args.get(1).copied().unwrap_or_default();
+        if source.starts_with("replay:") {
+            assert_eq!(code, Some(2), "{bin} {args:?}: {err}");
+            assert!(err.contains("no-such-recording"), "{bin}: {err}");
+        } else if source == "camera" {
+            // The cameras need OpenCV: without it the check refuses, and says how to get it.
+            assert!(
+                code == Some(0) || (code == Some(2) && err.contains("--features opencv")),
+                "{bin} {args:?}: {code:?} {err}"
+            );
+        } else {
+            assert_eq!(code, Some(0), "{bin} {args:?}: {err}");
+        }
+        let mut bad_args = good.clone();
+        bad_args.extend(["--config", bad.to_str().unwrap()]);
+        let (code, err) = run_bin(&run, bin, &bad_args);
+        assert_eq!(code, Some(2), "{bin} {args:?}: {err}");
+        let want = format!("controller.toml:{line}");
+        assert!(err.contains(&want), "{bin} {args:?}: {want} not in {err}");
+    }
+    assert!(!port.exists(), "sim created its pty");
+    assert!(!out.exists(), "the recorder wrote a recording");
+    let nodes = std::fs::read_dir(&run.iox_root)
+        .map(|d| d.count())
+        .unwrap_or(0);
+    assert_eq!(nodes, 0, "something was created in the iceoryx2 root");
+    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+}

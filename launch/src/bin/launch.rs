@@ -2,9 +2,10 @@
 //! one that dies, shows the live status, and writes the latency report at the end.
 //!
 //! Exit codes: 0 after a normal end (Ctrl-C/SIGTERM, the duration, a process announcing the
-//! run is done); 2 when the launch file or the command line cannot be used, or another launch
-//! runs in the same iceoryx2 prefix (nothing was started); 1 when launch itself failed while
-//! running.
+//! run is done with success); 2 when the launch file, the command line or a process's
+//! configuration cannot be used, or another launch runs in the same iceoryx2 prefix (nothing
+//! was started); 1 when the run failed (announced so, or a required process was given up) or
+//! launch itself failed while running. The last line says how the run went and why.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -15,7 +16,7 @@ use clap::Parser;
 use momac_harness::Failure;
 use momac_launch::launch_file::{LaunchFile, available_cores};
 use momac_launch::status::Console;
-use momac_launch::{report, supervisor};
+use momac_launch::{preflight, report, supervisor};
 use tracing::{info, warn};
 
 /// Runs a momac launch file: the whole closed loop in simulation by default.
@@ -40,7 +41,8 @@ struct Args {
     /// No live status table.
     #[arg(long)]
     no_status: bool,
-    /// Check the launch file and its binaries, print the plan, start nothing.
+    /// Check the launch file, its binaries and every process's configuration, print the plan,
+    /// start nothing.
     #[arg(long)]
     check: bool,
     /// Under `cargo run`, do not build the process binaries first.
@@ -109,6 +111,14 @@ fn prepare(args: &Args) -> Result<(LaunchFile, Vec<PathBuf>)> {
     for w in &resolved.warnings {
         warn!("launch: {w}");
     }
+    let verdicts = preflight::check_all(&file, &resolved.binaries);
+    if let Some(msg) = preflight::failure_message(&verdicts) {
+        anyhow::bail!("{msg}");
+    }
+    info!(
+        "launch: the configuration of {} process(es) loads",
+        verdicts.len()
+    );
     if !args.check {
         supervisor::check_domain(&file.run.iox_prefix, args.iox_root.as_deref())?;
     }
@@ -222,10 +232,15 @@ fn run(
         outcome.end_reason,
         session.display()
     );
+    // The one line to act on, last on the terminal.
+    let how = outcome
+        .run_outcome
+        .map_or("ended".to_string(), supervisor::outcome_name);
+    println!("{how}: {}", outcome.reason);
     if outcome.run_outcome == Some(momac_types::msg::RunOutcome::Failure) {
         anyhow::bail!(
-            "the run failed ({}); session {}",
-            outcome.end_reason,
+            "the run failed: {}; session {}",
+            outcome.reason,
             session.display()
         );
     }

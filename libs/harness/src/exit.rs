@@ -92,3 +92,47 @@ where
         .and_then(|s| run(s).map_err(Failure::Runtime));
     exit(name, outcome)
 }
+
+/// A process binary's `main` after parsing: like [`exit_code`] for the process `opts` names,
+/// and with `--check-config` ([`ProcessOptions::check_config`]) it stops once the settings
+/// loaded — `NAME: configuration ok` on stdout and exit 0, or the error and exit 2 — without
+/// running anything. A name that cannot be a process name is an unusable argument (exit 2).
+///
+/// ```
+/// use std::process::ExitCode;
+/// use momac_harness::ProcessOptions;
+/// use momac_types::config::ConfigError;
+///
+/// let mut opts = ProcessOptions::new("demo");
+/// opts.check_config = true;
+/// let loaded: Result<u32, ConfigError> = Ok(7);
+/// let ran = std::cell::Cell::new(false);
+/// assert_eq!(momac_harness::exit_code_for(opts.clone(), loaded, |_, _| { ran.set(true); Ok(()) }), ExitCode::SUCCESS);
+/// assert!(!ran.get(), "--check-config runs nothing");
+/// let bad: Result<u32, ConfigError> = Err(ConfigError::whole_file("x.toml", "missing"));
+/// assert_eq!(momac_harness::exit_code_for(opts, bad, |_, _| Ok(())), ExitCode::from(2));
+/// ```
+pub fn exit_code_for<S, E>(
+    opts: crate::ProcessOptions,
+    settings: Result<S, E>,
+    run: impl FnOnce(crate::ProcessOptions, S) -> anyhow::Result<()>,
+) -> ExitCode
+where
+    E: Into<anyhow::Error>,
+{
+    let name = match opts.checked_name() {
+        Ok(name) => name.to_string(),
+        Err(e) => return exit("momac", Err(Failure::Usage(e))),
+    };
+    let outcome = settings.map_err(|e| Failure::Usage(e.into()));
+    if opts.check_config {
+        if outcome.is_ok() {
+            println!("{name}: configuration ok");
+        }
+        return exit(&name, outcome.map(drop));
+    }
+    exit(
+        &name,
+        outcome.and_then(|s| run(opts, s).map_err(Failure::Runtime)),
+    )
+}

@@ -69,7 +69,7 @@ mod stats;
 
 pub use deadline::Deadline;
 pub use event_loop::{EventLoop, ExitReason, Interest, Token, Wake};
-pub use exit::{EXIT_CONFIG, EXIT_FAILURE, Failure, exit, exit_code};
+pub use exit::{EXIT_CONFIG, EXIT_FAILURE, Failure, exit, exit_code, exit_code_for};
 pub use hlog::{
     HLOG_DIR, HistogramKind, HlogBadLine, HlogContents, HlogInterval, HlogReader, HlogWriter,
     PERIOD_SUFFIX, hlog_tag, read_hlog, sanitize_tag,

@@ -55,6 +55,11 @@ pub struct ProcessOptions {
     /// to `DIR/hlog/<name>.<pid>.hlog` every stats period. Absent: nothing is written.
     #[arg(long = "session", env = "MOMAC_SESSION", value_name = "DIR")]
     pub session: Option<PathBuf>,
+    /// Only load and check the configuration and arguments: print `NAME: configuration ok`
+    /// and exit 0, or the error (file, key, line) and exit 2; nothing else happens (no
+    /// iceoryx2 node, no port, no file written). launch runs every process so before a run.
+    #[arg(long = "check-config")]
+    pub check_config: bool,
 }
 
 impl ProcessOptions {
@@ -69,6 +74,7 @@ impl ProcessOptions {
             priority: None,
             stats_period_ms: 1000,
             session: std::env::var_os("MOMAC_SESSION").map(PathBuf::from),
+            check_config: false,
         }
     }
 

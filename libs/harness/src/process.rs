@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, anyhow};
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
-use momac_types::msg::{Heartbeat, Message, ProcessName, ProcessStats, RunOutcome};
+use momac_types::msg::{Heartbeat, Message, ProcessName, ProcessStats, RunOutcome, RunReason};
 
 use crate::event_loop::EventLoop;
 use crate::hlog::{HlogWriter, hlog_tag};
@@ -41,6 +41,7 @@ pub struct Process {
     ready: Cell<bool>,
     run_done: Cell<bool>,
     run_outcome: Cell<u8>,
+    run_reason: Cell<RunReason>,
     heartbeat_seq: Cell<u64>,
     cpu: RefCell<CpuMeter>,
     last_stats: Cell<Option<ProcessStats>>,
@@ -116,6 +117,7 @@ impl Process {
             ready: Cell::new(false),
             run_done: Cell::new(false),
             run_outcome: Cell::new(0),
+            run_reason: Cell::new(RunReason::default()),
             heartbeat_seq: Cell::new(0),
             cpu: RefCell::new(CpuMeter::new(start_ns)),
             last_stats: Cell::new(None),
@@ -153,10 +155,22 @@ impl Process {
     /// outcome, starting with one sent at once. Under launch this ends the run for every
     /// process and produces the latency report (a failure makes launch exit 1); the process
     /// itself keeps running until it is told to stop. The first announcement's outcome stays.
+    /// Without a reason; [`Process::announce_done_because`] says why.
     pub fn announce_done(&self, outcome: RunOutcome) -> Result<()> {
+        self.announce_done_because(outcome, RunReason::default())
+    }
+
+    /// [`Process::announce_done`] with the reason launch prints at the end and the reports
+    /// show (`never_seen`, `lost` for so many seconds, …). The first announcement's outcome
+    /// and reason stay.
+    pub fn announce_done_because(&self, outcome: RunOutcome, reason: RunReason) -> Result<()> {
         if !self.run_done.replace(true) {
             self.run_outcome.set(outcome.code());
-            tracing::info!("{}: announces the run is done ({outcome:?})", self.name);
+            self.run_reason.set(reason);
+            tracing::info!(
+                "{}: announces the run is done ({outcome:?}: {reason})",
+                self.name
+            );
         }
         self.send_heartbeat(monotonic_ns())
     }
@@ -292,6 +306,7 @@ impl Process {
             ready: self.ready.get() as u8,
             run_done: self.run_done.get() as u8,
             run_outcome: self.run_outcome.get(),
+            run_reason: self.run_reason.get(),
             sequence: seq,
             stamp_ns: now_ns,
             ..Heartbeat::default()

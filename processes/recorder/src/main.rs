@@ -83,7 +83,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let opts = args.process.clone().named("recorder");
     let load = || -> Result<Config, ConfigError> { Config::load(&args.config.paths()) };
-    momac_harness::exit_code("recorder", load(), |c| run(&args, opts, c))
+    momac_harness::exit_code_for(opts, load(), |opts, c| run(&args, opts, c))
 }
 
 fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {

@@ -22,7 +22,9 @@
 //! - [`pty`]: the pseudo-terminal and its symlink at the configured port path;
 //! - [`settings`]: the simulator's own file, `sim.toml`;
 //! - [`simulator`]: all of it advanced together as the `sim` process runs it, sans I/O — the
-//!   physics tick, the line, world truth and the run's outcome.
+//!   physics tick, the line, world truth and the run's outcome;
+//! - [`diagnosis`]: why the run ended so — what the pipeline saw (blobs, estimates, control's
+//!   phase) against the world, reduced to one reason.
 //!
 //! ```
 //! use momac_sim::firmware::{JointServo, PiLaw, ServoLaw, duty_slots_from_effort, volts_from_effort};
@@ -52,6 +54,7 @@
 #![warn(missing_docs)]
 
 pub mod body;
+pub mod diagnosis;
 pub mod firmware;
 pub mod line;
 pub mod main_controller;

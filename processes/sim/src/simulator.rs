@@ -1,20 +1,26 @@
 //! The simulated robot as the `sim` process runs it: the [`Body`], the [`World`] around it, the
 //! [`MainController`] firmware and the [`Line`] between it and the PC, advanced together in the
-//! simulator's real time; the run's outcome decided from world truth.
+//! simulator's real time; the run's outcome decided from world truth, its reason from world
+//! truth and what the pipeline saw ([`Diagnosis`]).
 //!
 //! Sans-IO like the parts it joins: the caller feeds it the bytes the PC wrote and the time —
 //! a physics tick ([`PHYSICS_TICK`]), any wake for the line — and carries out what comes back:
 //! the bytes that have crossed the line to the PC ([`Simulator::to_pc`]), the world truth
 //! to publish ([`Simulator::truth`]), when to wake next for the line
-//! ([`Simulator::next_line_wake_ns`]), and the [`SimEvent`]s to log or announce.
+//! ([`Simulator::next_line_wake_ns`]), and the [`SimEvent`]s to log or announce. The caller
+//! also hands it what the pipeline published ([`Simulator::observe_blobs`] and the others),
+//! for the reason of the outcome.
 
 use std::collections::VecDeque;
 use std::time::Duration;
 
 use momac_types::config::{ControllerConfig, RobotConfig};
-use momac_types::msg::{RunOutcome, WorldTruth};
+use momac_types::msg::{
+    ActuatorCommand, BlobPair, RunOutcome, RunReason, TargetEstimate, WorldTruth,
+};
 
 use crate::body::{Body, BodyError, BodyParams, BodyStart, BodyState};
+use crate::diagnosis::{Diagnosis, Scene};
 use crate::line::Line;
 use crate::main_controller::{FirmwareConfig, FirmwareCounters, MainController};
 use crate::scenario::{GraspEvent, RobotTruth, Scenario, World};
@@ -52,6 +58,8 @@ pub enum SimEvent {
         held_s: f64,
         /// Sim time, s.
         time_s: f64,
+        /// Why, for the announcement.
+        reason: RunReason,
     },
     /// The scenario's time limit passed without a grip: the run failed (reported once).
     TimedOut {
@@ -59,6 +67,8 @@ pub enum SimEvent {
         time_limit_s: f64,
         /// Target centre to gripping point at the limit, mm.
         distance_mm: f64,
+        /// Why the grip did not happen: never seen, missed, lost, or just the time.
+        reason: RunReason,
     },
     /// The firmware's watchdog stopped the wheels: the PC has been silent too long. Whatever
     /// the PC wrote before is stale: discard it.
@@ -77,6 +87,14 @@ impl SimEvent {
             _ => None,
         }
     }
+
+    /// Why, for the events that decide the outcome.
+    pub fn reason(&self) -> Option<RunReason> {
+        match self {
+            SimEvent::Gripped { reason, .. } | SimEvent::TimedOut { reason, .. } => Some(*reason),
+            _ => None,
+        }
+    }
 }
 
 /// The robot and its world, as one thing the `sim` process advances.
@@ -91,6 +109,8 @@ pub struct Simulator {
     grasped_at_s: Option<f64>,
     decided: bool,
     time_limit_s: f64,
+    min_area_px: u32,
+    diagnosis: Diagnosis,
     rx: Vec<u8>,
     tx: Vec<u8>,
     events: VecDeque<SimEvent>,
@@ -124,6 +144,8 @@ impl Simulator {
             grasped_at_s: None,
             decided: false,
             time_limit_s: scenario.time_limit.as_secs_f64(),
+            min_area_px: controller.segment.min_area_px(),
+            diagnosis: Diagnosis::new(0),
             rx: Vec::with_capacity(256),
             tx: Vec::with_capacity(256),
             events: VecDeque::with_capacity(8),
@@ -134,6 +156,27 @@ impl Simulator {
     pub fn start(&mut self, now_ns: u64) {
         self.mc = MainController::new(self.firmware, self.body.joint_laws(), now_ns);
         self.last_ns = now_ns;
+        self.diagnosis = Diagnosis::new(now_ns);
+    }
+
+    /// A blob pair segment published (for the outcome's reason).
+    pub fn observe_blobs(&mut self, pair: &BlobPair) {
+        self.diagnosis.observe_blobs(pair);
+    }
+
+    /// An estimate triangulate published, read at `now_ns` (for the outcome's reason).
+    pub fn observe_estimate(&mut self, estimate: &TargetEstimate, now_ns: u64) {
+        self.diagnosis.observe_estimate(estimate, now_ns);
+    }
+
+    /// A command control published (for the outcome's reason).
+    pub fn observe_command(&mut self, command: &ActuatorCommand) {
+        self.diagnosis.observe_command(command);
+    }
+
+    /// What the pipeline was seen to do so far.
+    pub fn diagnosis(&self) -> &Diagnosis {
+        &self.diagnosis
     }
 
     /// The body.
@@ -186,10 +229,13 @@ impl Simulator {
             Some(GraspEvent::Missed {
                 distance_mm,
                 pitch_error_rad,
-            }) => self.events.push_back(SimEvent::Missed {
-                distance_mm,
-                pitch_error_rad,
-            }),
+            }) => {
+                self.diagnosis.observe_miss();
+                self.events.push_back(SimEvent::Missed {
+                    distance_mm,
+                    pitch_error_rad,
+                })
+            }
             Some(GraspEvent::Released) => {
                 self.grasped_at_s = None;
                 self.events.push_back(SimEvent::Released);
@@ -206,12 +252,24 @@ impl Simulator {
             self.events.push_back(SimEvent::Gripped {
                 held_s: GRIP_HOLD.as_secs_f64(),
                 time_s,
+                reason: self.diagnosis.gripped(time_s),
             });
         } else if time_s >= self.time_limit_s {
             self.decided = true;
+            let robot = truth_of(&state);
+            let distance_mm = self.world.target_distance_mm(&robot);
+            let target = self.world.target_world_mm();
+            let scene = Scene {
+                led_radius_mm: self.world.target_shape().radius_mm(),
+                range_mm: (target[0] - robot.pose.x_mm).hypot(target[1] - robot.pose.y_mm),
+                gripper_distance_mm: distance_mm,
+                min_area_px: self.min_area_px,
+                time_limit_s: self.time_limit_s,
+            };
             self.events.push_back(SimEvent::TimedOut {
                 time_limit_s: self.time_limit_s,
-                distance_mm: self.world.target_distance_mm(&truth_of(&state)),
+                distance_mm,
+                reason: self.diagnosis.at_time_limit(now_ns, &scene),
             });
         }
     }

@@ -12,7 +12,7 @@ use momac_sim::main_controller::FirmwareConfig;
 use momac_sim::scenario::{Scenario, parse_scenario};
 use momac_sim::simulator::{GRIP_HOLD, PHYSICS_TICK, SimEvent, Simulator};
 use momac_types::config::{ControllerConfig, RobotConfig};
-use momac_types::msg::RunOutcome;
+use momac_types::msg::{OutcomeReason, RunOutcome};
 
 const MS: u64 = 1_000_000;
 const BAUD: u32 = 38_400;
@@ -177,12 +177,16 @@ fn the_time_limit_fails_the_run_once() {
     let Some(SimEvent::TimedOut {
         time_limit_s,
         distance_mm,
+        reason,
     }) = ev.iter().find(|e| e.outcome().is_some())
     else {
         panic!("{ev:?}")
     };
     assert_eq!(*time_limit_s, 1.0);
     assert!(distance_mm.is_finite());
+    // Nothing of the pipeline was fed: the target was never seen, and the reason says why.
+    assert_eq!(reason.code(), Some(OutcomeReason::NeverSeen), "{reason}");
+    assert!(reason.detail().contains("no blob pair"), "{reason}");
 }
 
 #[test]
@@ -214,10 +218,16 @@ fn a_grip_held_long_enough_succeeds_the_run_once() {
         .unwrap_or_else(|| panic!("no grasp: {ev:?}"));
     let outcomes: Vec<_> = ev.iter().filter_map(SimEvent::outcome).collect();
     assert_eq!(outcomes, [RunOutcome::Success]);
-    let Some(SimEvent::Gripped { held_s, time_s }) = ev.iter().find(|e| e.outcome().is_some())
+    let Some(SimEvent::Gripped {
+        held_s,
+        time_s,
+        reason,
+    }) = ev.iter().find(|e| e.outcome().is_some())
     else {
         panic!("{ev:?}")
     };
+    assert_eq!(reason.code(), Some(OutcomeReason::Gripped), "{reason}");
+    assert_eq!(reason.duration_ms, (*time_s * 1e3).round() as u32);
     assert_eq!(*held_s, GRIP_HOLD.as_secs_f64());
     assert!(
         *time_s - grasped >= GRIP_HOLD.as_secs_f64(),

@@ -681,6 +681,13 @@ pub struct HeartbeatJson {
     pub run_done: bool,
     /// With `run_done`: `success` or `failure` (empty before).
     pub run_outcome: String,
+    /// With `run_done`: why, as a code name (`never_seen`, `lost`, …; empty when none given).
+    #[serde(default)]
+    pub run_reason: String,
+    /// With `run_done`: why, as one line (`the target was lost for 4.3 s until the end (…)`;
+    /// empty when none given).
+    #[serde(default)]
+    pub run_reason_text: String,
     /// Heartbeat counter since start, from 0.
     pub sequence: u64,
     /// Monotonic time of sending, ns.
@@ -698,6 +705,11 @@ impl From<&Heartbeat> for HeartbeatJson {
             run_outcome: match h.run_outcome {
                 0 => String::new(),
                 c => code_name(RunOutcome::from_code(c), c),
+            },
+            run_reason: h.run_reason.name().to_owned(),
+            run_reason_text: match h.run_reason.reason {
+                0 => String::new(),
+                _ => h.run_reason.to_string(),
             },
             sequence: h.sequence,
             stamp_ns: h.stamp_ns,

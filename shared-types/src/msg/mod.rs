@@ -25,7 +25,10 @@ pub use channel::{Channel, ChannelQos};
 pub use command::{ActuatorCommand, JointLaw, Phase};
 pub use estimate::{Predictor, TargetEstimate, Triangulation};
 pub use frame::{Encoding, FrameSource, StereoFrameHeader};
-pub use stats::{Heartbeat, LatencySummary, ProcessName, ProcessStats, RunOutcome};
+pub use stats::{
+    Heartbeat, LatencySummary, OutcomeReason, ProcessName, ProcessStats, REASON_DETAIL_BYTES,
+    RunOutcome, RunReason,
+};
 pub use telemetry::{NodeTelemetry, RobotTelemetry};
 pub use trace::{Stage, Trace};
 pub use world::{MAX_DISTRACTORS, WorldTruth};

@@ -25,13 +25,17 @@ pub(crate) fn run(args: &Args) -> Result<(), Failure> {
         e => Failure::Runtime(anyhow!(e)),
     })?;
     println!(
-        "{}: {} figures ({} without data), {} messages over {:.1} s; outcome {}{}",
+        "{}: {} figures ({} without data), {} messages over {:.1} s; outcome {}{}{}",
         s.path.display(),
         s.figures.len() - s.skipped.len(),
         s.skipped.len(),
         s.messages,
         s.duration_s,
         s.outcome,
+        s.reason
+            .as_deref()
+            .map(|r| format!(": {r}"))
+            .unwrap_or_default(),
         s.time_to_grip_s
             .map(|t| format!(", gripped after {t:.1} s"))
             .unwrap_or_default()

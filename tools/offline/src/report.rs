@@ -38,6 +38,9 @@ pub struct ReportSummary {
     pub skipped: Vec<String>,
     /// `success`, `failure`, or how the outcome is unknown (from the `run_done` heartbeat).
     pub outcome: String,
+    /// Why, as one line: what the process that ended the run announced, else what launch
+    /// wrote in the session's `report.json` (a process given up, a Ctrl-C).
+    pub reason: Option<String>,
     /// Seconds from the first message to the grip (world truth's `grasped`, else the first
     /// command in phase `gripped`).
     pub time_to_grip_s: Option<f64>,
@@ -95,6 +98,17 @@ pub fn default_output(session: &Path) -> PathBuf {
     }
 }
 
+/// The reason launch wrote in a session folder's `report.json` (`run.reason_text`), if any:
+/// launch's own reasons (a required process given up, a Ctrl-C) are in no recorded heartbeat.
+fn launch_reason(session: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(session.join("report.json")).ok()?;
+    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+    json["run"]["reason_text"]
+        .as_str()
+        .filter(|r| !r.is_empty())
+        .map(str::to_owned)
+}
+
 /// Reads the session at `session` (a folder holding the recording files, in it or in its
 /// `recording/` subfolder, or one `.mcap`) and writes its report to `out` (default:
 /// [`default_output`]).
@@ -104,7 +118,10 @@ pub fn write_report(session: &Path, out: Option<&Path>) -> Result<ReportSummary,
         source,
     })?;
     let geo = analysis::Geometry::of(&rec);
-    let summary = analysis::Summary::of(&rec);
+    let mut summary = analysis::Summary::of(&rec);
+    if summary.reason.is_none() {
+        summary.reason = launch_reason(session);
+    }
     let lat = analysis::Latencies::of(&rec);
     let (vision_ms, control_ms) = analysis::periods_ms(&rec);
     let figs = figures::all(&figures::Inputs {
@@ -139,6 +156,7 @@ pub fn write_report(session: &Path, out: Option<&Path>) -> Result<ReportSummary,
             .map(|f| f.title.to_owned())
             .collect(),
         outcome: summary.outcome.clone(),
+        reason: summary.reason.clone(),
         time_to_grip_s: summary.time_to_grip_s,
         messages: rec.messages,
         duration_s: rec.duration_s,

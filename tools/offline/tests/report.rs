@@ -17,7 +17,7 @@ use momac_recording_schema::topics::{self, Topic};
 use momac_types::geometry::{ArmGeometry, PotCalibration};
 use momac_types::msg::{
     self, ActuatorCommand, Heartbeat, Phase, ProcessName, ProcessStats, RobotTelemetry, RunOutcome,
-    Stage, TargetEstimate, Trace, WorldTruth,
+    RunReason, Stage, TargetEstimate, Trace, WorldTruth,
 };
 
 /// Monotonic time of the first sample, ns.
@@ -275,6 +275,11 @@ fn simulate(opt: Options) -> Out {
                     ready: 1,
                     run_done: u8::from(done),
                     run_outcome: if done { RunOutcome::Success.code() } else { 0 },
+                    run_reason: if done {
+                        RunReason::gripped(12.5)
+                    } else {
+                        RunReason::default()
+                    },
                     sequence: secs,
                     stamp_ns: t,
                     ..Heartbeat::default()
@@ -470,6 +475,10 @@ fn a_simulated_run_gets_every_figure_and_the_right_summary() {
     assert_eq!(s.figures, TITLES);
     assert!(s.skipped.is_empty(), "skipped: {:?}", s.skipped);
     assert_eq!(s.outcome, "success");
+    assert_eq!(
+        s.reason.as_deref(),
+        Some("the target was gripped after 12.5 s")
+    );
     let want = (grip_ns - M0) as f64 * 1e-9;
     let got = s.time_to_grip_s.unwrap();
     assert!((got - want).abs() < 1e-6, "time to grip {got} vs {want}");
@@ -616,8 +625,21 @@ fn a_session_with_only_stats_still_gets_a_page() {
     .filter(|m| m.topic == topics::STATS)
     .collect();
     write_mcap(&session, msgs, 1);
+    // No heartbeat says why the run ended; launch's report.json does (a process given up).
+    let why = "sim was given up, and the run cannot do without it (exited 2 (bad configuration))";
+    std::fs::write(
+        session.join("report.json"),
+        serde_json::json!({ "run": { "reason_text": why } }).to_string(),
+    )
+    .unwrap();
     let s = write_report(&session, None).unwrap();
     keep(&s.path, "stats-only.html");
+    assert_eq!(s.reason.as_deref(), Some(why));
+    assert!(
+        std::fs::read_to_string(&s.path)
+            .unwrap()
+            .contains("sim was given up")
+    );
     assert_eq!(s.figures, TITLES);
     assert_eq!(
         s.skipped.len(),

@@ -56,7 +56,7 @@ fn main() -> ExitCode {
     momac_harness::init_logging();
     let args = Args::parse();
     let opts = args.process.clone().named("bridge");
-    momac_harness::exit_code("bridge", load(&args), |s| run(opts, s))
+    momac_harness::exit_code_for(opts, load(&args), run)
 }
 
 fn run(opts: ProcessOptions, s: Settings) -> Result<()> {

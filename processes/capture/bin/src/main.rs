@@ -163,7 +163,7 @@ fn main() -> ExitCode {
     momac_harness::init_logging();
     let args = Args::parse();
     let opts = args.process.clone().named("capture");
-    momac_harness::exit_code("capture", load(&args), |s| run(opts, s))
+    momac_harness::exit_code_for(opts, load(&args), run)
 }
 
 fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {

@@ -52,7 +52,7 @@ fn main() -> ExitCode {
     let opts = args.process.clone().named("control");
     let trigger = args.trigger;
     let load = || -> Result<Config, ConfigError> { Config::load(&args.config.paths()) };
-    momac_harness::exit_code("control", load(), |c| run(opts, c, trigger))
+    momac_harness::exit_code_for(opts, load(), |opts, c| run(opts, c, trigger))
 }
 
 fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {

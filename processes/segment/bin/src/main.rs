@@ -39,7 +39,7 @@ fn main() -> ExitCode {
     momac_harness::init_logging();
     let args = Args::parse();
     let opts = args.process.clone().named("segment");
-    momac_harness::exit_code("segment", load(&args), |s| run(opts, s))
+    momac_harness::exit_code_for(opts, load(&args), run)
 }
 
 fn run(opts: ProcessOptions, cfg: SegmentConfig) -> Result<()> {

@@ -18,7 +18,7 @@ use momac_sim::scenario::{self, Scenario};
 use momac_sim::settings::{self, SimSettings};
 use momac_sim::simulator::{PHYSICS_TICK, SimEvent, Simulator};
 use momac_types::config::{self, ConfigError};
-use momac_types::msg::WorldTruth;
+use momac_types::msg::{ActuatorCommand, BlobPair, TargetEstimate, WorldTruth};
 use tracing::{error, info, warn};
 
 /// The simulated robot behind a pseudo-terminal.
@@ -73,7 +73,7 @@ fn main() -> ExitCode {
     momac_harness::init_logging();
     let args = Args::parse();
     let opts = args.process.clone().named("sim");
-    momac_harness::exit_code("sim", load(&args), |s| run(opts, s))
+    momac_harness::exit_code_for(opts, load(&args), run)
 }
 
 fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
@@ -93,6 +93,11 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
 
     let process = Process::start(opts)?;
     let truth_pub = process.publisher::<WorldTruth>()?;
+    // What the pipeline saw and did, for the reason of the outcome (read every physics tick:
+    // no wake of their own).
+    let blobs = process.subscriber::<BlobPair>()?;
+    let estimates = process.subscriber::<TargetEstimate>()?;
+    let commands = process.subscriber::<ActuatorCommand>()?;
     let pty = Pty::open(&s.serial.port).with_context(|| {
         format!(
             "sim: creating the pseudo-terminal at {}",
@@ -127,6 +132,9 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 sim.from_pc(&buf[..n], now);
             },
             Wake::Timer(t) if t == tick => {
+                blobs.drain(|p| sim.observe_blobs(p));
+                estimates.drain(|e| sim.observe_estimate(e, now));
+                commands.drain(|c| sim.observe_command(c));
                 sim.step_physics(now);
                 lp.stats().loop_tick(now);
             }
@@ -143,8 +151,8 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 pty.discard_unread();
             }
             report(&event, &s.scenario);
-            if let Some(outcome) = event.outcome() {
-                lp.process().announce_done(outcome)?;
+            if let (Some(outcome), Some(reason)) = (event.outcome(), event.reason()) {
+                lp.process().announce_done_because(outcome, reason)?;
             }
         }
         let to_pc = sim.to_pc();
@@ -171,6 +179,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         sim.decode_counts().bad_frames()
     );
     drop(lp);
+    drop((blobs, estimates, commands));
     drop(pty);
     process.shutdown();
     Ok(())
@@ -193,14 +202,15 @@ fn report(event: &SimEvent, scenario: &Scenario) {
             pitch_error_rad.to_degrees()
         ),
         SimEvent::Released => info!("sim: target released"),
-        SimEvent::Gripped { held_s, time_s } => {
+        SimEvent::Gripped { held_s, time_s, .. } => {
             info!("sim: the target is gripped (held {held_s:.1} s); run done at {time_s:.2} s")
         }
         SimEvent::TimedOut {
             time_limit_s,
             distance_mm,
+            reason,
         } => error!(
-            "sim: time limit {time_limit_s:.0} s of scenario {:?} passed without a grip; target {distance_mm:.0} mm from the gripping point",
+            "sim: time limit {time_limit_s:.0} s of scenario {:?} passed without a grip; target {distance_mm:.0} mm from the gripping point: {reason}",
             scenario.name
         ),
         SimEvent::WatchdogTripped { watchdog } => {

@@ -36,7 +36,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let opts = args.process.clone().named("triangulate");
     let load = || -> Result<Config, ConfigError> { Config::load(&args.config.paths()) };
-    momac_harness::exit_code("triangulate", load(), |c| run(opts, c))
+    momac_harness::exit_code_for(opts, load(), run)
 }
 
 fn run(opts: ProcessOptions, config: Config) -> Result<()> {

@@ -136,6 +136,8 @@ pub(crate) struct Summary {
     pub outcome: String,
     /// Who announced it.
     pub outcome_by: Option<String>,
+    /// Why, as one line (from the `run_done` heartbeat, else the session's `report.json`).
+    pub reason: Option<String>,
     /// Seconds from the first message to the grip.
     pub time_to_grip_s: Option<f64>,
     /// What the grip time was read from.
@@ -180,6 +182,7 @@ impl Summary {
                     h.msg.run_outcome.clone()
                 };
                 s.outcome_by = Some(h.msg.process.clone());
+                s.reason = Some(h.msg.run_reason_text.clone()).filter(|r| !r.is_empty());
             }
             None => s.outcome = "not announced (no run_done heartbeat)".to_owned(),
         }

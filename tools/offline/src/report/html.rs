@@ -116,6 +116,9 @@ pub(crate) fn page(p: &Page<'_>) -> String {
         "Outcome",
         &format!("<span{class}>{}</span>{by}", esc(&s.outcome)),
     );
+    if let Some(reason) = &s.reason {
+        row(&mut out, "Reason", &esc(reason));
+    }
     row(
         &mut out,
         "Time to grip",
