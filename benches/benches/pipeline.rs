@@ -274,7 +274,7 @@ restart = "never"
     let control_args = if v.on_estimate {
         r#"args = ["--trigger", "estimate"]"#
     } else {
-        ""
+        r#"args = ["--trigger", "period"]"#
     };
     text += &format!(
         "\n[[process]]\nname = \"control\"\nbinary = \"control\"\n{control_args}\npriority = 70\n{}",

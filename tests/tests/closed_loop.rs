@@ -367,6 +367,26 @@ fn assert_gripped(f: &Finished, limit_s: f64) -> Outcome {
     o
 }
 
+/// As [`assert_gripped`], for a target that keeps moving: the platform follows it through
+/// the grasp, so it may be moving at up to the target's speed then.
+fn assert_gripped_moving(f: &Finished, limit_s: f64) -> Outcome {
+    let o = outcome(&f.truths);
+    println!("{o:?}");
+    assert_eq!(
+        f.code,
+        Some(0),
+        "launch:\n{}\ncontrol:\n{}",
+        f.log,
+        f.process_log("control")
+    );
+    let t = o
+        .grasped_at_s
+        .unwrap_or_else(|| panic!("never grasped:\n{}", f.log));
+    assert!(t < limit_s, "grasped at {t:.1} s, limit {limit_s} s");
+    assert_eq!(f.report["run"]["outcome"], "success", "{}", f.report);
+    o
+}
+
 #[test]
 fn the_default_scenario_orients_approaches_and_grips() {
     let trial = Trial::start(
@@ -400,6 +420,8 @@ fn the_thesis_timing_grips() {
         &Setup {
             scenario: "config/scenarios/static-1500-ahead.toml",
             timing: Some("config/timing-thesis.toml"),
+            // A command every control period, as the thesis (launch/thesis.toml).
+            control_args: &["--trigger", "period"],
             ..Setup::default()
         },
     );
@@ -496,6 +518,77 @@ fn an_elongated_target_is_gripped_with_the_gripper_vertical() {
         (pitch_deg + 90.0).abs() < 15.0,
         "gripper pitch {pitch_deg:.1}°"
     );
+}
+
+#[test]
+fn search_finds_a_target_behind_the_robot_and_grips_it() {
+    let trial = Trial::start(
+        "cl-behind",
+        &Setup {
+            scenario: "config/scenarios/static-1500-behind.toml",
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    let o = assert_gripped(&f, 60.0);
+    let first = f.truths.first().unwrap();
+    assert!(
+        bearing_rad(first).abs() > 150f64.to_radians(),
+        "the target starts behind: {o:?}"
+    );
+    assert!(f.process_log("control").contains("Search → Approach"));
+}
+
+/// A target crossing in front at 40 mm/s, never stopping: gripped, with one Approach → Reach.
+#[test]
+fn a_target_crossing_at_40_mm_s_is_gripped() {
+    let trial = Trial::start(
+        "cl-crossing",
+        &Setup {
+            scenario: "config/scenarios/line-crossing-40.toml",
+            ..Setup::default()
+        },
+    );
+    let f = trial.finish(Duration::from_secs(90));
+    let o = assert_gripped_moving(&f, 60.0);
+    let moved = target_travel_mm(&f.truths);
+    assert!(moved > 300.0, "the target moved only {moved:.0} mm: {o:?}");
+    let control = f.process_log("control");
+    let cycles = control.matches("Reach → Approach").count();
+    assert!(
+        cycles <= 1,
+        "Reach gave the target back {cycles} times:\n{control}"
+    );
+}
+
+/// A target 900 mm above the floor, seen from 3 m: control's verdict says it is unreachable
+/// while it is still in view.
+#[test]
+fn a_target_above_the_reach_gets_a_verdict() {
+    let trial = Trial::start(
+        "cl-unreachable",
+        &Setup {
+            scenario: "config/scenarios/static-unreachable-high.toml",
+            ..Setup::default()
+        },
+    );
+    let sessions = trial.run.dir.join("sessions");
+    let log = || -> String {
+        std::fs::read_dir(&sessions)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| std::fs::read_to_string(e.path().join("logs/control.log")).unwrap_or_default())
+            .collect()
+    };
+    wait_until(Duration::from_secs(40), "control's verdict", || {
+        log()
+            .contains("verdict: the target is unreachable")
+            .then_some(())
+    });
+    let f = trial.stop();
+    assert!(f.process_log("control").contains("above the highest point"));
+    assert!(f.truths.iter().all(|t| !t.is_grasped()));
 }
 
 /// Without prediction, at the thesis's timing and high wheel gains, the heading oscillates
@@ -746,9 +839,10 @@ fn an_idle_pipeline_uses_almost_no_cpu() {
         .unwrap()
         .replace(
             "position_mm = [1650.0, 39.0, 150.0]",
-            "position_mm = [-1650.0, 39.0, 150.0]",
+            "position_mm = [1650.0, 39.0, 3000.0]",
         );
-    let scenario = run_dir.join("behind.toml");
+    // 3 m up: above the cameras' view from anywhere the search turns the robot to.
+    let scenario = run_dir.join("overhead.toml");
     std::fs::write(&scenario, text).unwrap();
     let _alone = alone();
     let trial = Trial::start(

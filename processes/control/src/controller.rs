@@ -10,7 +10,7 @@ use momac_types::msg::{ActuatorCommand, JointLaw, Phase, TargetEstimate, Trace};
 use nalgebra::Point3;
 
 use crate::arm::{ArmSolver, GripShape, JointTarget, ReachError};
-use crate::platform::{PlatformLaws, WheelSpeeds, floor_distance_mm};
+use crate::platform::{PlatformLaws, TrackingState, WheelSpeeds, floor_distance_mm};
 use crate::reference::{ReferenceColumnModel, in_common_field_of_view, target_column_px};
 use crate::sequencer::{ArmMode, Decision, Observation, PlatformMode, Sequencer};
 use crate::workspace::{CooperativeShare, Measurement};
@@ -19,6 +19,51 @@ use crate::workspace::{CooperativeShare, Measurement};
 /// mid-scale. They carry no meaning (`ARM_ACTIVE` is clear until the arm tracks), they only
 /// keep the field a legal reading.
 pub const UNCOMMANDED_JOINT_COUNTS: [u16; 2] = [512, 512];
+
+/// What control has concluded about the run, once it is certain
+/// ([`Controller::verdict`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// The target can never be gripped: no platform position brings it into the efficient
+    /// workspace (arm reach ∩ both cameras' view, fig 7.16).
+    Unreachable {
+        /// Why, in a few words (for the run's outcome and the log).
+        why: &'static str,
+    },
+}
+
+/// How far outside the reachable height band a target must be seen before it counts as out
+/// of it, mm: triangulation noise at a few metres must not condemn a target at the band's edge.
+const HEIGHT_MARGIN_MM: f64 = 20.0;
+
+/// The grid the reachable height band is found on, mm.
+const BAND_STEP_MM: f64 = 5.0;
+
+/// The heights of `Fm` (y, up) at which a target in the arm plane is in the efficient
+/// workspace at *some* floor distance: the arm reaches it and both cameras see it. Only the
+/// height decides, as the platform can bring the target to any floor distance and bearing.
+/// `None` when no height is (a robot that can never grip).
+pub fn reachable_height_band_mm(robot: &RobotConfig, rig: &StereoRig) -> Option<(f64, f64)> {
+    let arm = ArmSolver::new(robot);
+    let reach = robot.arm().reach_mm();
+    let floor = -robot.mount().height_mm;
+    let d2 = robot.mount().plane_offset_mm;
+    let steps = |from: f64, to: f64| {
+        let n = ((to - from) / BAND_STEP_MM).ceil().max(0.0) as usize;
+        (0..=n).map(move |i| from + i as f64 * BAND_STEP_MM)
+    };
+    let mut band: Option<(f64, f64)> = None;
+    for y in steps(floor, reach) {
+        let seen = steps(0.0, reach).any(|x| {
+            let p = Point3::new(x, y, d2);
+            arm.solve(&p).is_ok() && in_common_field_of_view(rig, &p)
+        });
+        if seen {
+            band = Some(band.map_or((y, y), |(lo, _)| (lo, y)));
+        }
+    }
+    band
+}
 
 /// The control stage: platform laws, reference column, arm IK and the task sequencer behind
 /// one `step`.
@@ -52,6 +97,18 @@ pub struct Controller {
     measured: Option<(u64, [u16; 2])>,
     /// Shape and image orientation of the last valid target (wrist pitch and roll).
     grip: (GripShape, f64),
+    /// The tracking laws' integrals.
+    tracking: TrackingState,
+    /// Rim speed of the search rotation, mm/s (`ω·b/2`).
+    search_rim_mm_s: f64,
+    /// The vehicle frame from the arm frame (bearings are the vehicle's).
+    vehicle_from_arm: nalgebra::Isometry3<f64>,
+    /// Heights (Fm y) at which some platform position puts the target in reach and view.
+    height_band_mm: Option<(f64, f64)>,
+    unreachable_after: Duration,
+    /// A target seen out of the height band: `(since, last)` measurement instants and why.
+    out_of_band: Option<(u64, u64, &'static str)>,
+    verdict: Option<Verdict>,
 }
 
 /// What one valid estimate says, worked out once per tick.
@@ -83,7 +140,7 @@ impl Controller {
             ),
             rig: rig.clone(),
             arm: ArmSolver::new(robot),
-            sequencer: Sequencer::new(s),
+            sequencer: Sequencer::new(s, &cfg.search),
             share: CooperativeShare::new(s.workspace_limit_mm(), p.max_speed_mm_s()),
             mode: s.mode(),
             joint_law: cfg.joints.law,
@@ -93,7 +150,71 @@ impl Controller {
             held: None,
             measured: None,
             grip: (GripShape::Compact, 0.0),
+            tracking: TrackingState::default(),
+            search_rim_mm_s: 0.5 * cfg.search.turn_rate_rad_s() * robot.drive().track_width_mm,
+            vehicle_from_arm: robot.mount().vehicle_from_arm(),
+            height_band_mm: reachable_height_band_mm(robot, rig),
+            unreachable_after: s.unreachable_after(),
+            out_of_band: None,
+            verdict: None,
         }
+    }
+
+    /// What control has concluded about the run: `Some` once it is certain the target can
+    /// never be gripped — seen steadily for `sequencer.unreachable_after_ms` at a height no
+    /// platform position brings into reach and view ([`reachable_height_band_mm`]). Pure: it
+    /// reads what [`Controller::step`] saw; once given, it stays.
+    pub fn verdict(&self) -> Option<Verdict> {
+        self.verdict
+    }
+
+    /// Weighs one fresh sighting for the verdict.
+    fn judge(&mut self, seen: &Seen) {
+        if self.verdict.is_some() {
+            return;
+        }
+        let t = seen.estimate.measured_ns();
+        let y = seen.target_arm_mm.y;
+        let why = match self.height_band_mm {
+            None => Some("no height is both in the arm's reach and in both cameras' view"),
+            Some((_, hi)) if y > hi + HEIGHT_MARGIN_MM => {
+                Some("above the highest point the arm reaches in both cameras' view")
+            }
+            Some((lo, _)) if y < lo - HEIGHT_MARGIN_MM => {
+                Some("below the lowest point the arm reaches in both cameras' view")
+            }
+            _ => None,
+        };
+        let Some(why) = why else {
+            self.out_of_band = None;
+            return;
+        };
+        let gap_ok =
+            |last: u64| u128::from(t.saturating_sub(last)) <= self.feedback_timeout.as_nanos();
+        let since = match self.out_of_band {
+            Some((since, last, w)) if w == why && gap_ok(last) => since,
+            _ => t,
+        };
+        self.out_of_band = Some((since, t, why));
+        if u128::from(t.saturating_sub(since)) >= self.unreachable_after.as_nanos() {
+            self.verdict = Some(Verdict::Unreachable { why });
+        }
+    }
+
+    /// The target's bearing from the vehicle's heading (rad, positive left) and its rate
+    /// (rad/s, 0 without a velocity).
+    fn bearing(&self, e: &TargetEstimate, p_arm: &Point3<f64>) -> (f64, f64) {
+        let p = self.vehicle_from_arm * p_arm;
+        let bearing = p.y.atan2(p.x);
+        let r2 = p.x * p.x + p.y * p.y;
+        let rate = if e.has(est::VELOCITY_VALID) && r2 > 1.0 {
+            let v = self.vehicle_from_arm * nalgebra::Vector3::from(e.velocity_arm_mm_s);
+            (p.x * v.y - p.y * v.x) / r2
+        } else {
+            0.0
+        };
+        let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
+        (finite(bearing), finite(rate))
     }
 
     /// The sequencer's current phase.
@@ -146,6 +267,7 @@ impl Controller {
     }
 
     fn observation(&self, now_ns: u64, seen: &Seen) -> Observation {
+        let (bearing_rad, bearing_rate_rad_s) = self.bearing(&seen.estimate, &seen.target_arm_mm);
         let wrist = match self.fresh_measured(now_ns) {
             Some(counts) => Some(self.arm.wrist_from_counts(counts)),
             None => seen
@@ -163,6 +285,8 @@ impl Controller {
             floor_distance_mm: seen.floor_distance_mm,
             in_workspace: seen.solution.is_ok() && seen.in_fov,
             wrist_error_mm: wrist.map(|w| (w - seen.target_arm_mm).norm()),
+            bearing_rad,
+            bearing_rate_rad_s,
         }
     }
 
@@ -204,18 +328,32 @@ impl Controller {
             trace
         };
         let seen = seen.filter(|_| !decision.target_lost);
+        if let Some(seen) = &seen {
+            self.judge(seen);
+        }
         self.command(now_ns, trace, &decision, seen.as_ref())
     }
 
     fn wheels(&mut self, now_ns: u64, decision: &Decision, seen: Option<&Seen>) -> WheelSpeeds {
+        let rotate =
+            |d: momac_types::config::TurnDirection, rim: f64| WheelSpeeds::mix(0.0, d.sign() * rim);
         let Some(seen) = seen else {
             self.share.reset();
+            self.tracking.reset();
+            let wheels = match decision.platform {
+                PlatformMode::Rotate(d) => rotate(d, self.search_rim_mm_s),
+                _ => WheelSpeeds::STOPPED,
+            };
             self.share.record_command(now_ns, 0.0);
-            return WheelSpeeds::STOPPED;
+            return wheels;
         };
-        let turn = match (seen.target_column_px, seen.reference_column_px) {
-            (Some(t), Some(r)) => self.laws.turn_mm_s(t, r),
-            _ => 0.0,
+        self.tracking
+            .observe_distance(seen.estimate.measured_ns(), seen.floor_distance_mm);
+        let columns = seen.target_column_px.zip(seen.reference_column_px);
+        let laws = self.laws;
+        let turn = |tracking: &mut TrackingState| match columns {
+            Some((t, r)) => laws.turn_tracking_mm_s(tracking, now_ns, t, r),
+            None => 0.0,
         };
         // The share follows every new measurement, whatever the phase, so that it has a
         // previous one to difference against the moment cooperative Reach begins.
@@ -229,13 +367,32 @@ impl Controller {
         } else {
             0.0
         };
+        let mut tracking = self.tracking;
         let wheels = match decision.platform {
-            PlatformMode::Stopped => WheelSpeeds::STOPPED,
-            PlatformMode::Approach => {
-                WheelSpeeds::mix(self.laws.forward_mm_s(seen.floor_distance_mm), turn)
+            PlatformMode::Stopped => {
+                tracking.reset();
+                WheelSpeeds::STOPPED
             }
-            PlatformMode::Share => WheelSpeeds::mix(shared, turn),
+            PlatformMode::Rotate(d) => {
+                tracking.reset();
+                rotate(d, self.search_rim_mm_s)
+            }
+            PlatformMode::Approach => {
+                let dw = turn(&mut tracking);
+                let v = laws.forward_approach_mm_s(&mut tracking, now_ns, seen.floor_distance_mm);
+                WheelSpeeds::mix(v, dw)
+            }
+            PlatformMode::Track => {
+                let dw = turn(&mut tracking);
+                let v = laws.forward_tracking_mm_s(&mut tracking, now_ns, seen.floor_distance_mm);
+                WheelSpeeds::mix(v, dw)
+            }
+            PlatformMode::Share => {
+                let dw = turn(&mut tracking);
+                WheelSpeeds::mix(shared, dw)
+            }
         };
+        self.tracking = tracking;
         self.share
             .record_command(now_ns, 0.5 * (wheels.left_mm_s + wheels.right_mm_s));
         wheels
@@ -275,7 +432,10 @@ impl Controller {
         }
         if decision.target_lost {
             flags |= cmd::TARGET_LOST;
-            if decision.phase != Phase::Gripped {
+            // Stop, unless turning in place to look for the target (Stop would zero the
+            // wheels) or holding a grip.
+            let rotating = matches!(decision.platform, PlatformMode::Rotate(_));
+            if decision.phase != Phase::Gripped && !rotating {
                 flags |= cmd::STOP;
             }
         }
@@ -316,7 +476,10 @@ mod tests {
 
     fn controller(mode: SequencerMode) -> Controller {
         let cfg = ControllerConfig {
-            sequencer: SequencerConfig::default().with_mode(mode),
+            sequencer: SequencerConfig::default()
+                .with_mode(mode)
+                .with_close_time(Duration::from_millis(500))
+                .unwrap(),
             ..ControllerConfig::default()
         };
         Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg)
@@ -348,14 +511,18 @@ mod tests {
     }
 
     #[test]
-    fn search_without_a_target_stops_and_numbers_the_commands() {
+    fn search_without_a_target_rotates_and_numbers_the_commands() {
         let mut c = controller(SequencerMode::Sequential);
+        // The default: left at 20°/s, rim speeds ±ω·b/2 on the 320 mm track.
+        let rim = 0.5 * 20f64.to_radians() * 320.0;
         for k in 1..=3 {
             let out = c.step(k * 60 * MS, None);
             assert_eq!(out.sequence, k as u32);
             assert_eq!(out.phase(), Some(Phase::Search));
-            assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0]);
-            assert!(out.has(cmd::STOP) && out.has(cmd::TARGET_LOST) && !out.has(cmd::ARM_ACTIVE));
+            let [l, r] = out.wheel_rim_mm_s;
+            assert!((l + rim).abs() < 1e-9 && (r - rim).abs() < 1e-9, "{l} {r}");
+            assert!(!out.has(cmd::STOP), "Stop would zero the wheels");
+            assert!(out.has(cmd::TARGET_LOST) && !out.has(cmd::ARM_ACTIVE));
             assert_eq!(out.trace, Trace::default());
             assert_eq!(out.joint_law(), Some(JointLaw::PBias));
             assert_eq!(out.servo_pulse_us[2], 1000, "fingers open");
@@ -380,13 +547,16 @@ mod tests {
     }
 
     #[test]
-    fn sequential_reach_stops_the_platform_and_grips_after_the_dwell() {
+    fn sequential_reach_tracks_the_target_and_grips_after_the_dwell() {
         let mut c = controller(SequencerMode::Sequential);
         let p = [480.0, -100.0, 0.0]; // in the arm plane, inside d_r and reach
         let mut t = 0;
         let out = c.step(t * MS, Some(&estimate(1, t, p)));
         assert_eq!(out.phase(), Some(Phase::Reach));
-        assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0]);
+        // 20 mm inside d_r: backs off slowly (the linear law both ways while the arm works),
+        // no turn (in line).
+        let [l, r] = out.wheel_rim_mm_s;
+        assert!((l + 12.5).abs() < 1e-9 && (l - r).abs() < 1e-9, "{l} {r}");
         assert!(out.has(cmd::ARM_ACTIVE) && !out.has(cmd::OUT_OF_REACH));
         let arm = ArmSolver::new(&RobotConfig::default());
         let wrist = arm.wrist_from_counts(out.joint_ref_counts);
@@ -396,7 +566,14 @@ mod tests {
         while t < 1200 {
             t += 60;
             let out = c.step(t * MS, Some(&estimate(t / 60 + 1, t, p)));
-            assert_eq!(out.wheel_rim_mm_s, [0.0, 0.0]);
+            // The robot of this test does not move: the distance integral backs it off ever
+            // faster, straight.
+            let [l, r] = out.wheel_rim_mm_s;
+            if out.phase() == Some(Phase::Gripped) {
+                assert_eq!([l, r], [0.0, 0.0]);
+            } else {
+                assert!(l < 0.0 && (l - r).abs() < 1e-9, "{l} {r}");
+            }
             phases.push((t, out.phase().unwrap(), out.servo_pulse_us[2]));
         }
         let first = |ph| phases.iter().find(|x| x.1 == ph).map(|x| (x.0, x.2));
@@ -470,11 +647,13 @@ mod tests {
         let out = c.step(540 * MS, None);
         assert_eq!(out.phase(), Some(Phase::Approach));
         assert_eq!(out.trace, e.trace);
+        // Lost, and lost_timeout after the sighting: it turns in place toward the target's
+        // bearing (straight ahead, so either way).
         let out = c.step(600 * MS, None);
-        assert_eq!(
-            (out.phase(), out.wheel_rim_mm_s),
-            (Some(Phase::Lost), [0.0, 0.0])
-        );
+        assert_eq!(out.phase(), Some(Phase::Lost));
+        let [l, r] = out.wheel_rim_mm_s;
+        assert!(l.abs() > 50.0 && (l + r).abs() < 1e-9, "{l} {r}");
+        assert!(!out.has(cmd::STOP));
         assert_eq!(out.trace, Trace::default());
     }
 
@@ -586,6 +765,132 @@ mod tests {
                 "{p:?}: {out:?}"
             );
             assert!(out.servo_pulse_us.iter().all(|s| (1000..=2000).contains(s)));
+        }
+    }
+
+    /// SPEC §1: at the stopping distance the LED must be about 40–310 mm above the floor to be
+    /// reachable and seen (a pinhole estimate; the lens's barrel distortion moves the edges
+    /// by some 10–20 mm); the 150 mm stand of the scenarios is well inside.
+    #[test]
+    fn the_reachable_height_band_holds_the_spec_band() {
+        let robot = RobotConfig::default();
+        let (lo, hi) = reachable_height_band_mm(&robot, &StereoRig::thesis()).unwrap();
+        let floor = robot.mount().height_mm;
+        println!(
+            "reachable: {:.0}–{:.0} mm above the floor",
+            lo + floor,
+            hi + floor
+        );
+        assert!((lo + floor - 40.0).abs() < 25.0, "{lo}");
+        assert!((hi + floor - 310.0).abs() < 40.0, "{hi}");
+        assert!(lo + floor < 100.0 && hi + floor > 200.0);
+        // An arm too short for anything the cameras see: no band.
+        let tiny = robot
+            .with_arm(momac_types::geometry::ArmGeometry {
+                l1_mm: 40.0,
+                l2_mm: 30.0,
+            })
+            .unwrap();
+        assert_eq!(reachable_height_band_mm(&tiny, &StereoRig::thesis()), None);
+    }
+
+    /// Sightings of a target `height_mm` above the floor at `distance_mm`, 30 fps from `t0`
+    /// for `for_ms`; the verdict after each.
+    fn watch(
+        c: &mut Controller,
+        t0_ms: u64,
+        for_ms: u64,
+        distance_mm: f64,
+        height_mm: f64,
+    ) -> Vec<(u64, Option<Verdict>)> {
+        let y = height_mm - RobotConfig::default().mount().height_mm;
+        (0..for_ms / 33)
+            .map(|k| {
+                let t = t0_ms + k * 33;
+                c.step(
+                    t * MS,
+                    Some(&estimate(t / 33 + 1, t, [distance_mm, y, 0.0])),
+                );
+                (t, c.verdict())
+            })
+            .collect()
+    }
+
+    proptest::proptest! {
+        /// A target seen steadily out of the band is unreachable once `unreachable_after_ms`
+        /// (3 s) has passed, not before; one inside the band never is.
+        #[test]
+        fn the_verdict_comes_after_steady_sightings_out_of_the_band(
+            high in proptest::bool::ANY,
+            distance_mm in 900.0f64..3500.0,
+            height_mm in 0.0f64..300.0,
+            t0_ms in 0u64..100_000,
+        ) {
+            let mut c = controller(SequencerMode::Sequential);
+            let robot = RobotConfig::default();
+            let (lo, hi) = reachable_height_band_mm(&robot, &StereoRig::thesis()).unwrap();
+            let floor = robot.mount().height_mm;
+            let out = if high { hi + floor + 30.0 + height_mm } else { lo + floor - 30.0 - height_mm * 0.5 };
+            for (t, v) in watch(&mut c, t0_ms, 4000, distance_mm, out) {
+                if t < t0_ms + 3000 {
+                    proptest::prop_assert_eq!(v, None, "at {} ms", t - t0_ms);
+                } else {
+                    let Some(Verdict::Unreachable { why }) = v else {
+                        return Err(proptest::test_runner::TestCaseError::fail(format!("no verdict at {} ms", t - t0_ms)));
+                    };
+                    proptest::prop_assert!(why.contains(if high { "above" } else { "below" }), "{}", why);
+                }
+            }
+            let mut c = controller(SequencerMode::Sequential);
+            let inside = lo + floor + (hi - lo) * height_mm / 300.0;
+            for (_, v) in watch(&mut c, t0_ms, 5000, distance_mm, inside) {
+                proptest::prop_assert_eq!(v, None);
+            }
+        }
+    }
+
+    #[test]
+    fn a_gap_in_the_sightings_restarts_the_verdicts_clock() {
+        let mut c = controller(SequencerMode::Sequential);
+        assert!(
+            watch(&mut c, 0, 2000, 2500.0, 900.0)
+                .iter()
+                .all(|(_, v)| v.is_none())
+        );
+        // Out of sight for a second (longer than lost_timeout).
+        c.step(2500 * MS, None);
+        assert!(
+            watch(&mut c, 3000, 2900, 2500.0, 900.0)
+                .iter()
+                .all(|(_, v)| v.is_none())
+        );
+        let v = watch(&mut c, 5900, 300, 2500.0, 900.0);
+        assert!(v.last().unwrap().1.is_some(), "{v:?}");
+        // Once given it stays, whatever is seen next.
+        assert!(
+            watch(&mut c, 6300, 500, 600.0, 150.0)
+                .iter()
+                .all(|(_, v)| v.is_some())
+        );
+    }
+
+    proptest::proptest! {
+        /// Seen at a bearing, then lost: after lost_timeout the platform turns in place toward
+        /// where the target was.
+        #[test]
+        fn a_lost_target_is_looked_for_on_its_side(
+            lateral_mm in 50.0f64..600.0,
+            left in proptest::bool::ANY,
+            distance_mm in 700.0f64..2500.0,
+        ) {
+            let mut c = controller(SequencerMode::Sequential);
+            let z = if left { -lateral_mm } else { lateral_mm }; // Fm z is to the right
+            c.step(0, Some(&estimate(1, 0, [distance_mm, -100.0, z])));
+            c.step(30 * MS, Some(&not_seen(2, 30)));
+            let out = c.step(700 * MS, None);
+            let [l, r] = out.wheel_rim_mm_s;
+            proptest::prop_assert!((l + r).abs() < 1e-9 && l != 0.0, "in place: {} {}", l, r);
+            proptest::prop_assert_eq!(r > l, left, "turns left (r > l) toward a left target: {} {}", l, r);
         }
     }
 }

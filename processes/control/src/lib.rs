@@ -19,9 +19,11 @@
 //! - [`workspace`]: the workspace function `α` (eq 7.52–7.54) and the cooperative sharing
 //!   (eq 7.55–7.56);
 //! - [`sequencer`]: `Search → Approach → Reach → Grip → Gripped`, plus `Lost`, as a pure
-//!   state machine (Tables 7.2–7.3);
+//!   state machine (Tables 7.2–7.3), with the search rotation and the platform tracking the
+//!   target through Reach and Grip;
 //! - [`prediction`]: where latency compensation plugs in, before `step`;
-//! - [`Controller`]: the facade that wires them together.
+//! - [`Controller`]: the facade that wires them together, and its [`Verdict`] on a target
+//!   that can never be gripped.
 //!
 //! All geometry (IK/FK, calibration lines, camera projection, frames) is the shared model of
 //! `momac_types::geometry`, so `control`, `triangulate` and `sim` agree on every number.
@@ -43,10 +45,11 @@
 //! let mut control =
 //!     Controller::new(&RobotConfig::default(), &rig, &ControllerConfig::default());
 //!
-//! // Nothing seen yet: the platform stands still.
+//! // Nothing seen yet: the platform turns in place to look for the target (left by default).
 //! let cmd = control.step(0, None);
 //! assert_eq!(cmd.phase(), Some(Phase::Search));
-//! assert!(cmd.has(flags::STOP) && cmd.wheel_rim_mm_s == [0.0, 0.0]);
+//! let [left, right] = cmd.wheel_rim_mm_s;
+//! assert!(!cmd.has(flags::STOP) && right > 0.0 && left == -right);
 //!
 //! // A target 1.2 m ahead, 150 mm right of the arm plane, on a stand 150 mm above the floor.
 //! let target = Point3::new(1200.0, -100.0, 150.0); // Fm: x forward, y up, z right, mm
@@ -78,4 +81,4 @@ pub mod reference;
 pub mod sequencer;
 pub mod workspace;
 
-pub use controller::{Controller, UNCOMMANDED_JOINT_COUNTS};
+pub use controller::{Controller, UNCOMMANDED_JOINT_COUNTS, Verdict, reachable_height_band_mm};

@@ -80,6 +80,108 @@ pub struct PlatformLaws {
     angular_width_px: f64,
     linear_width_mm: f64,
     max_turn_mm_s: f64,
+    track_integral_s: f64,
+}
+
+/// The longest time step one integration takes, s: after a gap (a lost target, a stalled
+/// loop) the integral must not jump.
+const MAX_INTEGRATION_STEP_S: f64 = 0.1;
+
+/// The integral part of a tracking law, in units of the law's normalised error (`e/width`).
+///
+/// Conditional integration (anti-windup): it integrates only while the law is unsaturated,
+/// `|e + I| < 1`, or when integrating brings it back, and stays within ±1 (the law's
+/// saturation). Reset whenever the target is lost: an integral says how the target moved, and
+/// across a gap that is unknown.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Integral {
+    value: f64,
+    last_ns: Option<u64>,
+}
+
+impl Integral {
+    /// Forgets everything.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// The integral's value.
+    pub fn value(&self) -> f64 {
+        self.value
+    }
+
+    /// Integrates `e` (normalised) over the time since the previous call, with integral time
+    /// `ti_s` (0: never), when `allowed` and the anti-windup rule let it; returns `e + I`.
+    pub fn step(&mut self, now_ns: u64, e: f64, ti_s: f64, allowed: bool) -> f64 {
+        if !e.is_finite() {
+            return 0.0;
+        }
+        if let Some(last) = self.last_ns
+            && allowed
+            && ti_s > 0.0
+        {
+            let dt = (now_ns.saturating_sub(last) as f64 * 1e-9).min(MAX_INTEGRATION_STEP_S);
+            let next = (self.value + e * dt / ti_s).clamp(-1.0, 1.0);
+            if (e + next).abs() < 1.0 || (e + next).abs() < (e + self.value).abs() {
+                self.value = next;
+            }
+        }
+        self.last_ns = Some(now_ns);
+        e + self.value
+    }
+}
+
+/// The state of the tracking laws between ticks: the two integrals and how fast the gap to
+/// `d_r` is closing.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackingState {
+    turn: Integral,
+    forward: Integral,
+    /// `(measured_ns, d_T)` of the last new measurement and the low-passed `d(d_T)/dt`, mm/s.
+    closing: Option<((u64, f64), f64)>,
+}
+
+/// Time constant of the low pass on `d(d_T)/dt`, s: a few frames, so that the pixel noise of
+/// single distances averages out.
+const CLOSING_RATE_TAU_S: f64 = 0.3;
+
+/// Below this (mm/s, negative = closing in) the platform is closing in on the target by its
+/// own proportional speed and the distance integral must not grow: a static target would
+/// wind it up and overshoot `d_r`.
+const CLOSING_RATE_MM_S: f64 = -5.0;
+
+impl TrackingState {
+    /// Forgets the integrals and the rate (the target was lost).
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// Feeds the distance of a measurement (the same measurement on several ticks counts once).
+    pub fn observe_distance(&mut self, measured_ns: u64, floor_distance_mm: f64) {
+        if !floor_distance_mm.is_finite() {
+            return;
+        }
+        self.closing = match self.closing {
+            Some(((t, d), rate)) if measured_ns > t => {
+                let dt = (measured_ns - t) as f64 * 1e-9;
+                let raw = (floor_distance_mm - d) / dt;
+                let k = dt / (CLOSING_RATE_TAU_S + dt);
+                let rate = if raw.is_finite() {
+                    rate + k * (raw - rate)
+                } else {
+                    rate
+                };
+                Some(((measured_ns, floor_distance_mm), rate))
+            }
+            Some(same) => Some(same),
+            None => Some(((measured_ns, floor_distance_mm), 0.0)),
+        };
+    }
+
+    /// The low-passed rate of change of `d_T`, mm/s (0 before two measurements).
+    pub fn closing_rate_mm_s(&self) -> f64 {
+        self.closing.map_or(0.0, |(_, r)| r)
+    }
 }
 
 impl PlatformLaws {
@@ -91,6 +193,7 @@ impl PlatformLaws {
             angular_width_px: cfg.angular_width_px(),
             linear_width_mm: cfg.linear_width_mm(),
             max_turn_mm_s: cfg.max_turn_mm_s(),
+            track_integral_s: cfg.track_integral().as_secs_f64(),
         }
     }
 
@@ -128,6 +231,63 @@ impl PlatformLaws {
             return 0.0;
         }
         e.min(1.0) * self.max_speed_mm_s
+    }
+
+    /// The angular law with the integral of the column error (`platform.track_integral_ms`):
+    /// `Δw = −clamp(e + I, −1, 1)·Δw_max`. A target that keeps moving across needs a steady
+    /// turn, which the proportional law only gives with a steady error — the lag that takes a
+    /// crossing target out of the arm's plane; the integral supplies the turn instead.
+    pub fn turn_tracking_mm_s(
+        &self,
+        state: &mut TrackingState,
+        now_ns: u64,
+        target_column_px: f64,
+        reference_column_px: f64,
+    ) -> f64 {
+        let e = (target_column_px - reference_column_px) / self.angular_width_px;
+        if !e.is_finite() {
+            return 0.0;
+        }
+        let u = state.turn.step(now_ns, e, self.track_integral_s, true);
+        -u.clamp(-1.0, 1.0) * self.max_turn_mm_s
+    }
+
+    /// The linear law while approaching, with the integral of the distance error: it grows
+    /// only while the gap to `d_r` is not closing (a receding target the proportional law
+    /// alone would follow at a steady distance beyond "reached"), so a static target is
+    /// approached as by the thesis's law. Never reverses, as eq 7.32.
+    pub fn forward_approach_mm_s(
+        &self,
+        state: &mut TrackingState,
+        now_ns: u64,
+        floor_distance_mm: f64,
+    ) -> f64 {
+        let e = (floor_distance_mm - self.stop_distance_mm) / self.linear_width_mm;
+        if !e.is_finite() {
+            return 0.0;
+        }
+        let receding = state.closing_rate_mm_s() > CLOSING_RATE_MM_S;
+        let u = state
+            .forward
+            .step(now_ns, e, self.track_integral_s, receding && e > 0.0);
+        u.clamp(0.0, 1.0) * self.max_speed_mm_s
+    }
+
+    /// The linear law while the arm works (sequential Reach and Grip): both ways around `d_r`,
+    /// with the integral of the distance error, so that the target stays at the distance the
+    /// arm has its margin at, whichever way it moves.
+    pub fn forward_tracking_mm_s(
+        &self,
+        state: &mut TrackingState,
+        now_ns: u64,
+        floor_distance_mm: f64,
+    ) -> f64 {
+        let e = (floor_distance_mm - self.stop_distance_mm) / self.linear_width_mm;
+        if !e.is_finite() {
+            return 0.0;
+        }
+        let u = state.forward.step(now_ns, e, self.track_integral_s, true);
+        u.clamp(-1.0, 1.0) * self.max_speed_mm_s
     }
 
     /// Both laws mixed into rim speeds (eq 7.30–7.32): what the platform does while it

@@ -8,16 +8,27 @@
 //!
 //! | phase | platform | arm | fingers | leaves for |
 //! |---|---|---|---|---|
-//! | Search | stopped | holds | open | Approach when seen |
+//! | Search | rotates in place a full turn (`[search]`), pauses, again; toward the last known bearing, else the default direction | holds | open | Approach when seen |
 //! | Approach | laws (eq 7.31–7.32) | holds | open | Reach when the target is in the workspace and reached (`d_T ≤ d_r + reach_tolerance_mm`); sequential: and oriented |
-//! | Reach | sequential: stopped; cooperative: angular law + share (eq 7.55) | tracks by IK | open | Grip after `grip_dwell` on target; Approach if the target leaves the workspace (sequential: or turns 2× the tolerance out of line) |
+//! | Reach | sequential: tracks (angular law, linear law both ways around `d_r`); cooperative: angular law + share (eq 7.55) | tracks by IK | open | Grip after `grip_dwell` on target; Approach if the target leaves the workspace (sequential: or turns 2× the tolerance out of line) |
 //! | Grip | as Reach | tracks | closed | Gripped after `close_time` |
 //! | Gripped | stopped | holds the grip | closed | — (terminal) |
-//! | Lost | stopped | holds | unchanged | the phase it came from, when seen again |
+//! | Lost | stopped for `lost_timeout` after the last sighting, then turns toward the predicted bearing | holds | unchanged | the phase it came from, when seen again; Search once turned that far |
+//!
+//! # Where the thesis's Reach limit-cycles
+//!
+//! Table 7.2 stops the platform for Reach. A target that keeps moving then walks out of the
+//! arm's plane (the planar arm cannot follow sideways) or out of line, Reach gives it back to
+//! Approach, the platform re-aligns, Reach stops it again: Approach ↔ Reach for as long as the
+//! target moves. Here the platform keeps tracking the (predicted) target through Reach and
+//! Grip, and every threshold crossed both ways has a hysteresis: oriented below
+//! `orient_tolerance_px`, out of line beyond twice it; reached at `d_r + reach_tolerance_mm`,
+//! given back only out of the arm's reach; on target within `grip_tolerance_mm`, off target
+//! (the dwell restarts) only beyond [`Sequencer::GRIP_RELEASE_FACTOR`] times it.
 
 use std::time::Duration;
 
-use momac_types::config::{SequencerConfig, SequencerMode};
+use momac_types::config::{SearchConfig, SequencerConfig, SequencerMode, TurnDirection};
 use momac_types::msg::Phase;
 
 /// What the controller measured about the target this tick.
@@ -35,6 +46,12 @@ pub struct Observation {
     pub in_workspace: bool,
     /// Distance from the wrist to the target, mm; `None` when unknown.
     pub wrist_error_mm: Option<f64>,
+    /// The target's bearing from the vehicle's heading, seen from the mid-axle point, rad,
+    /// positive to the left.
+    pub bearing_rad: f64,
+    /// How fast that bearing changes, rad/s (from the estimate's velocity; 0 when unknown):
+    /// where a target that disappears is to be looked for.
+    pub bearing_rate_rad_s: f64,
 }
 
 /// What the platform does.
@@ -44,8 +61,13 @@ pub enum PlatformMode {
     Stopped,
     /// Both platform laws (eq 7.31–7.32): approach.
     Approach,
+    /// Sequential Reach and Grip: the angular law and the linear law both ways around `d_r`
+    /// keep the target where the arm works.
+    Track,
     /// Cooperative: the angular law and the `(1 − α)` share of distance changes (eq 7.55).
     Share,
+    /// Turning in place at the search rate.
+    Rotate(TurnDirection),
 }
 
 /// What the arm does.
@@ -72,10 +94,19 @@ pub struct Decision {
     pub target_lost: bool,
 }
 
+/// The rotation of Search, or Lost's turn toward the predicted bearing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Turning {
+    /// When it began, ns.
+    since_ns: u64,
+    direction: TurnDirection,
+}
+
 /// The state machine.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sequencer {
     cfg: SequencerConfig,
+    search: SearchConfig,
     phase: Phase,
     /// The phase `Lost` came from and resumes.
     resume: Phase,
@@ -83,6 +114,10 @@ pub struct Sequencer {
     on_target_since_ns: Option<u64>,
     /// When the fingers started closing (Grip).
     closing_since_ns: Option<u64>,
+    /// The latest fresh observation.
+    last_seen: Option<Observation>,
+    /// Search's rotation cycle, or Lost's turn (with how long it turns, ns).
+    turning: Option<(Turning, Option<u64>)>,
 }
 
 fn elapsed(now_ns: u64, since_ns: u64, d: Duration) -> bool {
@@ -94,14 +129,23 @@ impl Sequencer {
     /// the platform: a hysteresis, so that noise around the tolerance does not toggle phases.
     pub const REORIENT_FACTOR: f64 = 2.0;
 
-    /// A sequencer in `Search`.
-    pub fn new(cfg: &SequencerConfig) -> Self {
+    /// Factor on `grip_tolerance_mm` beyond which the wrist counts as off target again and the
+    /// grip dwell restarts: a hysteresis, so that a wrist following a moving target at the
+    /// edge of the tolerance does not restart the dwell on every wobble. 4/3 of the default
+    /// 15 mm is 20 mm, the grasp tolerance of the shipped scenarios.
+    pub const GRIP_RELEASE_FACTOR: f64 = 4.0 / 3.0;
+
+    /// A sequencer in `Search`, searching as `search` says.
+    pub fn new(cfg: &SequencerConfig, search: &SearchConfig) -> Self {
         Self {
             cfg: *cfg,
+            search: *search,
             phase: Phase::Search,
             resume: Phase::Search,
             on_target_since_ns: None,
             closing_since_ns: None,
+            last_seen: None,
+            turning: None,
         }
     }
 
@@ -161,7 +205,7 @@ impl Sequencer {
     /// The platform's mode while the arm works.
     fn working_platform(&self) -> PlatformMode {
         match self.cfg.mode() {
-            SequencerMode::Sequential => PlatformMode::Stopped,
+            SequencerMode::Sequential => PlatformMode::Track,
             SequencerMode::Cooperative => PlatformMode::Share,
         }
     }
@@ -170,9 +214,29 @@ impl Sequencer {
         matches!(phase, Phase::Grip | Phase::Gripped)
     }
 
-    fn decision(&self, target_lost: bool) -> Decision {
+    /// Search's platform at `now_ns`: a full turn, then the pause, over and over from when
+    /// the rotation began.
+    fn search_platform(&self, now_ns: u64) -> PlatformMode {
+        let Some((turning, _)) = self.turning else {
+            return PlatformMode::Stopped;
+        };
+        let turn_ns = self.search.full_turn().as_nanos();
+        let cycle_ns = turn_ns + self.search.pause().as_nanos();
+        let into = u128::from(now_ns.saturating_sub(turning.since_ns)) % cycle_ns.max(1);
+        if into < turn_ns {
+            PlatformMode::Rotate(turning.direction)
+        } else {
+            PlatformMode::Stopped
+        }
+    }
+
+    fn decision(&self, now_ns: u64, target_lost: bool) -> Decision {
         let (platform, arm) = match self.phase {
-            Phase::Search | Phase::Lost => (PlatformMode::Stopped, ArmMode::Hold),
+            Phase::Search => (self.search_platform(now_ns), ArmMode::Hold),
+            Phase::Lost => match self.turning {
+                Some((t, _)) => (PlatformMode::Rotate(t.direction), ArmMode::Hold),
+                None => (PlatformMode::Stopped, ArmMode::Hold),
+            },
             Phase::Approach => (PlatformMode::Approach, ArmMode::Hold),
             Phase::Reach | Phase::Grip => (self.working_platform(), ArmMode::Track),
             Phase::Gripped => (PlatformMode::Stopped, ArmMode::Hold),
@@ -197,7 +261,98 @@ impl Sequencer {
             Phase::Grip if self.phase != Phase::Lost => self.closing_since_ns = Some(now_ns),
             _ => {}
         }
+        if phase != Phase::Lost && phase != Phase::Search {
+            self.turning = None;
+        }
         self.phase = phase;
+    }
+
+    /// Where the target is predicted to be at `now_ns`, as a bearing (rad, positive left),
+    /// from the latest sighting and its bearing rate; `None` before the first sighting.
+    pub fn predicted_bearing_rad(&self, now_ns: u64) -> Option<f64> {
+        let o = self.last_seen?;
+        let dt_s = now_ns.saturating_sub(o.measured_ns) as f64 * 1e-9;
+        let b = o.bearing_rad + o.bearing_rate_rad_s * dt_s;
+        b.is_finite().then(|| b.sin().atan2(b.cos()))
+    }
+
+    /// The direction to turn: toward the predicted bearing, else the default.
+    fn turn_direction(&self, now_ns: u64) -> TurnDirection {
+        self.predicted_bearing_rad(now_ns)
+            .and_then(TurnDirection::toward)
+            .unwrap_or(self.search.default_direction())
+    }
+
+    /// Nothing seen at `now_ns`: what Search and Lost do.
+    fn unseen(&mut self, now_ns: u64) {
+        match self.phase {
+            Phase::Search => {
+                if self.turning.is_none() {
+                    let direction = self.turn_direction(now_ns);
+                    self.turning = Some((
+                        Turning {
+                            since_ns: now_ns,
+                            direction,
+                        },
+                        None,
+                    ));
+                }
+            }
+            Phase::Lost => {
+                // The fingers of a Grip keep closing open loop, vision or not: the grasp
+                // completes while the target is out of sight; the platform does not move
+                // under a closing gripper.
+                if self.resume == Phase::Grip {
+                    if self
+                        .closing_since_ns
+                        .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time()))
+                    {
+                        self.phase = Phase::Gripped;
+                    }
+                    return;
+                }
+                match self.turning {
+                    None => {
+                        // A dropout is not worth moving for: wait `lost_timeout` after the
+                        // last sighting, then turn toward where the target went.
+                        let last_ns = self.last_seen.map_or(0, |o| o.measured_ns);
+                        if elapsed(now_ns, last_ns, self.cfg.lost_timeout()) {
+                            let bearing = self.predicted_bearing_rad(now_ns).unwrap_or(0.0);
+                            let direction = self.turn_direction(now_ns);
+                            let turn_ns = (bearing.abs() / self.search.turn_rate_rad_s() * 1e9)
+                                .min(self.search.full_turn().as_nanos() as f64)
+                                as u64;
+                            self.turning = Some((
+                                Turning {
+                                    since_ns: now_ns,
+                                    direction,
+                                },
+                                Some(turn_ns),
+                            ));
+                        }
+                    }
+                    Some((t, Some(turn_ns))) if now_ns.saturating_sub(t.since_ns) >= turn_ns => {
+                        // Turned as far as the prediction said: search on, the same way.
+                        self.phase = Phase::Search;
+                        self.resume = Phase::Search;
+                        self.turning = Some((
+                            Turning {
+                                since_ns: now_ns,
+                                direction: t.direction,
+                            },
+                            None,
+                        ));
+                    }
+                    Some(_) => {}
+                }
+            }
+            other => {
+                self.resume = other;
+                self.phase = Phase::Lost;
+                self.turning = None;
+                self.unseen(now_ns);
+            }
+        }
     }
 
     /// Advances the machine by one control tick.
@@ -215,30 +370,14 @@ impl Sequencer {
 
         // Gripped is terminal: the target is in the fingers (and may be hidden by them).
         if self.phase == Phase::Gripped {
-            return self.decision(obs.is_none());
+            return self.decision(now_ns, obs.is_none());
         }
 
         let Some(obs) = obs else {
-            match self.phase {
-                Phase::Search => {}
-                Phase::Lost => {
-                    // The fingers of a Grip keep closing open loop, vision or not: the grasp
-                    // completes while the target is out of sight.
-                    if self.resume == Phase::Grip
-                        && self
-                            .closing_since_ns
-                            .is_some_and(|t| elapsed(now_ns, t, self.cfg.close_time()))
-                    {
-                        self.phase = Phase::Gripped;
-                    }
-                }
-                other => {
-                    self.resume = other;
-                    self.phase = Phase::Lost;
-                }
-            }
-            return self.decision(true);
+            self.unseen(now_ns);
+            return self.decision(now_ns, true);
         };
+        self.last_seen = Some(*obs);
 
         if self.phase == Phase::Lost {
             let resume = self.resume;
@@ -253,18 +392,25 @@ impl Sequencer {
         } else if self.phase == Phase::Approach && self.approach_done(obs, stop_distance_mm) {
             self.enter(Phase::Reach, now_ns);
         }
-        // The dwell starts on the tick the wrist is on target, including the tick Reach began.
+        // The dwell starts on the tick the wrist is on target, including the tick Reach began,
+        // and restarts only once the wrist is clearly off it.
         if self.phase == Phase::Reach {
-            if obs
-                .wrist_error_mm
-                .is_some_and(|e| e <= self.cfg.grip_tolerance_mm())
-            {
-                let since = *self.on_target_since_ns.get_or_insert(now_ns);
-                if elapsed(now_ns, since, self.cfg.grip_dwell()) {
-                    self.enter(Phase::Grip, now_ns);
+            let tol = self.cfg.grip_tolerance_mm();
+            match obs.wrist_error_mm {
+                Some(e) if e <= tol => {
+                    let since = *self.on_target_since_ns.get_or_insert(now_ns);
+                    if elapsed(now_ns, since, self.cfg.grip_dwell()) {
+                        self.enter(Phase::Grip, now_ns);
+                    }
                 }
-            } else {
-                self.on_target_since_ns = None;
+                Some(e) if e <= tol * Self::GRIP_RELEASE_FACTOR => {
+                    if let Some(since) = self.on_target_since_ns
+                        && elapsed(now_ns, since, self.cfg.grip_dwell())
+                    {
+                        self.enter(Phase::Grip, now_ns);
+                    }
+                }
+                _ => self.on_target_since_ns = None,
             }
         }
         if self.phase == Phase::Grip
@@ -274,19 +420,24 @@ impl Sequencer {
         {
             self.enter(Phase::Gripped, now_ns);
         }
-        self.decision(false)
+        self.decision(now_ns, false)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     const MS: u64 = 1_000_000;
     const D_R: f64 = 500.0;
 
     fn cfg(mode: SequencerMode) -> SequencerConfig {
-        SequencerConfig::default().with_mode(mode) // tol 10 px, 15 mm, 500/500/600 ms
+        // tol 10 px, 15 mm, dwell 500 ms, closing 500 ms, lost 600 ms
+        SequencerConfig::default()
+            .with_mode(mode)
+            .with_close_time(Duration::from_millis(500))
+            .unwrap()
     }
 
     /// A target seen at `t_ms` with the given column error, distance and reach.
@@ -297,16 +448,22 @@ mod tests {
             floor_distance_mm: d_mm,
             in_workspace: in_ws,
             wrist_error_mm: Some(wrist_mm),
+            bearing_rad: -err_px / 726.0,
+            bearing_rate_rad_s: 0.0,
         }
     }
 
     #[test]
-    fn search_stays_stopped_until_seen_then_approaches() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+    fn search_rotates_until_seen_then_approaches() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         let d = s.step(0, None, D_R);
         assert_eq!(
             (d.phase, d.platform, d.arm),
-            (Phase::Search, PlatformMode::Stopped, ArmMode::Hold)
+            (
+                Phase::Search,
+                PlatformMode::Rotate(TurnDirection::Left),
+                ArmMode::Hold
+            )
         );
         assert!(d.target_lost && !d.fingers_closed);
         let d = s.step(60 * MS, Some(&seen(60, 100.0, 1500.0, false, 900.0)), D_R);
@@ -319,7 +476,7 @@ mod tests {
 
     #[test]
     fn approach_needs_orientation_distance_and_workspace_in_sequential_mode() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         s.step(0, Some(&seen(0, 100.0, 1500.0, false, 900.0)), D_R);
         // Reached and in the workspace but not oriented.
         assert_eq!(
@@ -343,13 +500,13 @@ mod tests {
         let d = s.step(240 * MS, Some(&seen(240, -3.0, 500.0, true, 5.0)), D_R);
         assert_eq!(
             (d.phase, d.platform, d.arm),
-            (Phase::Reach, PlatformMode::Stopped, ArmMode::Track)
+            (Phase::Reach, PlatformMode::Track, ArmMode::Track)
         );
     }
 
     #[test]
     fn reach_grip_gripped_with_dwell_timing() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         s.step(0, Some(&seen(0, 0.0, 490.0, true, 200.0)), D_R);
         assert_eq!(s.phase(), Phase::Reach);
         // The arm moves: off target, then on target from t = 300 ms.
@@ -365,8 +522,9 @@ mod tests {
             assert!(!d.fingers_closed);
             t += 60;
         }
-        // A wobble out of tolerance restarts the dwell.
-        s.step(800 * MS, Some(&seen(800, 0.0, 490.0, true, 16.0)), D_R);
+        // A wobble clearly out of tolerance restarts the dwell (one inside the hysteresis,
+        // 15–20 mm, would not).
+        s.step(800 * MS, Some(&seen(800, 0.0, 490.0, true, 21.0)), D_R);
         for t in [860, 1000, 1300] {
             assert_eq!(
                 s.step(t * MS, Some(&seen(t, 0.0, 490.0, true, 14.0)), D_R)
@@ -378,7 +536,7 @@ mod tests {
         let d = s.step(1360 * MS, Some(&seen(1360, 0.0, 490.0, true, 14.0)), D_R);
         assert_eq!(
             (d.phase, d.arm, d.platform),
-            (Phase::Grip, ArmMode::Track, PlatformMode::Stopped)
+            (Phase::Grip, ArmMode::Track, PlatformMode::Track)
         );
         assert!(d.fingers_closed);
         assert_eq!(
@@ -407,7 +565,7 @@ mod tests {
 
     #[test]
     fn invalid_estimate_loses_the_target_and_stops_everything_then_recovers() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         s.step(0, Some(&seen(0, 50.0, 1200.0, false, 700.0)), D_R);
         assert_eq!(s.phase(), Phase::Approach);
         let d = s.step(60 * MS, None, D_R);
@@ -427,7 +585,7 @@ mod tests {
 
     #[test]
     fn a_stale_estimate_times_out_into_lost() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         let old = seen(0, 50.0, 1200.0, false, 700.0);
         // The same estimate offered tick after tick: fine until lost_timeout (600 ms).
         for t in [0, 60, 300, 599] {
@@ -437,13 +595,18 @@ mod tests {
                 "{t} ms"
             );
         }
+        // Stale: lost, and as the last sighting is lost_timeout old, it turns toward it at once
+        // (the target was 50 px right of the reference).
         let d = s.step(600 * MS, Some(&old), D_R);
-        assert_eq!((d.phase, d.platform), (Phase::Lost, PlatformMode::Stopped));
+        assert_eq!(
+            (d.phase, d.platform),
+            (Phase::Lost, PlatformMode::Rotate(TurnDirection::Right))
+        );
     }
 
     #[test]
     fn lost_during_reach_resumes_reach_with_a_fresh_dwell() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         s.step(0, Some(&seen(0, 0.0, 490.0, true, 5.0)), D_R);
         s.step(400 * MS, Some(&seen(400, 0.0, 490.0, true, 5.0)), D_R);
         let d = s.step(460 * MS, None, D_R);
@@ -466,7 +629,7 @@ mod tests {
 
     #[test]
     fn a_grip_completes_while_the_target_is_out_of_sight() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         s.step(0, Some(&seen(0, 0.0, 490.0, true, 5.0)), D_R);
         assert_eq!(
             s.step(500 * MS, Some(&seen(500, 0.0, 490.0, true, 5.0)), D_R)
@@ -481,7 +644,7 @@ mod tests {
 
     #[test]
     fn reach_returns_to_approach_when_the_target_leaves() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
         s.step(0, Some(&seen(0, 0.0, 490.0, true, 5.0)), D_R);
         assert_eq!(s.phase(), Phase::Reach);
         // Within the hysteresis (< 2 × 10 px): stays.
@@ -506,7 +669,7 @@ mod tests {
 
     #[test]
     fn cooperative_mode_shares_once_in_the_workspace() {
-        let mut s = Sequencer::new(&cfg(SequencerMode::Cooperative));
+        let mut s = Sequencer::new(&cfg(SequencerMode::Cooperative), &SearchConfig::default());
         s.step(0, Some(&seen(0, 80.0, 900.0, false, 400.0)), D_R);
         assert_eq!(s.phase(), Phase::Approach);
         // Reachable but beyond d_r: the arm would be at full stretch, keep approaching.
@@ -532,5 +695,129 @@ mod tests {
                 .phase,
             Phase::Approach
         );
+    }
+
+    proptest! {
+        /// Search turns a full turn, pauses, and again, from the first tick without a target,
+        /// whatever the rate, the pause and the ticks.
+        #[test]
+        fn search_is_a_full_turn_then_a_pause(
+            rate_deg_s in 5.0f64..60.0,
+            pause_ms in 0u64..3000,
+            right in any::<bool>(),
+            start_ms in 0u64..10_000,
+            ticks in prop::collection::vec(1u64..200, 1..200),
+        ) {
+            let dir = if right { TurnDirection::Right } else { TurnDirection::Left };
+            let search = SearchConfig::default()
+                .with_turn_rate_deg_s(rate_deg_s).unwrap()
+                .with_pause(Duration::from_millis(pause_ms)).unwrap()
+                .with_default_direction(dir);
+            let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &search);
+            let turn_ns = search.full_turn().as_nanos() as u64;
+            let cycle_ns = turn_ns + pause_ms * MS;
+            let mut t = start_ms * MS;
+            for dt in std::iter::once(0).chain(ticks) {
+                t += dt * MS * 10;
+                let d = s.step(t, None, D_R);
+                prop_assert_eq!(d.phase, Phase::Search);
+                let into = (t - start_ms * MS) % cycle_ns;
+                let expected = if into < turn_ns { PlatformMode::Rotate(dir) } else { PlatformMode::Stopped };
+                prop_assert_eq!(d.platform, expected, "{} ns into the cycle", into);
+            }
+        }
+
+        /// Lost in Approach or Reach: still for lost_timeout after the last sighting, then it
+        /// turns toward the bearing the target was predicted at, as far as that bearing, and
+        /// searches on the same way.
+        #[test]
+        fn lost_turns_toward_the_predicted_bearing_then_searches(
+            bearing_deg in -170.0f64..170.0,
+            rate_deg_s in -20.0f64..20.0,
+            reach in any::<bool>(),
+            default_right in any::<bool>(),
+        ) {
+            let default = if default_right { TurnDirection::Right } else { TurnDirection::Left };
+            let search = SearchConfig::default().with_default_direction(default);
+            let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &search);
+            let mut o = if reach { seen(0, 0.0, 490.0, true, 200.0) } else { seen(0, 30.0, 1200.0, false, 500.0) };
+            o.bearing_rad = bearing_deg.to_radians();
+            o.bearing_rate_rad_s = rate_deg_s.to_radians();
+            s.step(0, Some(&o), D_R);
+            prop_assert_eq!(s.phase(), if reach { Phase::Reach } else { Phase::Approach });
+            let mut t = 30;
+            while t < 600 {
+                let d = s.step(t * MS, None, D_R);
+                prop_assert_eq!((d.phase, d.platform), (Phase::Lost, PlatformMode::Stopped));
+                t += 30;
+            }
+            let predicted = (bearing_deg + rate_deg_s * 0.6).to_radians();
+            let predicted = predicted.sin().atan2(predicted.cos());
+            let dir = TurnDirection::toward(predicted).unwrap_or(default);
+            let d = s.step(600 * MS, None, D_R);
+            prop_assert_eq!((d.phase, d.platform), (Phase::Lost, PlatformMode::Rotate(dir)));
+            let turn_ms = predicted.abs() / search.turn_rate_rad_s() * 1e3;
+            let end = 600 + turn_ms.ceil() as u64 + 1;
+            while t < end + 100 {
+                let d = s.step(t * MS, None, D_R);
+                prop_assert_eq!(d.platform, PlatformMode::Rotate(dir));
+                if t > end {
+                    prop_assert_eq!(d.phase, Phase::Search);
+                } else if (t as f64) < 600.0 + turn_ms - 1.0 {
+                    prop_assert_eq!(d.phase, Phase::Lost);
+                }
+                t += 20;
+            }
+        }
+    }
+
+    #[test]
+    fn the_first_search_turns_the_default_way_and_a_later_one_toward_the_target() {
+        let search = SearchConfig::default().with_default_direction(TurnDirection::Right);
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &search);
+        assert_eq!(
+            s.step(0, None, D_R).platform,
+            PlatformMode::Rotate(TurnDirection::Right)
+        );
+        // Seen 30° to the left, then gone: after the loss it turns left.
+        let mut o = seen(100, 0.0, 1500.0, false, 900.0);
+        o.bearing_rad = 30f64.to_radians();
+        assert_eq!(s.step(100 * MS, Some(&o), D_R).phase, Phase::Approach);
+        let d = s.step(800 * MS, None, D_R);
+        assert_eq!(d.platform, PlatformMode::Rotate(TurnDirection::Left));
+        // 30° at 20°/s: 1.5 s later it searches, still turning left.
+        let d = s.step(2400 * MS, None, D_R);
+        assert_eq!(
+            (d.phase, d.platform),
+            (Phase::Search, PlatformMode::Rotate(TurnDirection::Left))
+        );
+    }
+
+    #[test]
+    fn a_wrist_inside_the_release_band_keeps_the_dwell() {
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
+        s.step(0, Some(&seen(0, 0.0, 490.0, true, 10.0)), D_R);
+        // 15–20 mm: neither starts nor restarts the dwell; it completes on time.
+        for t in [100, 200, 300, 400] {
+            assert_eq!(
+                s.step(t * MS, Some(&seen(t, 0.0, 490.0, true, 19.0)), D_R)
+                    .phase,
+                Phase::Reach
+            );
+        }
+        assert_eq!(
+            s.step(500 * MS, Some(&seen(500, 0.0, 490.0, true, 19.0)), D_R)
+                .phase,
+            Phase::Grip
+        );
+        // A dwell does not start inside the band.
+        let mut s = Sequencer::new(&cfg(SequencerMode::Sequential), &SearchConfig::default());
+        for t in [0, 300, 600, 900] {
+            assert_eq!(
+                s.step(t * MS, Some(&seen(t, 0.0, 490.0, true, 19.0)), D_R)
+                    .phase,
+                Phase::Reach
+            );
+        }
     }
 }

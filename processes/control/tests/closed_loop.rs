@@ -13,6 +13,7 @@ use momac_types::msg::estimate::flags as est;
 use momac_types::msg::{ActuatorCommand, Stage};
 use momac_types::msg::{Phase, TargetEstimate, Trace, command::flags};
 use nalgebra::Point3;
+use proptest::prelude::*;
 
 const CONTROL_MS: u64 = 60;
 const VISION_EVERY: u64 = 3; // 180 ms
@@ -151,10 +152,10 @@ fn sequential_run_turns_toward_stops_at_the_stopping_distance_and_grips() {
             );
         }
         if matches!(phase, Phase::Reach | Phase::Grip | Phase::Gripped) {
-            assert_eq!(
-                cmd.wheel_rim_mm_s,
-                [0.0, 0.0],
-                "sequential: platform still while the arm works"
+            let [l, r] = cmd.wheel_rim_mm_s;
+            assert!(
+                l.abs() < 15.0 && r.abs() < 15.0,
+                "a static target: the platform only creeps while the arm works ({l}, {r})"
             );
         }
         if phase == Phase::Gripped {
@@ -194,23 +195,106 @@ fn losing_the_target_in_approach_stops_then_resumes() {
         w.tick(k, &visible, false);
     }
     assert_eq!(w.controller.phase(), Phase::Approach);
-    let mut k = 30;
-    while k < 60 {
+    // A dropout shorter than lost_timeout (600 ms = 10 ticks after the last frame): the
+    // platform stands still, it does not drive blind.
+    for k in 30..37 {
         let cmd = w.tick(k, &hidden, false);
         if k >= 30 + VISION_EVERY {
             assert_eq!(cmd.phase(), Some(Phase::Lost));
             assert_eq!(cmd.wheel_rim_mm_s, [0.0, 0.0]);
         }
-        k += 1;
     }
     let pose = w.pose;
-    for k in 60..63 {
+    for k in 37..40 {
         w.tick(k, &visible, false);
     }
     assert_eq!(w.controller.phase(), Phase::Approach);
-    let cmd = w.tick(63, &visible, false);
+    let cmd = w.tick(40, &visible, false);
     assert!(cmd.wheel_rim_mm_s.iter().all(|v| *v > 0.0));
     assert!(w.pose.x_mm > pose.x_mm, "drives again");
+}
+
+/// Runs `w` against a target at `target(t_s)` (world) until Gripped or `limit_s`; the phases
+/// in order (consecutive repeats merged) and when it gripped.
+fn run(
+    w: &mut World,
+    limit_s: f64,
+    target: impl Fn(f64) -> Point3<f64>,
+) -> (Vec<Phase>, Option<f64>) {
+    let mut phases = vec![];
+    let ticks = (limit_s * 1000.0 / CONTROL_MS as f64) as u64;
+    for k in 0..ticks {
+        let t_s = (k * CONTROL_MS) as f64 * 1e-3;
+        let cmd = w.tick(k, &target(t_s), true);
+        let phase = cmd.phase().unwrap();
+        if phases.last() != Some(&phase) {
+            phases.push(phase);
+        }
+        if phase == Phase::Gripped {
+            return (phases, Some(t_s));
+        }
+    }
+    (phases, None)
+}
+
+fn approach_to_reach(phases: &[Phase]) -> usize {
+    phases
+        .windows(2)
+        .filter(|w| w[0] == Phase::Approach && w[1] == Phase::Reach)
+        .count()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// A target anywhere around the robot, behind it included, at 0.8–2.5 m: Search turns
+    /// until it is in view and the robot grips it.
+    #[test]
+    fn search_finds_a_target_anywhere_around_and_grips_it(
+        bearing_deg in -180.0f64..180.0,
+        distance_mm in 800.0f64..2500.0,
+    ) {
+        let mut w = World::new(SequencerMode::Sequential, Pose2::default());
+        let b = bearing_deg.to_radians();
+        let world = Point3::new(150.0 + distance_mm * b.cos(), distance_mm * b.sin(), 150.0);
+        let (phases, gripped) = run(&mut w, 90.0, |_| world);
+        prop_assert!(gripped.is_some(), "{phases:?}");
+        prop_assert_eq!(approach_to_reach(&phases), 1, "{:?}", phases);
+    }
+
+    /// A target moving at up to 50 mm/s in any direction, from 0.9–1.8 m ahead: the robot
+    /// follows it, Approach hands it to Reach at most twice — no Approach ↔ Reach cycle — and
+    /// grips it.
+    #[test]
+    fn a_moving_target_is_followed_without_an_approach_reach_cycle(
+        bearing_deg in -15.0f64..15.0,
+        distance_mm in 900.0f64..1800.0,
+        heading_deg in -180.0f64..180.0,
+        speed_mm_s in 0.0f64..50.0,
+    ) {
+        let mut w = World::new(SequencerMode::Sequential, Pose2::default());
+        let b = bearing_deg.to_radians();
+        let start = Point3::new(150.0 + distance_mm * b.cos(), distance_mm * b.sin(), 150.0);
+        let h = heading_deg.to_radians();
+        let v = nalgebra::Vector3::new(h.cos(), h.sin(), 0.0) * speed_mm_s;
+        let (phases, gripped) = run(&mut w, 60.0, |t| start + v * t);
+        prop_assert!(approach_to_reach(&phases) <= 2, "{:?}", phases);
+        prop_assert!(gripped.is_some(), "{speed_mm_s:.0} mm/s at {heading_deg:.0}°: {phases:?}");
+    }
+}
+
+/// A target crossing in front of the robot at 40 mm/s is gripped.
+#[test]
+fn a_crossing_target_is_gripped() {
+    for (speed, side) in [(40.0, 1.0), (40.0, -1.0), (50.0, 1.0), (30.0, -1.0)] {
+        let mut w = World::new(SequencerMode::Sequential, Pose2::default());
+        let start = Point3::new(1650.0, 0.0, 150.0);
+        let (phases, gripped) = run(&mut w, 60.0, |t| {
+            start + nalgebra::Vector3::new(0.0, side * speed * t, 0.0)
+        });
+        assert!(gripped.is_some(), "{speed} mm/s: {phases:?}");
+        assert_eq!(approach_to_reach(&phases), 1, "{speed} mm/s: {phases:?}");
+    }
 }
 
 #[test]

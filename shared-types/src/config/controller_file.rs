@@ -8,7 +8,8 @@ use super::rules;
 use super::source::{Checker, ConfigError, Source};
 use super::typed::{
     BiasLine, BlobSelection, ControllerConfig, JointsConfig, PBiasGains, PiGains, PlatformConfig,
-    PredictionConfig, ReferenceColumn, SegmentConfig, SequencerConfig, SequencerMode,
+    PredictionConfig, ReferenceColumn, SearchConfig, SegmentConfig, SequencerConfig, SequencerMode,
+    TurnDirection,
 };
 use crate::msg::{JointLaw, Predictor, Triangulation};
 
@@ -20,6 +21,7 @@ struct RawController {
     prediction: RawPrediction,
     platform: RawPlatform,
     sequencer: RawSequencer,
+    search: RawSearch,
     wheels: RawPi,
     joints: RawJoints,
 }
@@ -66,6 +68,7 @@ struct RawPlatform {
     angular_width_px: f64,
     linear_width_mm: f64,
     max_turn_mm_s: f64,
+    track_integral_ms: f64,
     reference_column: RawReferenceColumn,
     fixed_column_px: f64,
 }
@@ -81,6 +84,15 @@ struct RawSequencer {
     close_time_ms: f64,
     lost_timeout_ms: f64,
     workspace_limit_mm: f64,
+    unreachable_after_ms: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSearch {
+    turn_rate_deg_s: f64,
+    default_direction: TurnDirection,
+    pause_ms: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -203,6 +215,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
     c.above("platform.linear_width_mm", pl.linear_width_mm, 0.0, "mm");
     c.above("platform.max_turn_mm_s", pl.max_turn_mm_s, 0.0, "mm/s");
     rules::fixed_column_px(&mut c, pl.fixed_column_px);
+    let track_integral = rules::track_integral_ms(&mut c, pl.track_integral_ms);
     let reference_column = match pl.reference_column {
         RawReferenceColumn::Fixed => ReferenceColumn::Fixed {
             column_px: pl.fixed_column_px,
@@ -230,13 +243,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
         "mm",
     );
     let grip_dwell = rules::grip_dwell_ms(&mut c, q.grip_dwell_ms);
-    let close_time = millis(
-        &mut c,
-        "sequencer.close_time_ms",
-        q.close_time_ms,
-        0.0,
-        60_000.0,
-    );
+    let close_time = rules::close_time_ms(&mut c, q.close_time_ms);
     let lost_timeout = millis(
         &mut c,
         "sequencer.lost_timeout_ms",
@@ -250,6 +257,17 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
         0.0,
         "mm",
     );
+    let unreachable_after = millis(
+        &mut c,
+        "sequencer.unreachable_after_ms",
+        q.unreachable_after_ms,
+        100.0,
+        600_000.0,
+    );
+
+    let r = &raw.search;
+    rules::search_turn_rate_deg_s(&mut c, r.turn_rate_deg_s);
+    let search_pause = rules::search_pause_ms(&mut c, r.pause_ms);
 
     let wheel_pi = pi(&mut c, "wheels", &raw.wheels);
     let j = &raw.joints;
@@ -288,6 +306,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
             angular_width_px: pl.angular_width_px,
             linear_width_mm: pl.linear_width_mm,
             max_turn_mm_s: pl.max_turn_mm_s,
+            track_integral,
             reference_column,
         },
         sequencer: SequencerConfig {
@@ -299,6 +318,12 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
             close_time,
             lost_timeout,
             workspace_limit_mm: q.workspace_limit_mm,
+            unreachable_after,
+        },
+        search: SearchConfig {
+            turn_rate_rad_s: r.turn_rate_deg_s.to_radians(),
+            default_direction: r.default_direction,
+            pause: search_pause,
         },
         wheel_pi,
         joints,

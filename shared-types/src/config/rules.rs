@@ -84,9 +84,33 @@ pub(super) fn fixed_column_px(c: &mut Checker, column_px: f64) {
     c.finite("platform.fixed_column_px", column_px);
 }
 
+/// `sequencer.close_time_ms`.
+pub(super) fn close_time_ms(c: &mut Checker, ms: f64) -> std::time::Duration {
+    millis(c, "sequencer.close_time_ms", ms, 0.0, 60_000.0)
+}
+
 /// `sequencer.grip_dwell_ms`.
 pub(super) fn grip_dwell_ms(c: &mut Checker, ms: f64) -> std::time::Duration {
     millis(c, "sequencer.grip_dwell_ms", ms, 0.0, 60_000.0)
+}
+
+/// `platform.track_integral_ms` (0: no integral).
+pub(super) fn track_integral_ms(c: &mut Checker, ms: f64) -> std::time::Duration {
+    millis(c, "platform.track_integral_ms", ms, 0.0, 60_000.0)
+}
+
+/// `search.turn_rate_deg_s`: turning, and no faster than a turn a second.
+pub(super) fn search_turn_rate_deg_s(c: &mut Checker, deg_s: f64) {
+    c.require(
+        deg_s.is_finite() && deg_s > 0.0 && deg_s <= 360.0,
+        "search.turn_rate_deg_s",
+        || format!("must be in (0, 360] °/s (got {deg_s})"),
+    );
+}
+
+/// `search.pause_ms`.
+pub(super) fn search_pause_ms(c: &mut Checker, ms: f64) -> std::time::Duration {
+    millis(c, "search.pause_ms", ms, 0.0, 60_000.0)
 }
 
 /// `arm.l1_mm` and `arm.l2_mm`: the IK (eq 7.37–7.39) divides by both.

@@ -106,6 +106,23 @@ impl Config {
                 )
             },
         );
+        // The search rotation turns in place with rim speeds ±ω·b/2 (eq 7.30): no faster than
+        // the angular law may turn the platform (Δw_max), a speed the wheels are known to take.
+        let track_mm = self.robot.drive().track_width_mm;
+        let rate = self.controller.search.turn_rate_rad_s();
+        let rim_mm_s = 0.5 * rate * track_mm;
+        c.require(
+            rim_mm_s <= p.max_turn_mm_s + 1e-9,
+            "search.turn_rate_deg_s",
+            || {
+                format!(
+                    "{:.1}°/s needs rim speeds of ±{rim_mm_s:.1} mm/s with robot.toml's {track_mm} mm track, above platform.max_turn_mm_s = {} mm/s (at most {:.1}°/s)",
+                    rate.to_degrees(),
+                    p.max_turn_mm_s,
+                    (2.0 * p.max_turn_mm_s / track_mm).to_degrees(),
+                )
+            },
+        );
         if let ReferenceColumn::Fixed { column_px } = p.reference_column {
             let width = self.rig.left.width_px as f64;
             c.require((0.0..width).contains(&column_px), "platform.fixed_column_px", || {

@@ -465,3 +465,73 @@ fn tempdir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
+
+#[test]
+fn search_and_tracking_values_are_checked_with_key_and_line() {
+    for (find, replace, key) in [
+        (
+            "turn_rate_deg_s = 20.0",
+            "turn_rate_deg_s = 0.0",
+            "search.turn_rate_deg_s",
+        ),
+        (
+            "turn_rate_deg_s = 20.0",
+            "turn_rate_deg_s = nan",
+            "search.turn_rate_deg_s",
+        ),
+        ("pause_ms = 1000.0", "pause_ms = -5.0", "search.pause_ms"),
+        (
+            "track_integral_ms = 1500.0",
+            "track_integral_ms = -1.0",
+            "platform.track_integral_ms",
+        ),
+        (
+            "unreachable_after_ms = 3000.0",
+            "unreachable_after_ms = 0.0",
+            "sequencer.unreachable_after_ms",
+        ),
+    ] {
+        let (source, line) = edit("controller.toml", find, replace);
+        let err = parse_controller(&source).expect_err(replace);
+        assert_names(&err, key, line);
+    }
+    // Not a direction: a type error on its line.
+    let (source, line) = edit(
+        "controller.toml",
+        "default_direction = \"left\"",
+        "default_direction = \"up\"",
+    );
+    let err = parse_controller(&source).unwrap_err();
+    assert_eq!(err.problems[0].line, Some(line), "{err}");
+    // Setters: the same rules.
+    let s = SearchConfig::default();
+    assert!(s.with_turn_rate_deg_s(0.0).is_err());
+    assert!(s.with_turn_rate_deg_s(400.0).is_err());
+    assert!(s.with_pause(std::time::Duration::from_secs(61)).is_err());
+    let full = s.with_turn_rate_deg_s(30.0).unwrap().full_turn();
+    assert!((full.as_secs_f64() - 12.0).abs() < 1e-9, "{full:?}");
+    assert!(
+        PlatformConfig::default()
+            .with_track_integral(std::time::Duration::from_secs(61))
+            .is_err()
+    );
+}
+
+#[test]
+fn a_search_faster_than_the_platform_may_turn_is_refused() {
+    let dir = tempdir("search");
+    for f in ["robot.toml", "rig.toml", "timing.toml"] {
+        std::fs::write(dir.join(f), shipped(f)).unwrap();
+    }
+    // 40°/s on the 320 mm track: rim speeds of ±112 mm/s, above Δw_max = 80 mm/s.
+    let controller =
+        shipped("controller.toml").replace("turn_rate_deg_s = 20.0", "turn_rate_deg_s = 40.0");
+    std::fs::write(dir.join("controller.toml"), &controller).unwrap();
+    let err = Config::load(&ConfigPaths::in_dir(&dir)).unwrap_err();
+    let line = 1 + controller[..controller.find("turn_rate_deg_s").unwrap()]
+        .matches('\n')
+        .count();
+    assert_names(&err, "search.turn_rate_deg_s", line);
+    assert!(err.to_string().contains("28.6°/s"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -265,6 +265,8 @@ pub struct ControllerConfig {
     pub platform: PlatformConfig,
     /// Task sequencer (SPEC §7).
     pub sequencer: SequencerConfig,
+    /// Rotating in place while nothing is seen.
+    pub search: SearchConfig,
     /// Wheel velocity PI gains (Table 7.2: 400, 10), both wheels.
     pub wheel_pi: PiGains,
     /// Arm joint laws (Table 7.2, eq 7.40–7.48).
@@ -279,6 +281,7 @@ impl Default for ControllerConfig {
             prediction: PredictionConfig::default(),
             platform: PlatformConfig::default(),
             sequencer: SequencerConfig::default(),
+            search: SearchConfig::default(),
             wheel_pi: PiGains { kp: 400, ki: 10 },
             joints: JointsConfig::default(),
         }
@@ -532,6 +535,7 @@ pub struct PlatformConfig {
     pub(super) angular_width_px: f64,
     pub(super) linear_width_mm: f64,
     pub(super) max_turn_mm_s: f64,
+    pub(super) track_integral: Duration,
     pub(super) reference_column: ReferenceColumn,
 }
 
@@ -559,6 +563,24 @@ impl PlatformConfig {
     /// Maximum differential rim speed `Δw_max`, mm/s, above 0.
     pub fn max_turn_mm_s(&self) -> f64 {
         self.max_turn_mm_s
+    }
+
+    /// Integral time of the tracking laws (0 to 60 s; zero: none, the thesis's pure
+    /// proportional laws). With it the angular law integrates the column error and, while
+    /// the arm works, the linear law the distance error: a target that keeps moving is
+    /// followed without the steady lag a proportional law leaves (a ramp needs an integrator).
+    pub fn track_integral(&self) -> Duration {
+        self.track_integral
+    }
+
+    /// With another integral time of the tracking laws (`platform.track_integral_ms`).
+    pub fn with_track_integral(self, track_integral: Duration) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::track_integral_ms(&mut c, track_integral.as_secs_f64() * 1000.0);
+        c.in_code(|| Self {
+            track_integral,
+            ..self
+        })
     }
 
     /// Reference column (a fixed one is finite).
@@ -591,6 +613,7 @@ impl Default for PlatformConfig {
             angular_width_px: 160.0,
             linear_width_mm: 160.0,
             max_turn_mm_s: 80.0,
+            track_integral: Duration::from_millis(1500),
             reference_column: ReferenceColumn::Depth,
         }
     }
@@ -617,6 +640,7 @@ pub struct SequencerConfig {
     pub(super) close_time: Duration,
     pub(super) lost_timeout: Duration,
     pub(super) workspace_limit_mm: f64,
+    pub(super) unreachable_after: Duration,
 }
 
 impl SequencerConfig {
@@ -647,7 +671,9 @@ impl SequencerConfig {
         self.grip_dwell
     }
 
-    /// Time for the fingers to close before the target counts as held (up to 60 s).
+    /// Time for the fingers to close before the target counts as held (up to 60 s). Platform
+    /// and arm keep tracking the target meanwhile, so it must cover the finger servo's whole
+    /// travel: a target that keeps moving escapes a gripper that stops before it has closed.
     pub fn close_time(&self) -> Duration {
         self.close_time
     }
@@ -662,9 +688,22 @@ impl SequencerConfig {
         self.workspace_limit_mm
     }
 
+    /// A target seen steadily this long at a height no platform position brings into the
+    /// efficient workspace is declared unreachable (100 ms to 10 min).
+    pub fn unreachable_after(&self) -> Duration {
+        self.unreachable_after
+    }
+
     /// With another mode (`sequencer.mode`; both are valid).
     pub fn with_mode(self, mode: SequencerMode) -> Self {
         Self { mode, ..self }
+    }
+
+    /// With another closing time (`sequencer.close_time_ms`).
+    pub fn with_close_time(self, close_time: Duration) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::close_time_ms(&mut c, close_time.as_secs_f64() * 1000.0);
+        c.in_code(|| Self { close_time, ..self })
     }
 
     /// With another grip dwell (`sequencer.grip_dwell_ms`).
@@ -683,9 +722,111 @@ impl Default for SequencerConfig {
             reach_tolerance_mm: 15.0,
             grip_tolerance_mm: 15.0,
             grip_dwell: Duration::from_millis(500),
-            close_time: Duration::from_millis(500),
+            close_time: Duration::from_millis(1500),
             lost_timeout: Duration::from_millis(600),
             workspace_limit_mm: 600.0,
+            unreachable_after: Duration::from_millis(3000),
+        }
+    }
+}
+
+/// Which way the platform turns, seen from above.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TurnDirection {
+    /// Counter-clockwise (the heading grows, `Fv` z up).
+    Left,
+    /// Clockwise.
+    Right,
+}
+
+impl TurnDirection {
+    /// `+1` for left (counter-clockwise), `−1` for right: the sign of the yaw rate and of the
+    /// turn term `Δw` of eq 7.30.
+    pub fn sign(self) -> f64 {
+        match self {
+            TurnDirection::Left => 1.0,
+            TurnDirection::Right => -1.0,
+        }
+    }
+
+    /// The direction toward a bearing (positive to the left); `None` for 0 or a non-finite one.
+    pub fn toward(bearing_rad: f64) -> Option<Self> {
+        if bearing_rad > 0.0 {
+            Some(TurnDirection::Left)
+        } else if bearing_rad < 0.0 {
+            Some(TurnDirection::Right)
+        } else {
+            None
+        }
+    }
+}
+
+/// Search (`[search]`): with nothing seen the platform rotates in place a full turn at a
+/// time, then stands still for a pause, and again. Valid by construction, as
+/// [`SegmentConfig`]; that its rim speed is one the platform's turn limit allows is checked
+/// against `robot.toml` when the files are loaded together.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchConfig {
+    pub(super) turn_rate_rad_s: f64,
+    pub(super) default_direction: TurnDirection,
+    pub(super) pause: Duration,
+}
+
+impl SearchConfig {
+    /// The yaw rate of the search rotation, rad/s (above 0, at most one turn a second).
+    pub fn turn_rate_rad_s(&self) -> f64 {
+        self.turn_rate_rad_s
+    }
+
+    /// The first turn's direction when no bearing of the target is known.
+    pub fn default_direction(&self) -> TurnDirection {
+        self.default_direction
+    }
+
+    /// Standing still between two turns (up to 60 s).
+    pub fn pause(&self) -> Duration {
+        self.pause
+    }
+
+    /// How long one full turn takes at [`turn_rate_rad_s`](Self::turn_rate_rad_s).
+    pub fn full_turn(&self) -> Duration {
+        Duration::from_secs_f64(std::f64::consts::TAU / self.turn_rate_rad_s)
+    }
+
+    /// With another rate (`search.turn_rate_deg_s`).
+    pub fn with_turn_rate_deg_s(self, deg_s: f64) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::search_turn_rate_deg_s(&mut c, deg_s);
+        c.in_code(|| Self {
+            turn_rate_rad_s: deg_s.to_radians(),
+            ..self
+        })
+    }
+
+    /// With another default direction (`search.default_direction`; both are valid).
+    pub fn with_default_direction(self, default_direction: TurnDirection) -> Self {
+        Self {
+            default_direction,
+            ..self
+        }
+    }
+
+    /// With another pause (`search.pause_ms`).
+    pub fn with_pause(self, pause: Duration) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::search_pause_ms(&mut c, pause.as_secs_f64() * 1000.0);
+        c.in_code(|| Self { pause, ..self })
+    }
+}
+
+impl Default for SearchConfig {
+    /// 20°/s: see `config/controller.toml` for why.
+    fn default() -> Self {
+        Self {
+            turn_rate_rad_s: 20f64.to_radians(),
+            default_direction: TurnDirection::Left,
+            pause: Duration::from_millis(1000),
         }
     }
 }

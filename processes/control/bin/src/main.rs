@@ -5,15 +5,21 @@
 //! arm's inverse kinematics (`momac-control`), stamps `Stage::Control` and publishes the
 //! `control/command`. Measured joint positions from the telemetry gate the grip.
 //!
-//! With `--trigger estimate` it computes a command the moment a new estimate arrives, and
-//! fills silences longer than 1.5 control periods (well inside bridge's 3-period watchdog):
-//! the lowest latency from frame to wheels, for benchmarks and fast rigs.
+//! By default (`--trigger estimate`) it computes a command the moment a new estimate arrives
+//! — the lowest latency from frame to wheels — and fills a silence (an estimate late or
+//! missing) once it has lasted a frame period plus half a control period, or sooner if
+//! bridge's watchdog (`command_timeout`) would otherwise stop the robot. `--trigger period`
+//! computes one every control period, as the thesis (`launch/thesis.toml`).
+//!
+//! When the controller is certain the target can never be gripped it says so once in the
+//! log (`control: verdict: …`).
 //!
 //! Exit codes: 0 clean stop (SIGINT/SIGTERM), 2 bad configuration or arguments, 1 runtime failure.
 
 mod tick;
 
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
@@ -28,7 +34,8 @@ use tracing::{info, warn};
 enum Trigger {
     /// Every control period (timing.toml `control_period_ms`), as the thesis.
     Period,
-    /// On every new estimate, and after 1.5 control periods without one.
+    /// On every new estimate, and after a frame period and a half control period without one
+    /// (never later than bridge's watchdog allows).
     Estimate,
 }
 
@@ -42,7 +49,7 @@ struct Args {
     #[command(flatten)]
     config: ConfigArgs,
     /// When to compute a command.
-    #[arg(long, value_enum, default_value_t = Trigger::Period)]
+    #[arg(long, value_enum, default_value_t = Trigger::Estimate)]
     trigger: Trigger,
 }
 
@@ -55,6 +62,16 @@ fn main() -> ExitCode {
     momac_harness::exit_code("control", load(), |c| run(opts, c, trigger))
 }
 
+/// How long a silence `--trigger estimate` waits before filling it: a frame period and half a
+/// control period (an estimate due, plus slack for its jitter, so a fill-in never lands just
+/// before each estimate), but at most `command_timeout` less half a control period, so bridge's
+/// watchdog never stops a robot whose estimates are merely late; never under one control period.
+fn fill_in_after(frame: Duration, control: Duration, command_timeout: Duration) -> Duration {
+    (frame + control / 2)
+        .min(command_timeout.saturating_sub(control / 2))
+        .max(control)
+}
+
 fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     let mut control = ControlTick::new(&config);
     let period = config.timing.control_period();
@@ -64,8 +81,12 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     let commands = process.stage_publisher::<ActuatorCommand>()?;
     let mut lp = process.event_loop();
     // On its period, a periodic timer; on estimates, a one-shot re-armed after every command,
-    // so the period only fills silences and never repeats an estimate just acted on.
-    let fill_in = period + period / 2;
+    // so the fill-in only covers a silence and never repeats an estimate just acted on.
+    let fill_in = fill_in_after(
+        config.timing.frame_period(),
+        period,
+        config.timing.command_timeout(),
+    );
     let mut tick = match trigger {
         Trigger::Period => lp.every(period),
         Trigger::Estimate => lp.after(fill_in),
@@ -93,6 +114,7 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
         let mut command = control.command(lp.now_ns());
         commands.publish(&mut command, lp.now_ns())?;
         control.log_phase_change(&command);
+        control.log_verdict();
         if trigger == Trigger::Estimate {
             lp.unwatch(tick);
             tick = lp.after(fill_in);
@@ -107,4 +129,20 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     drop((estimates, telemetry, commands));
     process.shutdown();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use momac_types::config::TimingConfig;
+
+    #[test]
+    fn fill_ins_wait_for_a_late_estimate_and_beat_the_watchdog() {
+        let t = TimingConfig::default(); // 33.3 ms frames, 20 ms control, 60 ms watchdog
+        let f = fill_in_after(t.frame_period(), t.control_period(), t.command_timeout());
+        assert!(f > t.frame_period() && f < t.command_timeout(), "{f:?}");
+        let t = TimingConfig::thesis(); // 180 ms frames, 60 ms control, 180 ms watchdog
+        let f = fill_in_after(t.frame_period(), t.control_period(), t.command_timeout());
+        assert_eq!(f, Duration::from_millis(150));
+    }
 }

@@ -3,13 +3,13 @@
 
 use std::time::Duration;
 
-use momac_control::Controller;
 use momac_control::prediction::extrapolate;
+use momac_control::{Controller, Verdict};
 use momac_types::config::Config;
 use momac_types::geometry::StereoRig;
 use momac_types::msg::telemetry::node;
 use momac_types::msg::{ActuatorCommand, Phase, RobotTelemetry, TargetEstimate};
-use tracing::info;
+use tracing::{info, warn};
 
 /// What control knows between ticks.
 pub struct ControlTick {
@@ -22,6 +22,8 @@ pub struct ControlTick {
     command_latency_ns: u64,
     /// The sequencer's phase as last logged.
     phase: Phase,
+    /// The verdict has been logged.
+    verdict_logged: bool,
 }
 
 impl ControlTick {
@@ -34,6 +36,7 @@ impl ControlTick {
             estimate: None,
             command_latency_ns: 0,
             phase: Phase::Search,
+            verdict_logged: false,
         }
     }
 
@@ -70,6 +73,20 @@ impl ControlTick {
                 self.phase, phase, command.sequence
             );
             self.phase = phase;
+        }
+    }
+
+    /// Logs the controller's verdict, once, when there is one.
+    pub fn log_verdict(&mut self) {
+        if let Some(v) = self.controller.verdict()
+            && !self.verdict_logged
+        {
+            self.verdict_logged = true;
+            match v {
+                Verdict::Unreachable { why } => {
+                    warn!("control: verdict: the target is unreachable ({why})")
+                }
+            }
         }
     }
 
