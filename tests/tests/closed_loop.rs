@@ -469,8 +469,8 @@ fn the_tracked_blob_is_gripped_among_distractors() {
     let trial = Trial::start(
         "cl-distractor",
         &Setup {
+            // The default selection ("scored") tracks the LED it acquired.
             scenario: "config/scenarios/distractor-1500.toml",
-            controller: &[("selection = \"global\"", "selection = \"tracking\"")],
             ..Setup::default()
         },
     );

@@ -71,16 +71,29 @@ pub enum Selection {
     /// than the LED later in the approach (a nearer lamp) is then ignored as long as it stays
     /// outside the window.
     Tracking,
+    /// As [`Selection::Tracking`], but the region taken — to acquire and inside the window — is
+    /// the best LED candidate rather than the largest: among the regions of
+    /// `min_area_px..=max_area_px` pixels, the one with the highest [`led_score`] (a saturated
+    /// core, a round and filled shape, size). A window-sized bright region, a bright
+    /// illumination gradient and the noise speckle along its edge are not candidates at all.
+    Scored,
 }
 
 impl Selection {
-    /// The name used in configuration files: `"global"`, `"largest"` or `"tracking"`.
+    /// The name used in configuration files: `"global"`, `"largest"`, `"tracking"` or
+    /// `"scored"`.
     pub const fn name(self) -> &'static str {
         match self {
             Self::Global => "global",
             Self::Largest => "largest",
             Self::Tracking => "tracking",
+            Self::Scored => "scored",
         }
+    }
+
+    /// Whether this selection follows the blob from frame to frame in a window.
+    pub const fn tracks(self) -> bool {
+        matches!(self, Self::Tracking | Self::Scored)
     }
 
     /// Whether this selection labels connected regions (needs the region table).
@@ -95,10 +108,10 @@ impl fmt::Display for Selection {
     }
 }
 
-/// A selection name that is not `"global"`, `"largest"` or `"tracking"`.
+/// A selection name that is not `"global"`, `"largest"`, `"tracking"` or `"scored"`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "segment.selection = {value:?} is not one of \"global\" (thesis), \"largest\" or \"tracking\""
+    "segment.selection = {value:?} is not one of \"global\" (thesis), \"largest\", \"tracking\" or \"scored\""
 )]
 pub struct ParseSelectionError {
     /// The text given.
@@ -108,13 +121,14 @@ pub struct ParseSelectionError {
 impl FromStr for Selection {
     type Err = ParseSelectionError;
 
-    /// `"global"`, `"largest"` or `"tracking"`, exactly (lower case), as in
+    /// `"global"`, `"largest"`, `"tracking"` or `"scored"`, exactly (lower case), as in
     /// `controller.toml`'s `[segment]`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "global" => Ok(Self::Global),
             "largest" => Ok(Self::Largest),
             "tracking" => Ok(Self::Tracking),
+            "scored" => Ok(Self::Scored),
             _ => Err(ParseSelectionError {
                 value: s.to_owned(),
             }),
@@ -178,6 +192,9 @@ pub(crate) struct Labeller {
     parent: Box<[u32]>,
     /// Pixel count of the region rooted at `i` (meaningful for roots only).
     count: Box<[u32]>,
+    /// [`Labeller::label_scored`]: what the candidate region rooted at `i` holds (meaningful
+    /// for candidate roots only).
+    stats: Box<[Candidate]>,
     /// Runs in use this frame.
     len: usize,
     /// Frames that overflowed the table since construction.
@@ -193,6 +210,7 @@ impl Labeller {
             runs: vec![Run::default(); capacity].into_boxed_slice(),
             parent: vec![0; capacity].into_boxed_slice(),
             count: vec![0; capacity].into_boxed_slice(),
+            stats: vec![Candidate::default(); capacity].into_boxed_slice(),
             len: 0,
             overflows: 0,
             last_regions: 0,
@@ -381,6 +399,81 @@ impl Labeller {
         }
     }
 
+    /// The moments of the 8-connected region of pixels of `window` strictly brighter than
+    /// `threshold` that [`led_score`] (times [`Near::weight`], when tracking) rates highest
+    /// among those of `areas` pixels (the first in scan order on a tie); all zero when no region qualifies, **and** when the frame has
+    /// more runs than the table holds (a frame that bright or noisy gives no trustworthy
+    /// candidate; the global moments would be a centroid on no object). Same contract on
+    /// `image`, `stride` and `window` as [`kernel::accumulate`].
+    pub(crate) fn label_scored(
+        &mut self,
+        image: &[u8],
+        stride: usize,
+        window: Window,
+        threshold: u8,
+        areas: std::ops::RangeInclusive<u32>,
+        near: Option<Near>,
+    ) -> Labelled {
+        self.len = 0;
+        self.last_regions = 0;
+        if window.is_empty() {
+            return Labelled::Largest(RawMoments::default());
+        }
+        if self.scan(image, stride, window, threshold).is_err() {
+            self.overflows += 1;
+            self.len = 0;
+            return Labelled::Overflow(RawMoments::default());
+        }
+        self.flatten();
+        let n = self.len;
+        // The candidates' moments, peak and saturated pixels, run by run (a region's root is
+        // its first run, so it is reset before any other run of the region adds to it).
+        for i in 0..n {
+            let root = self.parent[i] as usize;
+            if !areas.contains(&self.count[root]) {
+                continue;
+            }
+            if root == i {
+                self.stats[i] = Candidate::default();
+            }
+            let run = self.runs[i];
+            let start = run.v as usize * stride;
+            self.stats[root].add(run, &image[start + run.s as usize..start + run.e as usize]);
+        }
+        let (mut best, mut best_score) = (None, f64::NEG_INFINITY);
+        for i in 0..n {
+            if self.parent[i] as usize == i && areas.contains(&self.count[i]) {
+                let c = &self.stats[i];
+                let mut score = led_score(c, threshold);
+                if let (Some(near), Some(shape)) = (near, c.moments.shape()) {
+                    score *= near.weight(shape.centroid_u_px, shape.centroid_v_px);
+                }
+                if score > best_score {
+                    (best, best_score) = (Some(i), score);
+                }
+            }
+        }
+        Labelled::Largest(best.map_or_else(RawMoments::default, |i| self.stats[i].moments))
+    }
+
+    /// Points every run at its root, counts the pixels of each region and the regions.
+    fn flatten(&mut self) {
+        let mut regions = 0;
+        for i in 0..self.len {
+            // parent[i] ≤ i, and every run before i already points at its root.
+            let root = self.parent[self.parent[i] as usize] as usize;
+            self.parent[i] = root as u32;
+            let len = self.runs[i].e - self.runs[i].s;
+            if root == i {
+                self.count[i] = len;
+                regions += 1;
+            } else {
+                self.count[root] += len;
+            }
+        }
+        self.last_regions = regions;
+    }
+
     /// Flattens the forest, counts the pixels of each region and sums the moments of the
     /// largest (the first in scan order on a tie).
     fn largest(&mut self) -> RawMoments {
@@ -445,6 +538,157 @@ impl PartialEq for Labeller {
 /// The run table is full.
 struct Full;
 
+/// Where the tracked blob was, for [`Selection::Scored`] inside the tracking window: a
+/// candidate's score is weighted by `exp(−(d/gate)²)`, `d` its distance from there, so that a
+/// brighter or larger light entering the window does not take the track from the LED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Near {
+    pub(crate) u_px: f64,
+    pub(crate) v_px: f64,
+    pub(crate) gate_px: f64,
+}
+
+impl Near {
+    /// The weight of a candidate centred at `(u, v)`, in (0, 1].
+    fn weight(&self, u: f64, v: f64) -> f64 {
+        let d = (u - self.u_px).hypot(v - self.v_px) / self.gate_px.max(1.0);
+        let w = (-d * d).exp();
+        if w.is_finite() { w } else { 0.0 }
+    }
+}
+
+/// What [`Selection::Scored`] knows of a candidate region: its moments, its brightest level,
+/// its saturated pixels and its bounding box (absolute px, half open).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Candidate {
+    /// Raw moments of the region's pixels.
+    pub moments: RawMoments,
+    /// Brightest grey level.
+    pub peak: u8,
+    /// Pixels at 255.
+    pub saturated: u32,
+    /// First column.
+    pub u_min: u32,
+    /// One past the last column.
+    pub u_end: u32,
+    /// First row.
+    pub v_min: u32,
+    /// One past the last row.
+    pub v_end: u32,
+}
+
+impl Default for Candidate {
+    fn default() -> Self {
+        Self {
+            moments: RawMoments::default(),
+            peak: 0,
+            saturated: 0,
+            u_min: u32::MAX,
+            u_end: 0,
+            v_min: u32::MAX,
+            v_end: 0,
+        }
+    }
+}
+
+impl Candidate {
+    /// Adds a run `s..e` of row `v` whose pixels are `px`.
+    #[inline]
+    fn add(&mut self, run: Run, px: &[u8]) {
+        let r = run.moments();
+        let m = &mut self.moments;
+        m.m00 += r.m00;
+        m.m10 += r.m10;
+        m.m01 += r.m01;
+        m.m20 += r.m20;
+        m.m11 += r.m11;
+        m.m02 += r.m02;
+        self.peak = self.peak.max(px.iter().copied().max().unwrap_or(0));
+        self.saturated += px.iter().filter(|&&p| p == u8::MAX).count() as u32;
+        self.u_min = self.u_min.min(run.s);
+        self.u_end = self.u_end.max(run.e);
+        self.v_min = self.v_min.min(run.v);
+        self.v_end = self.v_end.max(run.v + 1);
+    }
+}
+
+/// Regions smaller than this many pixels have too few for their shape to mean anything:
+/// [`led_score`] rates them by size and brightness alone.
+pub const MIN_SHAPE_AREA_PX: u64 = 9;
+
+/// Beyond this many pixels a region scores no higher for being larger: a 10 mm LED about a
+/// metre away, bloom included. Up to it, a larger spot is a steadier target (and the LED at
+/// working range is larger than a floor highlight); beyond it, shape and brightness decide, so
+/// that a big bright patch (a window, a lamp) does not win by size alone.
+pub const SIZE_SATURATION_PX: u64 = 400;
+
+/// The part of `|ln e|` of [`led_score`]'s ellipticity that costs nothing (plus a pixel's
+/// worth of the box).
+pub const ELLIPTICITY_SLACK: f64 = 0.05;
+
+/// How fast [`led_score`]'s ellipticity falls beyond the slack.
+const ELLIPTICITY_STEEPNESS: f64 = 6.0;
+
+/// How much a bright region looks like the LED, for [`Selection::Scored`]: the product of
+///
+/// - **size**, `√min(area, SIZE_SATURATION_PX)` ([`SIZE_SATURATION_PX`]);
+/// - **core**, 1 when a pixel is saturated (a lit LED's core is at 255 whatever the exposure),
+///   else `0.1 + 0.4·(peak − threshold)/(255 − threshold)`: a patch that only just clears the
+///   threshold (a lit wall, the crest of an illumination gradient) counts for little;
+/// - **roundness**, `½ + ½·minor/major` of the equivalent ellipse (eq 3.46): a disc 1, a lamp
+///   tube or a streak towards ½ — never 0, since an elongated target is a real target;
+/// - **fill**, `area / (π·a·b)` with `a`, `b` the ellipse's semi-axes, at most 1: a filled disc
+///   or rectangle ≈ 1, a ragged cluster (speckle at a gradient's edge) less;
+/// - **ellipticity**, `exp(−6·max(0, |ln e| − slack))` with `e` the bounding box's area over
+///   the box the equivalent ellipse predicts (`4√μ20 × 4√μ02`), and `slack` =
+///   [`ELLIPTICITY_SLACK`] + 1/√area for the whole-pixel box of a small disc: 1 for a disc or an ellipse at any angle, ≈ 0.25 for an upright rectangle (its box
+///   is only 0.87 of the prediction each way) and ≈ 0.12 for one at 45° (1.22 each way) —
+///   window panes and ceiling panels are rectangles, LEDs are not.
+///
+/// Regions of fewer than [`MIN_SHAPE_AREA_PX`] pixels get roundness, fill and ellipticity 1.
+/// Never NaN.
+pub fn led_score(c: &Candidate, threshold: u8) -> f64 {
+    let Some(shape) = c.moments.shape() else {
+        return 0.0;
+    };
+    let area = c.moments.m00 as f64;
+    let size = (c.moments.m00.min(SIZE_SATURATION_PX) as f64).sqrt();
+    let core = if c.saturated > 0 {
+        1.0
+    } else {
+        let span = f64::from(u8::MAX - threshold).max(1.0);
+        0.1 + 0.4 * (f64::from(c.peak.saturating_sub(threshold)) / span).min(1.0)
+    };
+    let shape_term = if c.moments.m00 < MIN_SHAPE_AREA_PX || shape.major_axis_px <= 0.0 {
+        1.0
+    } else {
+        let ellipse = std::f64::consts::PI * shape.major_axis_px * shape.minor_axis_px;
+        let fill = if ellipse > 0.0 {
+            (area / ellipse).min(1.0)
+        } else {
+            0.0
+        };
+        let roundness = 0.5 + 0.5 * shape.minor_axis_px / shape.major_axis_px;
+        let box_u = f64::from(c.u_end.saturating_sub(c.u_min));
+        let box_v = f64::from(c.v_end.saturating_sub(c.v_min));
+        let predicted_u = 4.0 * shape.mu20_px2.max(0.0).sqrt();
+        let predicted_v = 4.0 * shape.mu02_px2.max(0.0).sqrt();
+        let deviation = ((box_u / predicted_u) * (box_v / predicted_v)).ln().abs();
+        // A small disc's box is whole pixels, up to about a pixel off the prediction each
+        // way: a relative slack of one over its diameter, ~√area.
+        let slack = ELLIPTICITY_SLACK + 1.0 / area.sqrt();
+        let ellipticity = (-ELLIPTICITY_STEEPNESS * (deviation - slack).max(0.0)).exp();
+        let ellipticity = if ellipticity.is_finite() {
+            ellipticity
+        } else {
+            0.0
+        };
+        roundness * fill * ellipticity
+    };
+    let score = size * core * shape_term;
+    if score.is_finite() { score } else { 0.0 }
+}
+
 /// Bit `k` set when `px[k]` is strictly brighter than `threshold` (at most 64 pixels).
 #[inline(always)]
 fn bright_bits(px: &[u8], threshold: u8) -> u64 {
@@ -507,14 +751,19 @@ mod tests {
 
     #[test]
     fn selection_names_round_trip() {
-        for s in [Selection::Global, Selection::Largest, Selection::Tracking] {
+        for s in [
+            Selection::Global,
+            Selection::Largest,
+            Selection::Tracking,
+            Selection::Scored,
+        ] {
             assert_eq!(s.to_string().parse::<Selection>(), Ok(s));
         }
         assert_eq!(Selection::default(), Selection::Global);
         let err = "Largest".parse::<Selection>().unwrap_err();
         assert_eq!(
             err.to_string(),
-            "segment.selection = \"Largest\" is not one of \"global\" (thesis), \"largest\" or \"tracking\""
+            "segment.selection = \"Largest\" is not one of \"global\" (thesis), \"largest\", \"tracking\" or \"scored\""
         );
     }
 }

@@ -105,12 +105,18 @@ mod moments;
 pub mod naive;
 mod roi;
 mod segmenter;
+pub mod synthetic;
 
-pub use components::{DEFAULT_RUN_CAPACITY, ParseSelectionError, Selection};
+pub use components::{
+    Candidate, DEFAULT_RUN_CAPACITY, MIN_SHAPE_AREA_PX, ParseSelectionError, SIZE_SATURATION_PX,
+    Selection, led_score,
+};
 pub use error::{CreateError, FrameError};
 pub use moments::{RawMoments, Shape};
 pub use roi::Roi;
 pub use segmenter::{MAX_HEIGHT_PX, MAX_WIDTH_PX, Segmenter, StereoSegmenter};
 
+#[cfg(test)]
+mod clutter_tests;
 #[cfg(test)]
 mod tests;

@@ -3,7 +3,7 @@
 use momac_types::config::SegmentConfig;
 use momac_types::msg::{BlobPair, CameraBlob, Encoding, StereoFrameHeader};
 
-use crate::components::{DEFAULT_RUN_CAPACITY, Labelled, Labeller, Selection};
+use crate::components::{DEFAULT_RUN_CAPACITY, Labelled, Labeller, Near, Selection};
 use crate::error::{CreateError, FrameError};
 use crate::kernel::{self, Window};
 use crate::moments::RawMoments;
@@ -165,8 +165,9 @@ impl Segmenter {
 
     /// Chooses which bright pixels the moments are taken over: [`Selection::Global`] (the
     /// thesis, eq 3.46–3.47 over all of them; the default), [`Selection::Largest`] (the
-    /// largest 8-connected region only) or [`Selection::Tracking`] (the largest
-    /// near the previous frame's blob). The first switch to a labelling selection allocates the
+    /// largest 8-connected region only), [`Selection::Tracking`] (the largest
+    /// near the previous frame's blob) or [`Selection::Scored`] (the best LED candidate, near
+    /// the previous frame's blob once acquired). The first switch to a labelling selection allocates the
     /// region table ([`Segmenter::run_capacity`] runs) — here, at configuration time, never in
     /// [`Segmenter::step`]. A window set with [`Segmenter::set_roi`] bounds all three.
     /// Forgets the tracked blob.
@@ -256,7 +257,7 @@ impl Segmenter {
     ///
     /// [`FrameError::ImageLength`] if `image` is not [`Segmenter::image_len`] bytes.
     pub fn step(&mut self, image: &[u8]) -> Result<CameraBlob, FrameError> {
-        if self.selection != Selection::Tracking {
+        if !self.selection.tracks() {
             return Ok(self
                 .selected_moments(image)?
                 .to_blob(self.config.min_area_px()));
@@ -264,18 +265,49 @@ impl Segmenter {
         let search = self.window_for(image)?;
         let min_area_px = self.config.min_area_px();
         if let Some(window) = self.tracking_window() {
-            let blob = self.largest_in(image, window.window()).to_blob(min_area_px);
+            let near = self.near();
+            let blob = self
+                .region_in(image, window.window(), near)
+                .to_blob(min_area_px);
             if blob.is_seen() {
                 self.track = Some(Track::around(&blob, self.tracking_gate_px));
                 return Ok(blob);
             }
             self.track_losses += 1;
         }
-        let blob = self.largest_in(image, search).to_blob(min_area_px);
+        let blob = self.region_in(image, search, None).to_blob(min_area_px);
         self.track = blob
             .is_seen()
             .then(|| Track::around(&blob, self.tracking_gate_px));
         Ok(blob)
+    }
+
+    /// Where the tracked blob was, for the scored selection's continuity weight.
+    fn near(&self) -> Option<Near> {
+        self.track.map(|t| Near {
+            u_px: t.u_px,
+            v_px: t.v_px,
+            gate_px: f64::from(self.tracking_gate_px),
+        })
+    }
+
+    /// The moments of the region the selection takes in `window`: the best-scored candidate
+    /// (weighted by its distance from `near`, when tracking) for [`Selection::Scored`], the
+    /// largest region otherwise.
+    fn region_in(&mut self, image: &[u8], window: Window, near: Option<Near>) -> RawMoments {
+        if self.selection != Selection::Scored {
+            return self.largest_in(image, window);
+        }
+        let (stride, threshold) = (self.stride_bytes as usize, self.config.threshold());
+        let areas = self.config.min_area_px()..=self.config.max_area_px();
+        match self.labeller.as_mut() {
+            Some(labeller) => {
+                match labeller.label_scored(image, stride, window, threshold, areas, near) {
+                    Labelled::Largest(m) | Labelled::Overflow(m) => m,
+                }
+            }
+            None => kernel::accumulate(image, stride, window, threshold),
+        }
     }
 
     /// The largest region's moments in `window` (the global ones if the run table overflows).
@@ -307,11 +339,12 @@ impl Segmenter {
                 self.config.threshold(),
             ),
             Selection::Largest => self.largest_in(image, window),
-            Selection::Tracking => {
+            Selection::Tracking | Selection::Scored => {
                 if let Some(w) = self.tracking_window() {
                     window = w.window();
                 }
-                self.largest_in(image, window)
+                let near = self.near();
+                self.region_in(image, window, near)
             }
         })
     }
@@ -423,6 +456,7 @@ impl StereoSegmenter {
             momac_types::config::BlobSelection::Global => Selection::Global,
             momac_types::config::BlobSelection::Largest => Selection::Largest,
             momac_types::config::BlobSelection::Tracking => Selection::Tracking,
+            momac_types::config::BlobSelection::Scored => Selection::Scored,
         });
         s.left_mut().set_tracking_gate(config.tracking_gate_px());
         s.right_mut().set_tracking_gate(config.tracking_gate_px());
@@ -473,8 +507,8 @@ impl StereoSegmenter {
     }
 
     /// Segments both images of a frame (payload = left image then right image, as
-    /// `stereo/frames` carries them). The pair's trace is the header's, unchanged: the caller
-    /// stamps `Stage::Segment` when it publishes.
+    /// `stereo/frames` carries them). The pair's trace and `left_right_skew_ns` are the
+    /// header's, unchanged: the caller stamps `Stage::Segment` when it publishes.
     ///
     /// # Errors
     ///
@@ -516,6 +550,7 @@ impl StereoSegmenter {
             trace: header.trace,
             left: self.left.step(left)?,
             right: self.right.step(right)?,
+            left_right_skew_ns: header.left_right_skew_ns,
         })
     }
 }

@@ -1432,7 +1432,7 @@ proptest! {
 }
 
 /// Counts the heap allocations of the current thread, to show that `step` makes none.
-mod counting_alloc {
+pub(crate) mod counting_alloc {
     use std::alloc::{GlobalAlloc, Layout, System};
     use std::cell::Cell;
 
@@ -1443,7 +1443,7 @@ mod counting_alloc {
     }
 
     /// Allocations made by this thread so far.
-    pub(super) fn allocations() -> u64 {
+    pub(crate) fn allocations() -> u64 {
         ALLOCATIONS.with(Cell::get)
     }
 

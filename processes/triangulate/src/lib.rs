@@ -8,10 +8,13 @@
 //!   standard midpoint triangulation (eq 4.13–4.16, 7.3–7.6) or the thesis's planar-projection
 //!   method (eq 7.7–7.19, eq 7.12 corrected), selectable at run time; the point in the left
 //!   camera frame `FL` and, by eq 7.22, in the arm frame `Fm`. Degenerate rays are a flag,
-//!   never a NaN.
+//!   never a NaN; so is a pair the rig's geometry rules out ([`Plausibility`]: off the
+//!   epipolar line, beyond the range, below the floor, above the ceiling).
 //! - [`predict`]: latency compensation (eq 7.33–7.36) on measured capture timestamps: hold,
 //!   the thesis's linear extrapolation, a constant-velocity Kalman filter and an alpha-beta
 //!   filter; and the eq 7.36 re-projection of a predicted point to an image column.
+//! - [`skew`]: the right blob moved to the left image's instant with its tracked image
+//!   velocity, for cameras that are not exposed together (`BlobPair::left_right_skew_ns`).
 //! - [`stage`]: [`Triangulate`], the stage itself: `BlobPair` in, `TargetEstimate` out. It
 //!   knows nothing of IPC (this crate does not depend on iceoryx2); the process binary's
 //!   harness moves the messages and stamps `Stage::Triangulate`.
@@ -19,7 +22,7 @@
 //! ```
 //! use momac_triangulate::Triangulate;
 //! use momac_types::config::ControllerConfig;
-//! use momac_types::geometry::{Pixel, StereoRig};
+//! use momac_types::geometry::{ArmMount, Pixel, StereoRig};
 //! use momac_types::msg::estimate::flags;
 //! use momac_types::msg::{BlobPair, CameraBlob, Trace};
 //! use nalgebra::Point3;
@@ -39,9 +42,11 @@
 //!     trace: Trace::for_frame(1, 1_000_000_000),
 //!     left: blob(rig.left.project(&target_left_mm).unwrap()),
 //!     right: blob(rig.right.project(&rig.to_right(&target_left_mm)).unwrap()),
+//!     left_right_skew_ns: 0,
 //! };
 //!
-//! let mut stage = Triangulate::new(rig.clone(), &ControllerConfig::default())?;
+//! let config = ControllerConfig::default();
+//! let mut stage = Triangulate::new(rig.clone(), &config, ArmMount::THESIS_ASSUMED)?;
 //! let estimate = stage.step(&pair);
 //! assert!(estimate.is_valid() && estimate.has(flags::SEEN_LEFT | flags::SEEN_RIGHT));
 //! assert!((estimate.point_left_mm[2] - 900.0).abs() < 1e-6);
@@ -52,14 +57,20 @@
 #![warn(missing_docs)]
 
 pub mod predict;
+pub mod skew;
 pub mod stage;
 pub mod triangulation;
 
+#[cfg(test)]
+mod robustness_tests;
 #[cfg(test)]
 mod test_noise;
 
 pub use predict::{
     MotionPredictor, Prediction, UpdateOutcome, left_column_of_arm_point_px, reproject_column_px,
 };
+pub use skew::{SkewCompensator, SkewOutcome};
 pub use stage::{ConfigError, Triangulate};
-pub use triangulation::{NoSolution, Outcome, StereoPoint, TriangulationFailure, Triangulator};
+pub use triangulation::{
+    Implausible, NoSolution, Outcome, Plausibility, StereoPoint, TriangulationFailure, Triangulator,
+};

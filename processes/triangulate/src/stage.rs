@@ -3,13 +3,14 @@
 //! No IPC here: the process binary's harness receives the blob pair, calls
 //! [`Triangulate::step`], stamps `Stage::Triangulate` and publishes the estimate.
 
-use momac_types::config::{ControllerConfig, PredictionConfig, SegmentConfig};
-use momac_types::geometry::StereoRig;
+use momac_types::config::{ControllerConfig, PredictionConfig, SegmentConfig, TriangulationConfig};
+use momac_types::geometry::{ArmMount, Pixel, StereoRig};
 use momac_types::msg::estimate::flags;
 use momac_types::msg::{BlobPair, CameraBlob, Stage, TargetEstimate, Triangulation};
 
 use crate::predict::MotionPredictor;
-use crate::triangulation::{Triangulator, camera_is_usable};
+use crate::skew::{SkewCompensator, SkewOutcome};
+use crate::triangulation::{Plausibility, Triangulator, camera_is_usable};
 
 pub use momac_types::msg::blob::PIXEL_MINOR_AXIS_PX;
 
@@ -32,34 +33,44 @@ pub enum ConfigError {
     Extrinsics,
 }
 
-/// The stage: triangulates each blob pair with the selected method, filters the target's
-/// velocity across frames, and fills the [`TargetEstimate`] message.
+/// The stage: moves the right blob to the left image's instant (stereo skew), triangulates
+/// the pair with the selected method, declares a geometrically implausible pair "not seen"
+/// with its reason, filters the target's velocity across frames, and fills the
+/// [`TargetEstimate`] message.
 #[derive(Debug, Clone)]
 pub struct Triangulate {
     triangulator: Triangulator,
     predictor: MotionPredictor,
     segment: SegmentConfig,
+    skew: SkewCompensator,
 }
 
 impl Triangulate {
-    /// Builds the stage from the rig and the controller configuration (its `triangulation`,
-    /// `prediction` and `segment`, whose elongation rule it applies). Checks the rig; does no
-    /// I/O.
-    pub fn new(rig: StereoRig, config: &ControllerConfig) -> Result<Self, ConfigError> {
+    /// Builds the stage from the rig, the controller configuration (its `triangulation`,
+    /// `prediction` and `segment`, whose elongation rule and tracking gate it applies) and
+    /// the arm base's mount (robot.toml `[mount]`: where the floor is). Checks the rig; does
+    /// no I/O.
+    pub fn new(
+        rig: StereoRig,
+        config: &ControllerConfig,
+        mount: ArmMount,
+    ) -> Result<Self, ConfigError> {
         Self::from_parts(
             rig,
-            config.triangulation,
+            &config.triangulation,
             &config.prediction,
             &config.segment,
+            mount,
         )
     }
 
     /// [`Triangulate::new`] from the individual parts of the configuration.
     pub fn from_parts(
         rig: StereoRig,
-        method: Triangulation,
+        triangulation: &TriangulationConfig,
         prediction: &PredictionConfig,
         segment: &SegmentConfig,
+        mount: ArmMount,
     ) -> Result<Self, ConfigError> {
         for (camera, cam) in [("left", &rig.left), ("right", &rig.right)] {
             if !camera_is_usable(cam) {
@@ -71,16 +82,30 @@ impl Triangulate {
         if !(finite(&rig.right_from_left) && finite(&rig.arm_from_left)) {
             return Err(ConfigError::Extrinsics);
         }
+        let mut triangulator = Triangulator::new(rig, triangulation.method());
+        triangulator.set_plausibility(Plausibility::new(triangulation, mount));
+        let max_gap_ns =
+            u64::try_from(triangulation.skew_velocity_max_gap().as_nanos()).unwrap_or(u64::MAX);
         Ok(Self {
-            triangulator: Triangulator::new(rig, method),
+            triangulator,
             predictor: MotionPredictor::new(prediction),
             segment: *segment,
+            skew: SkewCompensator::new(
+                triangulation.skew_compensation(),
+                max_gap_ns,
+                f64::from(segment.tracking_gate_px()),
+            ),
         })
     }
 
     /// The triangulator (rig and method).
     pub fn triangulator(&self) -> &Triangulator {
         &self.triangulator
+    }
+
+    /// The stereo-skew compensator (the right blob's image velocity).
+    pub fn skew(&self) -> &SkewCompensator {
+        &self.skew
     }
 
     /// The velocity filter, running in the arm frame `Fm` on capture timestamps.
@@ -96,8 +121,12 @@ impl Triangulate {
 
     /// Triangulates one blob pair.
     ///
-    /// Always returns an estimate: not seen, undistortion failure and no solution are flags
-    /// in the message, and every number in the message is finite. The trace is the blob pair's,
+    /// Always returns an estimate: not seen, undistortion failure, no solution and an
+    /// implausible pair (`EPIPOLAR_MISMATCH`, `BEYOND_RANGE`, `BELOW_FLOOR`, `ABOVE_CEILING`:
+    /// no `VALID`, no point) are flags in the message, and every number in the message is
+    /// finite. A skewed frame's right centroid is first moved to the left's instant
+    /// (`SKEW_COMPENSATED`) or, with no image velocity known, used as it is
+    /// (`SKEW_UNCOMPENSATED`). The trace is the blob pair's,
     /// unchanged; the caller stamps `Stage::Triangulate` when it publishes.
     ///
     /// - `point_left_mm`, `point_arm_mm`: the raw triangulated point (with `VALID`), eq 7.22 for
@@ -109,10 +138,23 @@ impl Triangulate {
     ///   `ELONGATED` when the left blob [`SegmentConfig::is_elongated`] — the one place that
     ///   rule is applied; `control` reads the flag.
     pub fn step(&mut self, blobs: &BlobPair) -> TargetEstimate {
-        let outcome = self.triangulator.triangulate_pair(blobs);
+        let measured = Pixel::new(blobs.right.centroid_u_px, blobs.right.centroid_v_px);
+        let capture_ns = blobs.trace.at(Stage::Capture);
+        let skewed = self.skew.step(
+            capture_ns,
+            blobs.left_right_skew_ns,
+            blobs.right.is_seen().then_some(measured),
+        );
+        let (right, skew_flag) = match skewed {
+            SkewOutcome::NotSkewed => (measured, 0),
+            SkewOutcome::Compensated(p) => (p, flags::SKEW_COMPENSATED),
+            SkewOutcome::Uncompensated => (measured, flags::SKEW_UNCOMPENSATED),
+        };
+        let outcome = self.triangulator.triangulate_blobs(blobs, right);
+        let skew_flag = if blobs.both_seen() { skew_flag } else { 0 };
         let mut estimate = TargetEstimate {
             trace: blobs.trace,
-            flags: outcome.flags,
+            flags: outcome.flags | skew_flag,
             method: self.triangulator.method().code(),
             predictor: self.predictor.method().code(),
             ..TargetEstimate::default()
@@ -120,7 +162,7 @@ impl Triangulate {
         if let Some(point) = outcome.point {
             estimate.point_left_mm = point.left_mm.coords.into();
             estimate.point_arm_mm = point.arm_mm.coords.into();
-            if let Some(t_ns) = blobs.trace.at(Stage::Capture) {
+            if let Some(t_ns) = capture_ns {
                 self.predictor.update(t_ns, point.arm_mm);
                 if let Some(p) = self.predictor.predict(t_ns).filter(|p| p.velocity_valid) {
                     estimate.velocity_arm_mm_s = p.velocity_mm_s.into();
@@ -181,16 +223,17 @@ mod tests {
             trace,
             left: blob(rig.left.project(p).unwrap()),
             right: blob(rig.right.project(&rig.to_right(p)).unwrap()),
+            left_right_skew_ns: 0,
         }
     }
 
     fn stage(method: Triangulation, predictor: Predictor) -> Triangulate {
         let cfg = ControllerConfig {
-            triangulation: method,
+            triangulation: TriangulationConfig::default().with_method(method),
             prediction: PredictionConfig::default().with_method(predictor),
             ..ControllerConfig::default()
         };
-        Triangulate::new(StereoRig::thesis(), &cfg).unwrap()
+        Triangulate::new(StereoRig::thesis(), &cfg, ArmMount::THESIS_ASSUMED).unwrap()
     }
 
     #[test]
@@ -374,12 +417,22 @@ mod tests {
         let rig = StereoRig::thesis();
         let mut bad_rig = rig.clone();
         bad_rig.right.fx_px = 0.0;
-        let err = Triangulate::new(bad_rig, &ControllerConfig::default()).unwrap_err();
+        let err = Triangulate::new(
+            bad_rig,
+            &ControllerConfig::default(),
+            ArmMount::THESIS_ASSUMED,
+        )
+        .unwrap_err();
         assert_eq!(err, ConfigError::Camera { camera: "right" });
 
         let mut bad_rig = rig;
         bad_rig.right_from_left.translation.vector.x = f64::NAN;
-        let err = Triangulate::new(bad_rig, &ControllerConfig::default()).unwrap_err();
+        let err = Triangulate::new(
+            bad_rig,
+            &ControllerConfig::default(),
+            ArmMount::THESIS_ASSUMED,
+        )
+        .unwrap_err();
         assert_eq!(err, ConfigError::Extrinsics);
     }
 }

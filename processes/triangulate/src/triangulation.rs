@@ -9,7 +9,8 @@
 //!
 //! Neither method ever returns NaN: a degenerate geometry is a [`NoSolution`].
 
-use momac_types::geometry::{Camera, Pixel, StereoRig};
+use momac_types::config::TriangulationConfig;
+use momac_types::geometry::{ArmMount, Camera, Pixel, StereoRig};
 use momac_types::msg::estimate::flags;
 use momac_types::msg::{BlobPair, CameraBlob, Triangulation};
 use nalgebra::{Matrix3, Point3, Vector2, Vector3};
@@ -35,6 +36,88 @@ pub enum NoSolution {
     Behind,
 }
 
+/// Why a pair of centroids that do triangulate is not the target: the geometry of the rig
+/// says the two blobs cannot be one object, or the point cannot be where a target is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Implausible {
+    /// The undistorted right centroid is farther from the left one's epipolar line than
+    /// [`Plausibility::epipolar_tolerance_px`].
+    #[error("the right centroid is off the left one's epipolar line")]
+    EpipolarMismatch,
+    /// Farther from the left camera than [`Plausibility::max_range_mm`].
+    #[error("the point is beyond the maximum range")]
+    BeyondRange,
+    /// Below the floor by more than the margin.
+    #[error("the point is below the floor")]
+    BelowFloor,
+    /// Above the ceiling.
+    #[error("the point is above the ceiling")]
+    AboveCeiling,
+}
+
+impl Implausible {
+    /// The [`flags`] bit of `TargetEstimate` this reason sets.
+    pub fn flag(&self) -> u32 {
+        match self {
+            Implausible::EpipolarMismatch => flags::EPIPOLAR_MISMATCH,
+            Implausible::BeyondRange => flags::BEYOND_RANGE,
+            Implausible::BelowFloor => flags::BELOW_FLOOR,
+            Implausible::AboveCeiling => flags::ABOVE_CEILING,
+        }
+    }
+}
+
+/// The bounds a triangulated pair must keep to be the target (SPEC §4: "not seen" is a flag,
+/// never a wild estimate). [`Plausibility::NONE`] accepts every point that triangulates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plausibility {
+    /// Largest distance of the undistorted right centroid from the epipolar line of the left
+    /// one, px of the right image.
+    pub epipolar_tolerance_px: f64,
+    /// Largest distance of the point from the left camera's centre, mm.
+    pub max_range_mm: f64,
+    /// Lowest `y` of the point in the arm frame `Fm` (y up), mm: the floor minus the margin.
+    pub min_y_arm_mm: f64,
+    /// Highest `y` in `Fm`, mm: the ceiling.
+    pub max_y_arm_mm: f64,
+}
+
+impl Plausibility {
+    /// No bounds: every point that triangulates is accepted.
+    pub const NONE: Self = Self {
+        epipolar_tolerance_px: f64::INFINITY,
+        max_range_mm: f64::INFINITY,
+        min_y_arm_mm: f64::NEG_INFINITY,
+        max_y_arm_mm: f64::INFINITY,
+    };
+
+    /// The bounds of `config` (`[triangulation]`) for an arm base mounted as `mount`: the
+    /// floor lies `mount.height_mm` below `Fm`'s origin, so a point of height `h` above the
+    /// floor has `y = h − height_mm`.
+    pub fn new(config: &TriangulationConfig, mount: ArmMount) -> Self {
+        Self {
+            epipolar_tolerance_px: config.epipolar_tolerance_px(),
+            max_range_mm: config.max_range_mm(),
+            min_y_arm_mm: -mount.height_mm - config.floor_margin_mm(),
+            max_y_arm_mm: config.ceiling_mm() - mount.height_mm,
+        }
+    }
+
+    /// Why `point` cannot be the target, if it cannot.
+    pub fn check_point(&self, point: &StereoPoint) -> Result<(), Implausible> {
+        let y = point.arm_mm.y;
+        if !at_most(point.left_mm.coords.norm(), self.max_range_mm) {
+            Err(Implausible::BeyondRange)
+        } else if !at_most(self.min_y_arm_mm, y) {
+            Err(Implausible::BelowFloor)
+        } else if !at_most(y, self.max_y_arm_mm) {
+            Err(Implausible::AboveCeiling)
+        } else {
+            Ok(())
+        }
+    }
+}
+
 /// Why a pair of centroids gives no point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum TriangulationFailure {
@@ -49,6 +132,9 @@ pub enum TriangulationFailure {
     /// The rays are degenerate.
     #[error(transparent)]
     NoSolution(#[from] NoSolution),
+    /// The rays give a point, but the pair cannot be the target.
+    #[error(transparent)]
+    Implausible(#[from] Implausible),
 }
 
 impl TriangulationFailure {
@@ -57,6 +143,7 @@ impl TriangulationFailure {
         match self {
             TriangulationFailure::UndistortFailed { .. } => flags::UNDISTORT_FAILED,
             TriangulationFailure::NoSolution(_) => flags::NO_SOLUTION,
+            TriangulationFailure::Implausible(why) => why.flag(),
         }
     }
 }
@@ -73,7 +160,8 @@ pub struct StereoPoint {
 /// What one blob pair gave: the [`flags`] bits triangulation decides and, when `VALID`, the point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Outcome {
-    /// Some of `VALID`, `SEEN_LEFT`, `SEEN_RIGHT`, `NO_SOLUTION`, `UNDISTORT_FAILED`.
+    /// Some of `VALID`, `SEEN_LEFT`, `SEEN_RIGHT`, `NO_SOLUTION`, `UNDISTORT_FAILED` and one
+    /// of the [`Implausible`] reasons.
     pub flags: u32,
     /// The point; `Some` exactly when `flags` has `VALID`.
     pub point: Option<StereoPoint>,
@@ -88,12 +176,18 @@ impl Outcome {
 
 /// Triangulates centroid pairs with the calibrated rig, by the method chosen at run time.
 ///
-/// `new` caches what every call needs (`R_LR`, `T_LR`, the focal lengths of eq 7.7–7.8), so a
-/// call does no allocation and no matrix inversion: this is the per-frame hot path.
+/// `new` caches what every call needs (`R_LR`, `T_LR`, the focal lengths of eq 7.7–7.8, the
+/// essential matrix), so a call does no allocation and no matrix inversion: this is the
+/// per-frame hot path. [`Triangulator::triangulate_px`] also checks the pair against the
+/// [`Plausibility`] bounds ([`Triangulator::set_plausibility`]; none by default).
 #[derive(Debug, Clone)]
 pub struct Triangulator {
     rig: StereoRig,
     method: Triangulation,
+    plausibility: Plausibility,
+    /// The essential matrix `E = [T]×·R` of `X_R = R·X_L + T`: `p_Rᵀ·E·p_L = 0` for the
+    /// normalised coordinates of one point seen by both cameras.
+    essential: Matrix3<f64>,
     /// `R_LR` (eq 4.10/7.1): right camera axes expressed in `FL`.
     rotation_lr: Matrix3<f64>,
     /// `T_LR`: the right camera's centre `O_R` in `FL` (eq 7.10), mm.
@@ -108,7 +202,11 @@ pub struct Triangulator {
 impl Triangulator {
     /// A triangulator for `rig` using `method`.
     pub fn new(rig: StereoRig, method: Triangulation) -> Self {
+        let r = *rig.right_from_left.rotation.to_rotation_matrix().matrix();
+        let t = rig.right_from_left.translation.vector;
         Self {
+            plausibility: Plausibility::NONE,
+            essential: t.cross_matrix() * r,
             rotation_lr: rig.rotation_lr(),
             translation_lr_mm: rig.translation_lr(),
             focal_left_px: rig.left.fx_px,
@@ -133,10 +231,40 @@ impl Triangulator {
         self.method = method;
     }
 
+    /// Sets the bounds a pair must keep ([`Plausibility::NONE`] by default).
+    pub fn set_plausibility(&mut self, plausibility: Plausibility) {
+        self.plausibility = plausibility;
+    }
+
+    /// The bounds in force.
+    pub fn plausibility(&self) -> Plausibility {
+        self.plausibility
+    }
+
+    /// Distance of the right point from the epipolar line of the left one, px of the right
+    /// image, for undistorted normalised coordinates. The line `l = E·p_L` lives in the right
+    /// camera's normalised plane; in its pixels (`x = K_R·p_R`) it is `K_R⁻ᵀ·l`, whose first
+    /// two components are `(l.x/f_x, l.y/f_y)`, and `(K_R⁻ᵀ·l)·x = l·p_R`. A NaN input gives
+    /// NaN (which no tolerance accepts).
+    pub fn epipolar_distance_px(&self, n_left: Vector2<f64>, n_right: Vector2<f64>) -> f64 {
+        let l = self.essential * Vector3::new(n_left.x, n_left.y, 1.0);
+        let (fx, fy) = (self.rig.right.fx_px, self.rig.right.fy_px);
+        let norm = (l.x / fx).hypot(l.y / fy);
+        (l.dot(&Vector3::new(n_right.x, n_right.y, 1.0))).abs() / norm
+    }
+
     /// Triangulates a blob pair: undistorts both centroids and intersects the rays.
     ///
-    /// Never fails: "not seen", "undistortion failed" and "no solution" are flags.
+    /// Never fails: "not seen", "undistortion failed", "no solution" and the [`Implausible`]
+    /// reasons are flags.
     pub fn triangulate_pair(&self, pair: &BlobPair) -> Outcome {
+        let centroid = |b: &CameraBlob| Pixel::new(b.centroid_u_px, b.centroid_v_px);
+        self.triangulate_blobs(pair, centroid(&pair.right))
+    }
+
+    /// As [`Triangulator::triangulate_pair`], with the right centroid given (the stage moves
+    /// it to the left image's instant first).
+    pub fn triangulate_blobs(&self, pair: &BlobPair, right: Pixel) -> Outcome {
         let seen = |blob: &CameraBlob, flag: u32| if blob.is_seen() { flag } else { 0 };
         let mut bits = seen(&pair.left, flags::SEEN_LEFT) | seen(&pair.right, flags::SEEN_RIGHT);
         if !pair.both_seen() {
@@ -145,8 +273,8 @@ impl Triangulator {
                 point: None,
             };
         }
-        let centroid = |b: &CameraBlob| Pixel::new(b.centroid_u_px, b.centroid_v_px);
-        match self.triangulate_px(centroid(&pair.left), centroid(&pair.right)) {
+        let left = Pixel::new(pair.left.centroid_u_px, pair.left.centroid_v_px);
+        match self.triangulate_px(left, right) {
             Ok(point) => Outcome {
                 flags: bits | flags::VALID,
                 point: Some(point),
@@ -162,7 +290,9 @@ impl Triangulator {
     }
 
     /// Triangulates two (distorted) pixel centroids with the full camera model: undistortion of
-    /// both (SPEC §3), the selected method, then eq 7.22 to the arm frame.
+    /// both (SPEC §3), the selected method (rays that give no point are [`NoSolution`]), then
+    /// the epipolar check, eq 7.22 to the arm frame and the range, floor and ceiling checks
+    /// ([`Plausibility`]).
     pub fn triangulate_px(
         &self,
         left: Pixel,
@@ -179,10 +309,17 @@ impl Triangulator {
             });
         };
         let left_mm = self.triangulate_normalized(n_left, n_right)?;
-        Ok(StereoPoint {
+        let tolerance = self.plausibility.epipolar_tolerance_px;
+        if tolerance.is_finite() && !at_most(self.epipolar_distance_px(n_left, n_right), tolerance)
+        {
+            return Err(Implausible::EpipolarMismatch.into());
+        }
+        let point = StereoPoint {
             left_mm,
             arm_mm: self.rig.to_arm(&left_mm),
-        })
+        };
+        self.plausibility.check_point(&point)?;
+        Ok(point)
     }
 
     /// Triangulates undistorted normalised coordinates (`p = (x, y, 1)` in each camera) by the
@@ -293,6 +430,15 @@ impl Triangulator {
         }
         Ok(Point3::new(n_left.x * z, n_left.y * z, z))
     }
+}
+
+/// `value ≤ limit`, false when either is NaN: a NaN point is never plausible.
+#[inline(always)]
+fn at_most(value: f64, limit: f64) -> bool {
+    matches!(
+        value.partial_cmp(&limit),
+        Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+    )
 }
 
 /// `value > limit`, false when either is NaN: a NaN ray is a degenerate ray, never a point.

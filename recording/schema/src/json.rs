@@ -206,6 +206,8 @@ pub struct BlobPairJson {
     pub left: CameraBlobJson,
     /// Right camera.
     pub right: CameraBlobJson,
+    /// Right capture time minus left capture time, ns.
+    pub left_right_skew_ns: i64,
 }
 
 impl From<&BlobPair> for BlobPairJson {
@@ -214,6 +216,7 @@ impl From<&BlobPair> for BlobPairJson {
             trace: (&b.trace).into(),
             left: (&b.left).into(),
             right: (&b.right).into(),
+            left_right_skew_ns: b.left_right_skew_ns,
         }
     }
 }
@@ -225,6 +228,7 @@ impl From<&BlobPairJson> for BlobPair {
             trace: (&j.trace).into(),
             left: (&j.left).into(),
             right: (&j.right).into(),
+            left_right_skew_ns: j.left_right_skew_ns,
         }
     }
 }
@@ -248,6 +252,18 @@ pub struct EstimateFlagsJson {
     pub elongated: bool,
     /// The point was predicted across latency.
     pub predicted: bool,
+    /// Not seen: the pair breaks the rig's epipolar geometry.
+    pub epipolar_mismatch: bool,
+    /// Not seen: the point is beyond `triangulation.max_range_mm`.
+    pub beyond_range: bool,
+    /// Not seen: the point is below the floor.
+    pub below_floor: bool,
+    /// Not seen: the point is above `triangulation.ceiling_mm`.
+    pub above_ceiling: bool,
+    /// The right blob was moved to the left's instant (stereo skew).
+    pub skew_compensated: bool,
+    /// Skewed frame, but no image velocity known: not compensated.
+    pub skew_uncompensated: bool,
     /// The raw bits (for anything this mirror does not name).
     pub bits: u32,
 }
@@ -265,6 +281,12 @@ impl EstimateFlagsJson {
             velocity_valid: has(f::VELOCITY_VALID),
             elongated: has(f::ELONGATED),
             predicted: has(f::PREDICTED),
+            epipolar_mismatch: has(f::EPIPOLAR_MISMATCH),
+            beyond_range: has(f::BEYOND_RANGE),
+            below_floor: has(f::BELOW_FLOOR),
+            above_ceiling: has(f::ABOVE_CEILING),
+            skew_compensated: has(f::SKEW_COMPENSATED),
+            skew_uncompensated: has(f::SKEW_UNCOMPENSATED),
             bits,
         }
     }
@@ -801,6 +823,44 @@ mod tests {
         let j = StereoFrameJson::from(&h);
         let back: StereoFrameJson = serde_json::from_slice(&to_bytes(&j)).unwrap();
         assert_eq!(StereoFrameHeader::from(&back), h);
+    }
+
+    #[test]
+    fn blob_pairs_carry_the_skew_and_estimates_name_the_reasons() {
+        let pair = BlobPair {
+            trace: Trace::for_frame(3, 1_000),
+            left_right_skew_ns: 15_000_000,
+            ..BlobPair::default()
+        };
+        let j = BlobPairJson::from(&pair);
+        let back: BlobPairJson = serde_json::from_slice(&to_bytes(&j)).unwrap();
+        assert_eq!(BlobPair::from(&back), pair);
+        use msg::estimate::flags as f;
+        for (bit, name) in [
+            (f::EPIPOLAR_MISMATCH, "epipolar_mismatch"),
+            (f::BEYOND_RANGE, "beyond_range"),
+            (f::BELOW_FLOOR, "below_floor"),
+            (f::ABOVE_CEILING, "above_ceiling"),
+            (f::SKEW_COMPENSATED, "skew_compensated"),
+            (f::SKEW_UNCOMPENSATED, "skew_uncompensated"),
+        ] {
+            let e = TargetEstimate {
+                flags: bit | f::SEEN_LEFT,
+                ..TargetEstimate::default()
+            };
+            let v: serde_json::Value =
+                serde_json::from_slice(&to_bytes(&TargetEstimateJson::from(&e))).unwrap();
+            let flags = v["flags"].as_object().unwrap();
+            let mut set: Vec<&str> = flags
+                .iter()
+                .filter(|(_, b)| b.as_bool() == Some(true))
+                .map(|(k, _)| k.as_str())
+                .collect();
+            set.sort_unstable();
+            let mut expected = ["seen_left", name];
+            expected.sort_unstable();
+            assert_eq!(set, expected, "bit {bit:#x}");
+        }
     }
 
     #[test]

@@ -9,6 +9,7 @@ use super::source::{Checker, ConfigError, Source};
 use super::typed::{
     BiasLine, BlobSelection, ControllerConfig, JointsConfig, PBiasGains, PiGains, PlatformConfig,
     PredictionConfig, ReferenceColumn, SegmentConfig, SequencerConfig, SequencerMode,
+    TriangulationConfig,
 };
 use crate::msg::{JointLaw, Predictor, Triangulation};
 
@@ -29,6 +30,7 @@ struct RawController {
 struct RawSegment {
     threshold: i64,
     min_area_px: i64,
+    max_area_px: i64,
     elongation_ratio: f64,
     selection: BlobSelection,
     tracking_gate_px: i64,
@@ -38,6 +40,12 @@ struct RawSegment {
 #[serde(deny_unknown_fields)]
 struct RawTriangulation {
     method: Triangulation,
+    epipolar_tolerance_px: f64,
+    max_range_mm: f64,
+    floor_margin_mm: f64,
+    ceiling_mm: f64,
+    skew_compensation: bool,
+    skew_velocity_max_gap_ms: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -188,8 +196,25 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
     let s = &raw.segment;
     rules::threshold(&mut c, s.threshold);
     rules::min_area_px(&mut c, s.min_area_px);
+    rules::max_area_px(&mut c, s.min_area_px, s.max_area_px);
     rules::tracking_gate_px(&mut c, s.tracking_gate_px);
     rules::elongation_ratio(&mut c, s.elongation_ratio);
+
+    let t = &raw.triangulation;
+    rules::triangulation_bounds(
+        &mut c,
+        t.epipolar_tolerance_px,
+        t.max_range_mm,
+        t.floor_margin_mm,
+        t.ceiling_mm,
+    );
+    let skew_velocity_max_gap = millis(
+        &mut c,
+        "triangulation.skew_velocity_max_gap_ms",
+        t.skew_velocity_max_gap_ms,
+        1.0,
+        10_000.0,
+    );
 
     let p = &raw.prediction;
     rules::kalman_noise(&mut c, p.kalman_accel_noise, p.kalman_measurement_noise_mm);
@@ -269,11 +294,20 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
         segment: SegmentConfig {
             threshold: s.threshold.clamp(0, 254) as u8,
             min_area_px: s.min_area_px.max(1) as u32,
+            max_area_px: s.max_area_px.clamp(1, 1 << 24) as u32,
             elongation_ratio: s.elongation_ratio,
             selection: s.selection,
             tracking_gate_px: s.tracking_gate_px.clamp(1, 4096) as u32,
         },
-        triangulation: raw.triangulation.method,
+        triangulation: TriangulationConfig {
+            method: t.method,
+            epipolar_tolerance_px: t.epipolar_tolerance_px,
+            max_range_mm: t.max_range_mm,
+            floor_margin_mm: t.floor_margin_mm,
+            ceiling_mm: t.ceiling_mm,
+            skew_compensation: t.skew_compensation,
+            skew_velocity_max_gap,
+        },
         prediction: PredictionConfig {
             method: p.method,
             kalman_accel_noise: p.kalman_accel_noise,

@@ -27,6 +27,15 @@ pub(super) fn min_area_px(c: &mut Checker, min_area_px: i64) {
     );
 }
 
+/// `segment.max_area_px`: a candidate range that is not empty.
+pub(super) fn max_area_px(c: &mut Checker, min_area_px: i64, max_area_px: i64) {
+    c.require(
+        (min_area_px..=1 << 24).contains(&max_area_px),
+        "segment.max_area_px",
+        || format!("must be at least segment.min_area_px ({min_area_px}) and at most 2^24 px (got {max_area_px})"),
+    );
+}
+
 /// `segment.tracking_gate_px`.
 pub(super) fn tracking_gate_px(c: &mut Checker, gate_px: i64) {
     c.require(
@@ -39,6 +48,32 @@ pub(super) fn tracking_gate_px(c: &mut Checker, gate_px: i64) {
 /// `segment.elongation_ratio`: major over minor axis is never below 1.
 pub(super) fn elongation_ratio(c: &mut Checker, ratio: f64) {
     c.within("segment.elongation_ratio", ratio, 1.0, 100.0, "");
+}
+
+/// `triangulation.epipolar_tolerance_px`, `max_range_mm`, `floor_margin_mm`, `ceiling_mm`.
+pub(super) fn triangulation_bounds(
+    c: &mut Checker,
+    epipolar_tolerance_px: f64,
+    max_range_mm: f64,
+    floor_margin_mm: f64,
+    ceiling_mm: f64,
+) {
+    c.within(
+        "triangulation.epipolar_tolerance_px",
+        epipolar_tolerance_px,
+        0.1,
+        100.0,
+        "px",
+    );
+    c.within("triangulation.max_range_mm", max_range_mm, 1.0, 1e6, "mm");
+    c.within(
+        "triangulation.floor_margin_mm",
+        floor_margin_mm,
+        0.0,
+        10_000.0,
+        "mm",
+    );
+    c.within("triangulation.ceiling_mm", ceiling_mm, 1.0, 1e6, "mm");
 }
 
 /// `prediction.alpha` and `prediction.beta`.

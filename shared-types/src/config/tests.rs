@@ -118,7 +118,7 @@ fn out_of_range_values_name_key_and_line() {
 /// them, naming key and line, and the typed configs cannot hold them any other way.
 #[test]
 fn values_the_stages_cannot_use_are_refused_by_loading() {
-    let cases: [(&str, &str, &str); 13] = [
+    let cases: [(&str, &str, &str); 17] = [
         ("threshold = 200", "threshold = 255", "segment.threshold"),
         ("min_area_px = 12", "min_area_px = 0", "segment.min_area_px"),
         (
@@ -163,6 +163,26 @@ fn values_the_stages_cannot_use_are_refused_by_loading() {
             "grip_tolerance_mm = 15.0",
             "grip_tolerance_mm = nan",
             "sequencer.grip_tolerance_mm",
+        ),
+        (
+            "epipolar_tolerance_px = 3.0",
+            "epipolar_tolerance_px = 0.0",
+            "triangulation.epipolar_tolerance_px",
+        ),
+        (
+            "max_range_mm = 6000.0",
+            "max_range_mm = -1.0",
+            "triangulation.max_range_mm",
+        ),
+        (
+            "ceiling_mm = 2000.0",
+            "ceiling_mm = nan",
+            "triangulation.ceiling_mm",
+        ),
+        (
+            "skew_velocity_max_gap_ms = 400.0",
+            "skew_velocity_max_gap_ms = 0.0",
+            "triangulation.skew_velocity_max_gap_ms",
         ),
     ];
     for (find, replace, key) in cases {

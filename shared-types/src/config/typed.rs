@@ -257,8 +257,8 @@ pub type RigConfig = StereoRig;
 pub struct ControllerConfig {
     /// Segmentation (`segment`).
     pub segment: SegmentConfig,
-    /// Triangulation method (`triangulate`).
-    pub triangulation: Triangulation,
+    /// Triangulation method and the geometric checks of a pair (`triangulate`).
+    pub triangulation: TriangulationConfig,
     /// Latency compensation (`triangulate` filters, `control` predicts).
     pub prediction: PredictionConfig,
     /// Mobile platform laws (eq 7.30–7.32, Table 7.2).
@@ -275,7 +275,7 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             segment: SegmentConfig::default(),
-            triangulation: Triangulation::PlanarProjection,
+            triangulation: TriangulationConfig::default(),
             prediction: PredictionConfig::default(),
             platform: PlatformConfig::default(),
             sequencer: SequencerConfig::default(),
@@ -295,6 +295,7 @@ impl Default for ControllerConfig {
 pub struct SegmentConfig {
     pub(super) threshold: u8,
     pub(super) min_area_px: u32,
+    pub(super) max_area_px: u32,
     pub(super) elongation_ratio: f64,
     pub(super) selection: BlobSelection,
     pub(super) tracking_gate_px: u32,
@@ -309,6 +310,12 @@ impl SegmentConfig {
     /// Fewer bright pixels than this is "not seen" (at least 1).
     pub fn min_area_px(&self) -> u32 {
         self.min_area_px
+    }
+
+    /// With [`BlobSelection::Scored`]: regions of more bright pixels than this are no LED
+    /// candidates (a window, a lit wall), at least [`SegmentConfig::min_area_px`].
+    pub fn max_area_px(&self) -> u32 {
+        self.max_area_px
     }
 
     /// Major/minor axis ratio above which the target counts as elongated (gripper vertical),
@@ -336,12 +343,23 @@ impl SegmentConfig {
         c.in_code(|| Self { threshold, ..self })
     }
 
-    /// With another least area (`segment.min_area_px`).
+    /// With another least area (`segment.min_area_px`; at most `max_area_px`).
     pub fn with_min_area_px(self, min_area_px: u32) -> Result<Self, ConfigError> {
         let mut c = Checker::default();
         rules::min_area_px(&mut c, min_area_px.into());
+        rules::max_area_px(&mut c, min_area_px.into(), self.max_area_px.into());
         c.in_code(|| Self {
             min_area_px,
+            ..self
+        })
+    }
+
+    /// With another largest candidate area (`segment.max_area_px`; at least `min_area_px`).
+    pub fn with_max_area_px(self, max_area_px: u32) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::max_area_px(&mut c, self.min_area_px.into(), max_area_px.into());
+        c.in_code(|| Self {
+            max_area_px,
             ..self
         })
     }
@@ -391,13 +409,17 @@ impl SegmentConfig {
 pub enum BlobSelection {
     /// All of them: the thesis's global moments (eq 3.46–3.47). With another bright spot in
     /// view the centroid lands between the spots.
-    #[default]
     Global,
     /// The largest connected bright region only: the LED when smaller distractors are in view.
     Largest,
     /// The largest region to acquire, then the largest inside a window around the previous
     /// frame's blob (`tracking_gate_px`): the LED even when a distractor later outgrows it.
     Tracking,
+    /// As `Tracking`, with the best LED candidate (saturated core, round, filled, of
+    /// `min_area_px..=max_area_px` pixels) instead of the largest region: the LED in clutter.
+    /// The default.
+    #[default]
+    Scored,
 }
 
 impl Default for SegmentConfig {
@@ -405,9 +427,117 @@ impl Default for SegmentConfig {
         Self {
             threshold: 200,
             min_area_px: 12,
+            max_area_px: 8000,
             elongation_ratio: 2.0,
-            selection: BlobSelection::Global,
+            selection: BlobSelection::Scored,
             tracking_gate_px: 64,
+        }
+    }
+}
+
+/// Triangulation (SPEC §4): the method, when a seen pair is geometrically implausible and
+/// declared "not seen" with a reason, and the stereo-skew compensation. Valid by
+/// construction, as [`SegmentConfig`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriangulationConfig {
+    pub(super) method: Triangulation,
+    pub(super) epipolar_tolerance_px: f64,
+    pub(super) max_range_mm: f64,
+    pub(super) floor_margin_mm: f64,
+    pub(super) ceiling_mm: f64,
+    pub(super) skew_compensation: bool,
+    pub(super) skew_velocity_max_gap: Duration,
+}
+
+impl TriangulationConfig {
+    /// Which triangulation.
+    pub fn method(&self) -> Triangulation {
+        self.method
+    }
+
+    /// Farthest the undistorted right centroid may lie from the left centroid's epipolar line
+    /// before the pair counts as two different objects, px of the right image (0.1..=100).
+    pub fn epipolar_tolerance_px(&self) -> f64 {
+        self.epipolar_tolerance_px
+    }
+
+    /// Farthest a target may be from the left camera, mm (above 0).
+    pub fn max_range_mm(&self) -> f64 {
+        self.max_range_mm
+    }
+
+    /// How far below the floor a triangulated point may lie and still be the target, mm
+    /// (0..=10 000): the depth error of a point at floor level.
+    pub fn floor_margin_mm(&self) -> f64 {
+        self.floor_margin_mm
+    }
+
+    /// Highest a target may be above the floor, mm (above 0).
+    pub fn ceiling_mm(&self) -> f64 {
+        self.ceiling_mm
+    }
+
+    /// Whether the right blob is moved to the left's instant when the frame is skewed.
+    pub fn skew_compensation(&self) -> bool {
+        self.skew_compensation
+    }
+
+    /// The right blob's image velocity is taken from two frames at most this far apart
+    /// (1 ms to 10 s); older, it is unknown.
+    pub fn skew_velocity_max_gap(&self) -> Duration {
+        self.skew_velocity_max_gap
+    }
+
+    /// With another method (`triangulation.method`; every one is valid).
+    pub fn with_method(self, method: Triangulation) -> Self {
+        Self { method, ..self }
+    }
+
+    /// With skew compensation on or off (`triangulation.skew_compensation`).
+    pub fn with_skew_compensation(self, on: bool) -> Self {
+        Self {
+            skew_compensation: on,
+            ..self
+        }
+    }
+
+    /// With other plausibility bounds (`triangulation.epipolar_tolerance_px`,
+    /// `max_range_mm`, `floor_margin_mm`, `ceiling_mm`).
+    pub fn with_bounds(
+        self,
+        epipolar_tolerance_px: f64,
+        max_range_mm: f64,
+        floor_margin_mm: f64,
+        ceiling_mm: f64,
+    ) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::triangulation_bounds(
+            &mut c,
+            epipolar_tolerance_px,
+            max_range_mm,
+            floor_margin_mm,
+            ceiling_mm,
+        );
+        c.in_code(|| Self {
+            epipolar_tolerance_px,
+            max_range_mm,
+            floor_margin_mm,
+            ceiling_mm,
+            ..self
+        })
+    }
+}
+
+impl Default for TriangulationConfig {
+    fn default() -> Self {
+        Self {
+            method: Triangulation::PlanarProjection,
+            epipolar_tolerance_px: 3.0,
+            max_range_mm: 6000.0,
+            floor_margin_mm: 100.0,
+            ceiling_mm: 2000.0,
+            skew_compensation: true,
+            skew_velocity_max_gap: Duration::from_millis(400),
         }
     }
 }

@@ -95,6 +95,11 @@ pub struct BlobPair {
     pub left: CameraBlob,
     /// The right image.
     pub right: CameraBlob,
+    /// Right capture time minus left capture time, ns: the frame header's
+    /// `left_right_skew_ns`, carried so that `triangulate` can move the right blob to the
+    /// left's instant (unsynchronised cameras; 0 for a synchronised pair). The capture stamp
+    /// of the trace is the left image's instant.
+    pub left_right_skew_ns: i64,
 }
 
 impl BlobPair {

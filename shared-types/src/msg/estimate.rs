@@ -56,6 +56,27 @@ pub mod flags {
     pub const ELONGATED: u32 = 1 << 6;
     /// The points were moved forward from the capture time to `predicted_to_ns` (eq 7.34–7.36).
     pub const PREDICTED: u32 = 1 << 7;
+    /// "Not seen" because the pair breaks the rig's epipolar geometry: the undistorted right
+    /// centroid lies farther than `triangulation.epipolar_tolerance_px` from the epipolar line
+    /// of the left one (the two cameras picked different objects).
+    pub const EPIPOLAR_MISMATCH: u32 = 1 << 8;
+    /// "Not seen" because the point is farther from the left camera than
+    /// `triangulation.max_range_mm` (at that range a pixel of disparity is decimetres of depth).
+    pub const BEYOND_RANGE: u32 = 1 << 9;
+    /// "Not seen" because the point is more than `triangulation.floor_margin_mm` below the
+    /// floor (the arm base's `mount.height_mm` below `Fm`'s origin): e.g. a reflection in it.
+    pub const BELOW_FLOOR: u32 = 1 << 10;
+    /// "Not seen" because the point is higher above the floor than `triangulation.ceiling_mm`
+    /// (a ceiling lamp, not a target on the floor band).
+    pub const ABOVE_CEILING: u32 = 1 << 11;
+    /// The right centroid was moved to the left image's instant with its tracked image
+    /// velocity (the frame's `left_right_skew_ns` is not zero).
+    pub const SKEW_COMPENSATED: u32 = 1 << 12;
+    /// The frame's `left_right_skew_ns` is not zero but no image velocity of the right blob
+    /// was known (first frame, a lost track, a jump): triangulated without moving it.
+    pub const SKEW_UNCOMPENSATED: u32 = 1 << 13;
+    /// The reasons a seen pair was declared "not seen" by the rig's geometry.
+    pub const IMPLAUSIBLE: u32 = EPIPOLAR_MISMATCH | BEYOND_RANGE | BELOW_FLOOR | ABOVE_CEILING;
 }
 
 /// The target's position, triangulated from one stereo frame.

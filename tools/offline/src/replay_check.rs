@@ -270,7 +270,11 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
             ),
         });
     }
-    let triangulate = Triangulate::new(opts.config.rig.clone(), &opts.config.controller)?;
+    let triangulate = Triangulate::new(
+        opts.config.rig.clone(),
+        &opts.config.controller,
+        opts.config.robot.mount(),
+    )?;
     let mut rerun = Rerun {
         segment_config: opts.config.controller.segment,
         segmenter: None,

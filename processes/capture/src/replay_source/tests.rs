@@ -11,6 +11,7 @@ use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
 use momac_recording_schema::json::{self, BlobPairJson, StereoFrameJson};
 use momac_recording_schema::topics::{self, Topic};
+use momac_types::geometry::ArmMount;
 use momac_types::msg::{BlobPair, StereoFrameHeader};
 use prost::Message as _;
 
@@ -619,7 +620,8 @@ fn replaying_the_processed_frames_reproduces_the_recorded_estimates() {
     // The live run: segment skips frames 3 and 8; the recorder gets each frame's blobs and
     // estimate after the next frame's images.
     let mut live_segment = StereoSegmenter::new(&segment, 640, 480, 640).unwrap();
-    let mut live_triangulate = Triangulate::new(rig.clone(), &controller).unwrap();
+    let mut live_triangulate =
+        Triangulate::new(rig.clone(), &controller, ArmMount::THESIS_ASSUMED).unwrap();
     let mut items = Vec::new();
     let mut late = Vec::new();
     let mut recorded_estimates = BTreeMap::new();
@@ -674,7 +676,8 @@ fn replaying_the_processed_frames_reproduces_the_recorded_estimates() {
             },
         );
         let mut segmenter = StereoSegmenter::new(&segment, 640, 480, 640).unwrap();
-        let mut triangulate = Triangulate::new(rig.clone(), &controller).unwrap();
+        let mut triangulate =
+            Triangulate::new(rig.clone(), &controller, ArmMount::THESIS_ASSUMED).unwrap();
         let mut payload = vec![0u8; geometry.payload_len()];
         let mut out = BTreeMap::new();
         while let Some(info) = source.next_into_payload(&mut payload).unwrap() {

@@ -40,7 +40,7 @@ fn main() -> ExitCode {
 }
 
 fn run(opts: ProcessOptions, config: Config) -> Result<()> {
-    let mut stage = Triangulate::new(config.rig.clone(), &config.controller)
+    let mut stage = Triangulate::new(config.rig.clone(), &config.controller, config.robot.mount())
         .context("triangulate: rig.toml / controller.toml")?;
     let process = Process::start(opts)?;
     let blobs = process.subscriber::<BlobPair>()?;

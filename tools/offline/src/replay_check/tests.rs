@@ -70,7 +70,8 @@ enum Item {
 fn live_run(config: &Config) -> Vec<Item> {
     let rig = &config.rig;
     let mut segmenter = None;
-    let mut triangulate = Triangulate::new(rig.clone(), &config.controller).unwrap();
+    let mut triangulate =
+        Triangulate::new(rig.clone(), &config.controller, config.robot.mount()).unwrap();
     let mut items = Vec::new();
     let mut late = Vec::new();
     let mut t = 5_000_000_000u64;
