@@ -32,7 +32,7 @@ use criterion::measurement::WallTime;
 use criterion::{BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, Throughput};
 use momac_benches::criterion_estimates::{BenchId, CriterionRun, criterion_home};
 use momac_benches::results::{self, Results, Table};
-use momac_segment::{Segmenter, naive};
+use momac_segment::{Segmenter, Selection, naive, synthetic};
 use momac_types::config::SegmentConfig;
 use momac_types::msg::CameraBlob;
 use momac_types::thesis::VISION_PERIOD_NS;
@@ -238,7 +238,11 @@ struct Frame {
     size: String,
     image: Vec<u8>,
     bright: Vec<u8>,
+    /// A cluttered room with the LED ([`synthetic::cluttered`]), same size.
+    clutter: Vec<u8>,
     segmenter: Segmenter,
+    /// The same segmenter with the default selection, `scored`.
+    scored: Segmenter,
     /// What the fused pass finds on `image` (the reference for the other implementations).
     blob: CameraBlob,
 }
@@ -263,14 +267,31 @@ impl Frame {
             naive == blob,
             "{width}x{height}: naive two-pass {naive:?} differs from the fused pass {blob:?}"
         );
+        let scene = synthetic::cluttered(CLUTTER_SEED, width, height, 0.5 * radius_px);
+        let mut scored = segmenter.clone();
+        scored.set_selection(Selection::Scored);
+        let on_clutter = scored.clone().step(&scene.image)?;
+        ensure!(
+            on_clutter.is_seen()
+                && (on_clutter.centroid_u_px - scene.led_u_px)
+                    .hypot(on_clutter.centroid_v_px - scene.led_v_px)
+                    < 1.5,
+            "{width}x{height}: the scored selection misses the LED of the cluttered frame"
+        );
+        ensure!(
+            scored.clone().step(&image)? == blob,
+            "{width}x{height}: scored and global differ on the one-LED frame"
+        );
         Ok(Self {
             width,
             height,
             radius_px,
             size: format!("{width}x{height}"),
             bright: vec![255u8; image.len()],
+            clutter: scene.image,
             image,
             segmenter,
+            scored,
             blob,
         })
     }
@@ -284,6 +305,10 @@ impl Frame {
         self.width == FRAMES[0].0
     }
 }
+
+/// The seed of the cluttered frame (a window, lamps, glints, a gradient: see
+/// `momac_segment::synthetic`).
+const CLUTTER_SEED: u64 = 10_003;
 
 /// A `width × height` mono8 frame: xorshift noise in 0..=40 and an LED disc of `radius_px`
 /// at grey 255, centred off the pixel grid.
@@ -315,7 +340,9 @@ fn bench_frame(
     let Frame {
         image,
         bright,
+        clutter,
         segmenter,
+        scored,
         size,
         ..
     } = frame;
@@ -335,6 +362,15 @@ fn bench_frame(
     if has_bright_row {
         bench(group, GROUP, run, "fused_all_bright", size, || {
             segmenter.step(black_box(bright)).expect("frame fits")
+        });
+        bench(group, GROUP, run, "scored", size, || {
+            scored.step(black_box(image)).expect("frame fits")
+        });
+        bench(group, GROUP, run, "fused_cluttered", size, || {
+            segmenter.step(black_box(clutter)).expect("frame fits")
+        });
+        bench(group, GROUP, run, "scored_cluttered", size, || {
+            scored.step(black_box(clutter)).expect("frame fits")
         });
     }
 }
@@ -551,6 +587,18 @@ fn frame_table(
             "momac fused, all-bright frame (worst case)".into(),
             median("fused_all_bright")?,
         ));
+        rows.push(row(
+            "momac scored selection (the default), same frame".into(),
+            median("scored")?,
+        ));
+        rows.push(row(
+            "momac fused (global, the thesis's), cluttered frame".into(),
+            median("fused_cluttered")?,
+        ));
+        rows.push(row(
+            "momac scored selection, cluttered frame".into(),
+            median("scored_cluttered")?,
+        ));
     }
     rows.push(row(
         "naive two-pass (naive::segment: mask image, then moments)".into(),
@@ -577,7 +625,7 @@ fn frame_table(
     ));
 
     let bright_px = frame.blob.m00;
-    let notes = vec![
+    let mut notes = vec![
         format!(
             "criterion median of {FRAME_SAMPLES} samples ({FRAME_WARM_UP:?} warm-up, \
              {FRAME_MEASUREMENT:?} measurement) per row; every iteration processes the same \
@@ -602,6 +650,16 @@ fn frame_table(
          as a share of the thesis's vision period"
             .into(),
     ];
+    if frame.has_bright_row() {
+        notes.push(format!(
+            "scored: the default selection (`selection = \"scored\"`), which after the first \
+             frame searches the tracking window around the previous blob first, as in operation; \
+             cluttered frame: momac_segment::synthetic::cluttered(seed {CLUTTER_SEED}) — an \
+             illumination gradient, a window, lamps, floor glints and an LED of radius {} px, \
+             which the scored selection is checked to find",
+            0.5 * frame.radius_px
+        ));
+    }
     Ok(Table {
         title: format!(
             "segmentation (threshold + moments), {} mono8 frame: time per frame",
