@@ -46,16 +46,19 @@ use std::time::Duration;
 use crate::source::SourceError;
 
 mod noise;
+mod realism;
 mod render;
 mod scene;
 mod simulated;
 mod truth;
 
 #[cfg(test)]
+mod realism_tests;
+#[cfg(test)]
 mod tests;
 
-pub use render::{RenderStats, SimRenderer};
-pub use scene::{BrightObject, SCENE_CAPACITY, Scene, left_from_world};
+pub use render::{RenderScratch, RenderStats, SimRenderer};
+pub use scene::{BrightObject, SCENE_CAPACITY, SCENE_SLOTS, Scene, Window, left_from_world};
 pub use simulated::SimSource;
 pub use truth::truth_at;
 

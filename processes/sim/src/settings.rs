@@ -1,20 +1,23 @@
 //! `sim.toml`: how the simulator runs — its firmware cycle and how often it publishes world
-//! truth. The body's physical parameters are `physics.toml` ([`crate::body`]), the world is a
+//! truth — and the camera profiles of the simulated cameras (rendered by `capture`, validated
+//! here too so that a broken profile stops `sim` as well). The body's physical parameters are `physics.toml` ([`crate::body`]), the world is a
 //! scenario file ([`crate::scenario`]), the line is `serial.toml`.
 
 use std::path::Path;
 use std::time::Duration;
 
-use momac_types::config::{Checker, ConfigError, Source};
+use momac_types::config::{CameraProfiles, Checker, ConfigError, Source, parse_camera_profiles};
 use serde::Deserialize;
 
 /// `sim.toml`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SimSettings {
     /// The main controller's cycle: one telemetry frame each (docs/protocol.md budget).
     pub telemetry_period: Duration,
     /// World truth is published this often (≥ 100 Hz: the camera renderer samples it).
     pub truth_period: Duration,
+    /// The camera profiles and `sim.toml`'s selection (`capture` renders with them).
+    pub cameras: CameraProfiles,
 }
 
 impl Default for SimSettings {
@@ -22,6 +25,7 @@ impl Default for SimSettings {
         Self {
             telemetry_period: Duration::from_millis(20),
             truth_period: Duration::from_millis(5),
+            cameras: CameraProfiles::default(),
         }
     }
 }
@@ -31,6 +35,11 @@ impl Default for SimSettings {
 struct RawSim {
     telemetry_period_ms: f64,
     truth_period_ms: f64,
+    // Read and checked by `parse_camera_profiles`.
+    #[allow(dead_code)]
+    camera_profile: toml::Value,
+    #[allow(dead_code)]
+    camera_profiles: toml::Value,
 }
 
 /// Parses and validates `sim.toml`.
@@ -60,9 +69,13 @@ pub fn parse_sim_settings(source: &Source) -> Result<SimSettings, ConfigError> {
             0.0
         })
     };
-    c.finish(source, || SimSettings {
-        telemetry_period: ms(raw.telemetry_period_ms),
-        truth_period: ms(raw.truth_period_ms),
+    let settings = c.finish(source, || (ms(raw.telemetry_period_ms), ms(raw.truth_period_ms)));
+    let cameras = parse_camera_profiles(source);
+    let (telemetry_period, truth_period) = settings?;
+    Ok(SimSettings {
+        telemetry_period,
+        truth_period,
+        cameras: cameras?,
     })
 }
 
@@ -86,7 +99,8 @@ mod tests {
 
     #[test]
     fn a_cycle_the_line_cannot_carry_is_refused_with_its_line() {
-        let text = "telemetry_period_ms = 5.0\ntruth_period_ms = 5.0\n";
+        let text = "telemetry_period_ms = 5.0\ntruth_period_ms = 5.0\ncamera_profile = \"x\"\n\
+                    [camera_profiles]\n";
         let err = parse_sim_settings(&Source::from_text("sim.toml", text)).unwrap_err();
         assert!(
             err.to_string()

@@ -1,5 +1,5 @@
-//! Configuration files: `robot.toml`, `rig.toml`, `controller.toml`, `timing.toml`, and the
-//! serial line's `serial.toml`.
+//! Configuration files: `robot.toml`, `rig.toml`, `controller.toml`, `timing.toml`, the
+//! serial line's `serial.toml`, and the simulated cameras' profiles in `sim.toml`.
 //!
 //! Two stages, as ripgrep's `LowArgs → HiArgs`: serde reads a raw struct that mirrors the file
 //! (unknown and missing keys are errors: no value silently falls back to a default), then
@@ -15,6 +15,7 @@
 //! assert!(err.to_string().starts_with("timing.toml:2: `control_period_ms`: must not exceed"));
 //! ```
 
+mod camera_profile_file;
 mod controller_file;
 mod rig_file;
 mod robot_file;
@@ -25,6 +26,10 @@ mod source;
 mod timing_file;
 mod typed;
 
+pub use camera_profile_file::{
+    CameraProfile, CameraProfiles, MAX_BLUR_SAMPLES, MAX_FLOOR_HIGHLIGHTS, MAX_LAMPS,
+    load_camera_profiles, parse_camera_profiles,
+};
 pub use controller_file::{MAX_GAIN, parse_controller};
 pub use rig_file::parse_rig;
 pub use robot_file::parse_robot;

@@ -5,7 +5,9 @@
 //! Sources (`--source`):
 //! - `sim` (default): the simulated rig renders both images from the simulator's world truth
 //!   through the full camera model (Table 7.1 intrinsics with distortion, eq 7.22), at
-//!   timing.toml's frame period.
+//!   timing.toml's frame period, through a camera profile of sim.toml (skew, motion blur,
+//!   bloom, clutter, jitter and drops, vignetting and gain): `--camera-profile NAME`, else the
+//!   `camera_profile` of the `--scenario` file sim runs, else sim.toml's `camera_profile`.
 //! - `camera`: the two cameras of cameras.toml through OpenCV (a build with `--features
 //!   opencv`); paced by the cameras themselves.
 //! - `replay:PATH`: the frames of a recording (a `.mcap` file or a session folder) republished
@@ -33,7 +35,7 @@ use momac_capture::replay_source::{FrameSelection, Rate, ReplayOptions, ReplaySo
 use momac_capture::sim_source::{SimOptions, SimSource};
 use momac_capture::source::{CaptureInfo, FrameGeometry, SourceError, StereoSource};
 use momac_harness::{ConfigArgs, FRAME_MAX_PAYLOAD_BYTES, Process, ProcessOptions, Wake};
-use momac_types::config::{Config, ConfigError};
+use momac_types::config::{Config, ConfigError, load_camera_profiles};
 use momac_types::msg::{BlobPair, FrameSource, RunOutcome, StereoFrameHeader, WorldTruth};
 use tracing::{info, warn};
 
@@ -83,6 +85,14 @@ struct Args {
     /// `--source sim`: seed of the rendered images' noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// `--source sim`: the scenario file sim runs (the same as sim's `--scenario`): its
+    /// top-level `camera_profile` key, if any, selects the camera profile.
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// `--source sim`: the camera profile (a `[camera_profiles.NAME]` of sim.toml), over the
+    /// scenario's and sim.toml's selection.
+    #[arg(long, value_name = "NAME")]
+    camera_profile: Option<String>,
     /// `--source replay:…`: the pace. A factor of the recorded timing (`1` the original,
     /// `2` twice as fast, `0.5` half as fast), or `max`: the next frame as soon as segment's
     /// blob pair for the previous one arrived (or after `--stall-ms` without one).
@@ -113,14 +123,34 @@ fn load(args: &Args) -> Result<Box<dyn StereoSource>, ConfigError> {
                 seed: args.seed,
                 ..SimOptions::default()
             };
+            let sim_toml = args.config.file("sim.toml");
+            let profiles = load_camera_profiles(&sim_toml)?;
+            let (name, profile) = match (&args.camera_profile, &args.scenario) {
+                (Some(name), _) => match profiles.get(name) {
+                    Some(p) => (name.as_str(), p),
+                    None => {
+                        return Err(ConfigError::whole_file(
+                            &sim_toml,
+                            format!(
+                                "--camera-profile {name}: no [camera_profiles.{name}] (known: {})",
+                                profiles.names().collect::<Vec<_>>().join(", ")
+                            ),
+                        ));
+                    }
+                },
+                (None, Some(scenario)) => profiles.for_scenario_file(scenario)?,
+                (None, None) => (profiles.selected_name(), profiles.selected()),
+            };
+            info!("capture: camera profile {name:?}");
             let sim = options
                 .check_threshold(config.controller.segment.threshold())
                 .and_then(|()| {
-                    SimSource::new(
+                    SimSource::with_profile(
                         &config.rig,
                         &config.robot,
                         config.timing.frame_period(),
                         &options,
+                        profile,
                     )
                 })
                 .map_err(|e| {

@@ -26,9 +26,12 @@
 use momac_types::geometry::{Camera, Pixel, StereoRig};
 use nalgebra::{Isometry3, Vector3};
 
+use momac_types::config::CameraProfile;
+
 use super::SimOptions;
 use super::noise;
-use super::scene::{BrightObject, Scene};
+use super::realism::{Effects, GAIN_ONE};
+use super::scene::{BrightObject, SCENE_SLOTS, Scene, Window};
 use crate::source::{FrameGeometry, Side, SourceError};
 
 /// Side of a culling tile, px.
@@ -266,6 +269,62 @@ impl Prepared {
     }
 }
 
+/// A pixel rectangle `[u0, u1) × [v0, v1)`.
+#[derive(Debug, Clone, Copy)]
+struct Rect {
+    u0: usize,
+    v0: usize,
+    u1: usize,
+    v1: usize,
+}
+
+impl Rect {
+    const EMPTY: Self = Self {
+        u0: usize::MAX,
+        v0: usize::MAX,
+        u1: 0,
+        v1: 0,
+    };
+
+    #[inline]
+    fn include(&mut self, u: usize, v: usize) {
+        self.u0 = self.u0.min(u);
+        self.v0 = self.v0.min(v);
+        self.u1 = self.u1.max(u + 1);
+        self.v1 = self.v1.max(v + 1);
+    }
+
+    /// Grown by `by` on every side, clipped to a `w × h` image.
+    fn grown(self, by: usize, w: usize, h: usize) -> Self {
+        Self {
+            u0: self.u0.saturating_sub(by),
+            v0: self.v0.saturating_sub(by),
+            u1: (self.u1 + by).min(w),
+            v1: (self.v1 + by).min(h),
+        }
+    }
+}
+
+/// The renderer's per-frame working memory for [`SimRenderer::render_exposure`], allocated
+/// once: an object's coverage and the halo's horizontal pass, one value a pixel, kept zero
+/// between objects.
+#[derive(Debug, Clone)]
+pub struct RenderScratch {
+    coverage: Vec<f32>,
+    rows: Vec<f32>,
+}
+
+impl RenderScratch {
+    /// Scratch for images of `geometry`.
+    pub fn new(geometry: FrameGeometry) -> Self {
+        let len = geometry.image_len();
+        Self {
+            coverage: vec![0.0; len],
+            rows: vec![0.0; len],
+        }
+    }
+}
+
 /// What one [`SimRenderer::render`] call drew, per camera (`[left, right]`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RenderStats {
@@ -291,6 +350,8 @@ pub struct SimRenderer {
     noise: Vec<u8>,
     /// Sub-pixel sample offsets in pixels, `(du, dv)` in `(−½, ½)`.
     subsamples: Vec<(f64, f64)>,
+    /// The camera profile's effects; `None` for an ideal profile.
+    effects: Option<Effects>,
     /// Tests only: supersample every pixel of the image (no culling, no shortcuts), the
     /// reference the fast path must equal.
     #[cfg(test)]
@@ -307,6 +368,20 @@ impl SimRenderer {
     /// different or unsupported sizes, or a calibration whose lens model cannot be inverted
     /// somewhere in the image.
     pub fn new(rig: &StereoRig, options: &SimOptions) -> Result<Self, SourceError> {
+        Self::with_profile(rig, options, &CameraProfile::ideal())
+    }
+
+    /// A renderer for `rig`'s two cameras that draws through the camera `profile`
+    /// (`sim.toml`): an ideal profile renders exactly as [`SimRenderer::new`].
+    ///
+    /// # Errors
+    ///
+    /// As [`SimRenderer::new`].
+    pub fn with_profile(
+        rig: &StereoRig,
+        options: &SimOptions,
+        profile: &CameraProfile,
+    ) -> Result<Self, SourceError> {
         options.validate()?;
         let (l, r) = (&rig.left, &rig.right);
         if (l.width_px, l.height_px) != (r.width_px, r.height_px) {
@@ -349,9 +424,18 @@ impl SimRenderer {
             cameras,
             noise,
             subsamples,
+            effects: (!profile.is_ideal()).then(|| Effects::new(profile, geometry)),
             #[cfg(test)]
             brute_force: false,
         })
+    }
+
+    /// The same renderer (rig, options, rays) through another camera profile: cheap, where
+    /// [`SimRenderer::with_profile`] undistorts every pixel again.
+    pub fn reprofiled(&self, profile: &CameraProfile) -> Self {
+        let mut other = self.clone();
+        other.effects = (!profile.is_ideal()).then(|| Effects::new(profile, self.geometry));
+        other
     }
 
     /// The shape of both images.
@@ -367,6 +451,247 @@ impl SimRenderer {
     /// The options it was built with.
     pub fn options(&self) -> &SimOptions {
         &self.options
+    }
+
+    /// The camera profile's effects (`None`: ideal).
+    pub(crate) fn effects(&self) -> Option<&Effects> {
+        self.effects.as_ref()
+    }
+
+    /// The camera profile it draws through.
+    pub fn profile(&self) -> CameraProfile {
+        self.effects
+            .as_ref()
+            .map_or_else(CameraProfile::ideal, |e| *e.profile())
+    }
+
+    /// Draws one exposure of the camera profile: `scenes[k]` are camera `k`'s (0 left,
+    /// 1 right) scenes at its sub-exposure instants, all in the left camera frame `FL` (the
+    /// right camera's taken at its own, skewed instants). Per image:
+    ///
+    /// 1. the moving noise background, plus the fixed illumination (gradient, floor
+    ///    highlights), times vignetting and the camera's gain, saturating;
+    /// 2. the window of the middle sub-exposure (light added, saturating);
+    /// 3. object by object (target, distractors, lamps): its coverage averaged over the
+    ///    sub-exposures (the motion blur), spread by the Gaussian halo, and composited as
+    ///    light `led · led_gain · (coverage + bloom_fraction · halo)` over the background it
+    ///    hides, times the vignetting and gain — so partly covered pixels saturate too and the
+    ///    blob grows past the geometric disc.
+    ///
+    /// With an ideal profile (or empty scene lists) it draws `scenes[0]`'s middle scene as
+    /// [`SimRenderer::render`] does. No allocation: `scratch` holds the coverage.
+    ///
+    /// # Errors
+    ///
+    /// [`SourceError::BufferLength`] unless both buffers hold exactly one image (or the
+    /// scratch is for another geometry).
+    pub fn render_exposure(
+        &self,
+        scenes: [&[Scene]; 2],
+        frame: u64,
+        left: &mut [u8],
+        right: &mut [u8],
+        scratch: &mut RenderScratch,
+    ) -> Result<RenderStats, SourceError> {
+        let Some(effects) = &self.effects else {
+            let scene = scenes[0].get(scenes[0].len() / 2).copied().unwrap_or_default();
+            return self.render(&scene, frame, left, right);
+        };
+        self.geometry.check_buffers(left, right)?;
+        let len = self.geometry.image_len();
+        if scratch.coverage.len() != len || scratch.rows.len() != len {
+            return Err(SourceError::BufferLength {
+                which: Side::Left,
+                expected: len,
+                actual: scratch.coverage.len(),
+                width_px: self.geometry.width_px,
+                height_px: self.geometry.height_px,
+            });
+        }
+        let extra = self.noise.len() - len;
+        let mut stats = RenderStats::default();
+        let frames: [(&mut [u8], Isometry3<f64>); 2] = [
+            (left, Isometry3::identity()),
+            (right, self.rig.right_from_left),
+        ];
+        for (k, (image, camera_from_left)) in frames.into_iter().enumerate() {
+            let offset = noise::offset(self.options.seed, frame, k as u64, extra);
+            let (add, mul) = (&effects.add[k], &effects.mul[k]);
+            for (((px, &n), &a), &m) in image
+                .iter_mut()
+                .zip(&self.noise[offset..offset + len])
+                .zip(add.iter())
+                .zip(mul.iter())
+            {
+                let v = ((u32::from(n) + u32::from(a)) * u32::from(m)) / GAIN_ONE;
+                *px = v.min(255) as u8;
+            }
+            let rays = &self.cameras[k];
+            let subs = scenes[k];
+            if let Some(window) = subs.get(subs.len() / 2).and_then(Scene::window) {
+                let grey = effects.profile().window_grey();
+                self.draw_window(rays, &window.transformed(&camera_from_left), grey, mul, image);
+            }
+            let weight = 1.0 / (subs.len().max(1) * self.subsamples.len()) as f32;
+            for slot in 0..SCENE_SLOTS {
+                let mut rect = Rect::EMPTY;
+                let mut lit_any = false;
+                for scene in subs {
+                    let Some(object) = scene.slot(slot) else {
+                        continue;
+                    };
+                    let object = object.transformed(&camera_from_left);
+                    let Some(prepared) = Prepared::new(&object, rays.field_half_angle_rad) else {
+                        continue;
+                    };
+                    let coverage = &mut scratch.coverage;
+                    let (lit, tested) = self.cover(rays, &prepared, |u, v, index, hits| {
+                        coverage[index] += hits as f32 * weight;
+                        rect.include(u, v);
+                    });
+                    lit_any |= lit > 0;
+                    stats.tested_px[k] += tested;
+                }
+                if !lit_any {
+                    continue;
+                }
+                stats.objects_drawn[k] += 1;
+                stats.lit_px[k] += self.composite(effects, rect, mul, image, scratch);
+            }
+        }
+        Ok(stats)
+    }
+
+    /// Composites the coverage of one object inside `rect` (grown by the halo) into `image`
+    /// and clears the scratch there; returns the pixels the object itself covered.
+    fn composite(
+        &self,
+        effects: &Effects,
+        rect: Rect,
+        mul: &[u16],
+        image: &mut [u8],
+        scratch: &mut RenderScratch,
+    ) -> u32 {
+        let (w, h) = (self.geometry.width_px as usize, self.geometry.height_px as usize);
+        let kernel = &effects.kernel;
+        let reach = kernel.len().saturating_sub(1);
+        let rect = rect.grown(reach, w, h);
+        let profile = effects.profile();
+        let level = f32::from(self.options.led_grey);
+        let gain = profile.led_gain() as f32;
+        let fraction = profile.bloom_fraction() as f32;
+        let RenderScratch { coverage, rows } = scratch;
+        // Horizontal pass of the separable halo into `rows`.
+        if reach > 0 {
+            for v in rect.v0..rect.v1 {
+                let row = v * w;
+                for u in rect.u0..rect.u1 {
+                    let mut sum = kernel[0] * coverage[row + u];
+                    for (t, &k) in kernel.iter().enumerate().skip(1) {
+                        if u >= rect.u0 + t {
+                            sum += k * coverage[row + u - t];
+                        }
+                        if u + t < rect.u1 {
+                            sum += k * coverage[row + u + t];
+                        }
+                    }
+                    rows[row + u] = sum;
+                }
+            }
+        }
+        let mut lit = 0;
+        for v in rect.v0..rect.v1 {
+            for u in rect.u0..rect.u1 {
+                let index = v * w + u;
+                let c = coverage[index];
+                let mut halo = 0.0;
+                if reach > 0 {
+                    halo = kernel[0] * rows[index];
+                    for (t, &k) in kernel.iter().enumerate().skip(1) {
+                        if v >= rect.v0 + t {
+                            halo += k * rows[index - t * w];
+                        }
+                        if v + t < rect.v1 {
+                            halo += k * rows[index + t * w];
+                        }
+                    }
+                }
+                if c <= 0.0 && halo <= 0.0 {
+                    continue;
+                }
+                lit += u32::from(c > 0.0);
+                let light = level * gain * (c + fraction * halo) * f32::from(mul[index])
+                    / GAIN_ONE as f32;
+                let hidden = c.min(1.0);
+                let out = f32::from(image[index]) * (1.0 - hidden) + light;
+                image[index] = out.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        for v in rect.v0..rect.v1 {
+            let span = v * w + rect.u0..v * w + rect.u1;
+            coverage[span.clone()].fill(0.0);
+            if reach > 0 {
+                rows[span].fill(0.0);
+            }
+        }
+        lit
+    }
+
+    /// Adds the window's light (`grey` × vignetting × gain, saturating) to every pixel whose
+    /// ray meets it in front of the camera. Tiles whose cone misses the window's bounding
+    /// sphere are skipped.
+    fn draw_window(
+        &self,
+        rays: &CameraRays,
+        window: &Window,
+        grey: u8,
+        mul: &[u16],
+        image: &mut [u8],
+    ) {
+        let c = window.centre_mm.coords;
+        let (a, b) = (window.half_u_mm, window.half_v_mm);
+        let n = a.cross(&b);
+        let (aa, bb) = (a.norm_squared(), b.norm_squared());
+        if !(aa > 0.0 && bb > 0.0 && n.norm() > 0.0 && c.iter().all(|x| x.is_finite())) {
+            return;
+        }
+        let radius = (aa + bb).sqrt();
+        let distance = c.norm();
+        let spread = if distance > radius {
+            (radius / distance).asin()
+        } else {
+            std::f64::consts::PI
+        };
+        if distance > radius && angle_between(&c, &Vector3::z()) - spread > rays.field_half_angle_rad {
+            return;
+        }
+        let cn = c.dot(&n);
+        let grey = u32::from(grey);
+        for tile in &rays.tiles {
+            if angle_between(&tile.axis, &c) > tile.half_angle_rad + spread {
+                continue;
+            }
+            for v in tile.v0..tile.v1 {
+                for u in tile.u0..tile.u1 {
+                    let d = rays.ray(u, v);
+                    let dn = d.dot(&n);
+                    if dn.abs() < 1e-12 {
+                        continue;
+                    }
+                    let t = cn / dn;
+                    if t <= 0.0 {
+                        continue;
+                    }
+                    let p = d * t - c;
+                    if p.dot(&a).abs() > aa || p.dot(&b).abs() > bb {
+                        continue;
+                    }
+                    let index = v * rays.width + u;
+                    let add = grey * u32::from(mul[index]) / GAIN_ONE;
+                    image[index] = (u32::from(image[index]) + add).min(255) as u8;
+                }
+            }
+        }
     }
 
     /// Draws `scene` (objects in the left camera frame `FL`) into `left` and `right`: first
@@ -418,6 +743,20 @@ impl SimRenderer {
         if self.brute_force {
             return self.draw_brute_force(rays, object, image);
         }
+        self.cover(rays, object, |_, _, index, hits| {
+            self.blend(&mut image[index], hits)
+        })
+    }
+
+    /// Calls `hit(u, v, index, hits)` for every pixel the object covers at least partly, with
+    /// how many of its `s²` sub-pixel rays hit it; returns (pixels lit, pixels tested).
+    #[inline]
+    fn cover(
+        &self,
+        rays: &CameraRays,
+        object: &Prepared,
+        mut hit: impl FnMut(usize, usize, usize, usize),
+    ) -> (u32, u32) {
         let r = object.radius_mm;
         let margin = object.lipschitz_mm * rays.pixel_half_angle_rad;
         let (inside2, outside2) = ((r - margin).max(0.0).powi(2), (r + margin).powi(2));
@@ -443,7 +782,7 @@ impl SimRenderer {
                     };
                     if hits > 0 {
                         lit += 1;
-                        self.blend(&mut image[index], hits);
+                        hit(u, v, index, hits);
                     }
                 }
             }

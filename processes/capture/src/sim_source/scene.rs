@@ -3,6 +3,7 @@
 
 use momac_types::geometry::frames::world_from_vehicle;
 use momac_types::geometry::{ArmMount, Pose2, StereoRig};
+use momac_types::config::MAX_LAMPS;
 use momac_types::msg::{MAX_DISTRACTORS, WorldTruth};
 use nalgebra::{Isometry3, Point3, Vector3};
 
@@ -82,12 +83,43 @@ impl BrightObject {
 /// `WorldTruth` carries).
 pub const SCENE_CAPACITY: usize = 1 + MAX_DISTRACTORS;
 
+/// How many object slots a scene has with a camera profile's lamps: [`SCENE_CAPACITY`] then
+/// [`MAX_LAMPS`] lamps ([`Scene::slot`]).
+pub const SCENE_SLOTS: usize = SCENE_CAPACITY + MAX_LAMPS;
+
+/// A flat bright rectangle (a window): every point `centre + s·half_u + t·half_v` with
+/// `|s|, |t| ≤ 1`. The two half-axes are perpendicular.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Window {
+    /// Centre, mm.
+    pub centre_mm: Point3<f64>,
+    /// Half the width along the rectangle, mm.
+    pub half_u_mm: Vector3<f64>,
+    /// Half the height along the rectangle, mm.
+    pub half_v_mm: Vector3<f64>,
+}
+
+impl Window {
+    /// The window in another frame: `iso` maps this window's frame into that one.
+    pub fn transformed(&self, iso: &Isometry3<f64>) -> Self {
+        Self {
+            centre_mm: iso * self.centre_mm,
+            half_u_mm: iso * self.half_u_mm,
+            half_v_mm: iso * self.half_v_mm,
+        }
+    }
+}
+
 /// The bright objects in front of the cameras, in one frame (the renderer takes them in the
 /// left camera frame `FL`). Fixed capacity: building a scene per frame allocates nothing.
+/// Besides the world truth's objects, a camera profile adds world-fixed clutter: lamps (drawn
+/// like any bright object) and a window.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Scene {
     target: Option<BrightObject>,
     distractors: [Option<BrightObject>; MAX_DISTRACTORS],
+    lamps: [Option<BrightObject>; MAX_LAMPS],
+    window: Option<Window>,
 }
 
 impl Scene {
@@ -130,9 +162,46 @@ impl Scene {
         self.distractors.iter().flatten()
     }
 
-    /// Every object, the target first.
+    /// The truth's objects, the target first (not the profile's lamps).
     pub fn objects(&self) -> impl Iterator<Item = &BrightObject> {
         self.target.iter().chain(self.distractors())
+    }
+
+    /// Adds a lamp; `false` (and nothing added) when [`MAX_LAMPS`] are already in.
+    pub fn push_lamp(&mut self, lamp: BrightObject) -> bool {
+        match self.lamps.iter_mut().find(|d| d.is_none()) {
+            Some(slot) => {
+                *slot = Some(lamp);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The lamps, in the order they were added.
+    pub fn lamps(&self) -> impl Iterator<Item = &BrightObject> {
+        self.lamps.iter().flatten()
+    }
+
+    /// Sets (or with `None` removes) the window.
+    pub fn set_window(&mut self, window: Option<Window>) {
+        self.window = window;
+    }
+
+    /// The window, if there is one.
+    pub fn window(&self) -> Option<&Window> {
+        self.window.as_ref()
+    }
+
+    /// Object slot `i` of [`SCENE_SLOTS`]: 0 the target, then the distractors, then the
+    /// lamps. A slot holds the same object in every scene built the same way, so the scenes of
+    /// one exposure can be integrated object by object.
+    pub fn slot(&self, i: usize) -> Option<&BrightObject> {
+        match i {
+            0 => self.target.as_ref(),
+            i if i < SCENE_CAPACITY => self.distractors[i - 1].as_ref(),
+            i => self.lamps.get(i - SCENE_CAPACITY)?.as_ref(),
+        }
     }
 
     /// The same scene in another frame (`iso` maps this scene's frame into it).
@@ -140,6 +209,8 @@ impl Scene {
         Self {
             target: self.target.map(|o| o.transformed(iso)),
             distractors: self.distractors.map(|d| d.map(|o| o.transformed(iso))),
+            lamps: self.lamps.map(|d| d.map(|o| o.transformed(iso))),
+            window: self.window.map(|w| w.transformed(iso)),
         }
     }
 

@@ -3,12 +3,13 @@
 
 use std::time::Duration;
 
-use momac_types::config::RobotConfig;
+use momac_types::config::{CameraProfile, RobotConfig};
 use momac_types::geometry::{ArmMount, Pose2, StereoRig};
 use momac_types::msg::{FrameSource, WorldTruth};
 
 use super::SimOptions;
-use super::render::SimRenderer;
+use super::realism::max_jitter_for;
+use super::render::{RenderScratch, SimRenderer};
 use super::scene::{Scene, left_from_world};
 use super::truth::TruthHistory;
 use crate::source::{
@@ -30,6 +31,13 @@ use crate::source::{
 ///   the whole frame chain: world → vehicle (the pose) → arm base (`robot.toml` mount) → left
 ///   camera (eq 7.22) → right camera. Before the first truth it renders the background only —
 ///   the target is "not seen" — and [`SimSource::has_truth`] says so.
+/// - **The camera profile** (the renderer's, `sim.toml`): each capture instant lies up to
+///   `frame_jitter` after its grid slot, a slot may be dropped (no frame: a period's gap in
+///   the stamps, counted by [`SimSource::dropped_slots`]), the right image is rendered at its
+///   own instant `skew` after the left (the frame header's `left_right_skew_ns`), and each
+///   image integrates the scenes of its sub-exposures. The right image (and the later half of
+///   an exposure) lies a little ahead of the newest truth: the truth is moved there linearly,
+///   as for the capture instant itself.
 #[derive(Debug, Clone)]
 pub struct SimSource {
     renderer: SimRenderer,
@@ -37,9 +45,15 @@ pub struct SimSource {
     period_ns: u64,
     history: TruthHistory,
     next_due_ns: Option<u64>,
+    /// The grid slot `next_due_ns` belongs to: its index from the start and its instant.
+    next_slot: (u64, u64),
     sequence: u64,
     missed_slots: u64,
+    dropped_slots: u64,
     warned_without_truth: bool,
+    /// Per camera, the scenes of the current frame's sub-exposures (reused).
+    scenes: [Vec<Scene>; 2],
+    scratch: Option<RenderScratch>,
 }
 
 impl SimSource {
@@ -58,12 +72,34 @@ impl SimSource {
         Self::from_renderer(SimRenderer::new(rig, options)?, robot.mount(), frame_period)
     }
 
+    /// [`SimSource::new`] through a camera profile (`sim.toml`; see
+    /// [`SimRenderer::with_profile`]).
+    ///
+    /// # Errors
+    ///
+    /// As [`SimSource::new`], and [`SourceError::Config`] for a frame jitter of half the
+    /// frame period or more.
+    pub fn with_profile(
+        rig: &StereoRig,
+        robot: &RobotConfig,
+        frame_period: Duration,
+        options: &SimOptions,
+        profile: &CameraProfile,
+    ) -> Result<Self, SourceError> {
+        Self::from_renderer(
+            SimRenderer::with_profile(rig, options, profile)?,
+            robot.mount(),
+            frame_period,
+        )
+    }
+
     /// A simulated camera around an existing renderer (building one undistorts every pixel
     /// of both cameras; a renderer can be cloned instead).
     ///
     /// # Errors
     ///
-    /// [`SourceError::Config`] for a frame period of zero or above an hour.
+    /// [`SourceError::Config`] for a frame period of zero or above an hour, or one the
+    /// profile's frame jitter does not fit in twice.
     pub fn from_renderer(
         renderer: SimRenderer,
         mount: ArmMount,
@@ -77,15 +113,33 @@ impl SimSource {
                 ),
             });
         }
+        let jitter = renderer.profile().frame_jitter();
+        if jitter >= max_jitter_for(frame_period) && !jitter.is_zero() {
+            return Err(SourceError::Config {
+                key: "frame_jitter_ms".into(),
+                message: format!(
+                    "{jitter:?} is not below half the frame period {frame_period:?}: frames \
+                     would overtake each other"
+                ),
+            });
+        }
+        let samples = renderer.profile().blur_samples();
+        let scratch = renderer
+            .effects()
+            .map(|_| RenderScratch::new(renderer.geometry()));
         Ok(Self {
             renderer,
             mount,
             period_ns: frame_period.as_nanos() as u64,
             history: TruthHistory::default(),
             next_due_ns: None,
+            next_slot: (0, 0),
             sequence: 0,
             missed_slots: 0,
+            dropped_slots: 0,
             warned_without_truth: false,
+            scenes: [Vec::with_capacity(samples), Vec::with_capacity(samples)],
+            scratch,
         })
     }
 
@@ -116,6 +170,11 @@ impl SimSource {
         self.missed_slots
     }
 
+    /// Grid slots the camera profile dropped (no frame was captured in them).
+    pub fn dropped_slots(&self) -> u64 {
+        self.dropped_slots
+    }
+
     /// The renderer.
     pub fn renderer(&self) -> &SimRenderer {
         &self.renderer
@@ -127,7 +186,8 @@ impl SimSource {
             .at(t_ns, self.renderer.options().max_extrapolation)
     }
 
-    /// The scene at `t_ns` in the left camera frame `FL` (empty before any truth).
+    /// The scene at `t_ns` in the left camera frame `FL`, with the camera profile's
+    /// world-fixed clutter (empty before any truth).
     pub fn scene_at(&self, t_ns: u64) -> Scene {
         match self.truth_at(t_ns) {
             Some(truth) => {
@@ -138,10 +198,72 @@ impl SimSource {
                     theta_rad,
                 };
                 let iso = left_from_world(self.renderer.rig(), &self.mount, pose);
-                Scene::from_truth(&truth, &iso)
+                let mut scene = Scene::from_truth(&truth, &iso);
+                if let Some(effects) = self.renderer.effects() {
+                    effects.add_clutter(&mut scene, &iso);
+                }
+                scene
             }
             None => Scene::empty(),
         }
+    }
+
+    /// Renders frame `sequence` as captured at `capture_ns` into `left` and `right`, without
+    /// any pacing (what [`StereoSource::next_into`] does once the frame is due); returns the
+    /// right camera's skew, ns.
+    ///
+    /// # Errors
+    ///
+    /// [`SourceError::BufferLength`] unless both buffers hold exactly one image.
+    pub fn render_at(
+        &mut self,
+        sequence: u64,
+        capture_ns: u64,
+        left: &mut [u8],
+        right: &mut [u8],
+    ) -> Result<i64, SourceError> {
+        let Some(effects) = self.renderer.effects() else {
+            let scene = self.scene_at(capture_ns);
+            self.renderer.render(&scene, sequence, left, right)?;
+            return Ok(0);
+        };
+        let skew_ns = effects.skew_ns(sequence);
+        let mut scenes = std::mem::take(&mut self.scenes);
+        for (k, list) in scenes.iter_mut().enumerate() {
+            list.clear();
+            let at_ns = i128::from(capture_ns) + i128::from(skew_ns) * k as i128;
+            for offset in effects.sub_exposure_offsets_ns() {
+                let t = (at_ns + i128::from(offset)).clamp(0, i128::from(u64::MAX));
+                list.push(self.scene_at(t as u64));
+            }
+        }
+        let scratch = self.scratch.as_mut().expect("a profile has scratch");
+        let result =
+            self.renderer
+                .render_exposure([&scenes[0], &scenes[1]], sequence, left, right, scratch);
+        self.scenes = scenes;
+        result.map(|_| skew_ns)
+    }
+
+    /// The grid slot after `slot` (index, instant) that the profile does not drop, counting
+    /// the dropped ones; and its due instant (the slot plus its jitter).
+    fn advance(&mut self, slot: (u64, u64), by: u64) -> u64 {
+        let (mut index, mut at_ns) = (slot.0 + by, slot.1 + by * self.period_ns);
+        if let Some(effects) = self.renderer.effects() {
+            // A long run of drops is vanishingly unlikely (p ≤ 0.5 each), but the loop is
+            // bounded anyway: a camera that drops everything is not a camera.
+            let mut run = 0;
+            while effects.dropped(index) && run < 8 {
+                index += 1;
+                at_ns += self.period_ns;
+                self.dropped_slots += 1;
+                run += 1;
+            }
+            self.next_slot = (index, at_ns);
+            return at_ns + effects.jitter_ns(index);
+        }
+        self.next_slot = (index, at_ns);
+        at_ns
     }
 }
 
@@ -178,9 +300,12 @@ impl StereoSource for SimSource {
         self.renderer.geometry()
     }
 
-    /// Starts the frame grid now: the first frame is due at once.
+    /// Starts the frame grid now: the first frame is due at once (plus its jitter).
     fn start(&mut self) -> Result<(), SourceError> {
-        self.next_due_ns = Some(monotonic_now_ns());
+        let now = monotonic_now_ns();
+        let jitter = self.renderer.effects().map_or(0, |e| e.jitter_ns(0));
+        self.next_slot = (0, now);
+        self.next_due_ns = Some(now + jitter);
         Ok(())
     }
 
@@ -198,16 +323,16 @@ impl StereoSource for SimSource {
         }
         let capture_ns = monotonic_now_ns().max(due_ns);
         self.sequence += 1;
-        let scene = self.scene_at(capture_ns);
-        self.renderer.render(&scene, self.sequence, left, right)?;
+        let skew_ns = self.render_at(self.sequence, capture_ns, left, right)?;
         // The next slot of the grid after this capture; slots already past are skipped.
+        let slot = self.next_slot;
         let late_slots = (capture_ns - due_ns) / self.period_ns;
         self.missed_slots += late_slots;
-        self.next_due_ns = Some(due_ns + (late_slots + 1) * self.period_ns);
+        self.next_due_ns = Some(self.advance(slot, late_slots + 1));
         Ok(Some(CaptureInfo {
             sequence: self.sequence,
             capture_ns,
-            skew_ns: 0,
+            skew_ns,
         }))
     }
 

@@ -58,13 +58,18 @@ fn load(args: &Args) -> Result<Settings, ConfigError> {
         .physics
         .clone()
         .unwrap_or_else(|| args.config.file("physics.toml"));
+    let sim = settings::load_sim_settings(args.config.file("sim.toml"))?;
+    let scenario = scenario::load_scenario_for(&args.scenario, &robot)?;
+    // The camera profile is capture's; a scenario naming one sim.toml lacks is refused here
+    // too, so the run does not start with a robot but no cameras.
+    sim.cameras.for_scenario_file(&args.scenario)?;
     Ok(Settings {
         controller: config::load_controller(&paths.controller)?,
         timing: config::load_timing(&paths.timing)?,
         serial: args.config.serial(&args.serial)?,
-        sim: settings::load_sim_settings(args.config.file("sim.toml"))?,
+        sim,
         physics: body::load_physics(physics)?,
-        scenario: scenario::load_scenario_for(&args.scenario, &robot)?,
+        scenario,
         robot,
     })
 }

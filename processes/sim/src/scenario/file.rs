@@ -48,6 +48,10 @@ pub struct Scenario {
     pub grasp: GraspSpec,
     /// The run fails if the target is not held by then (the shipped scenarios: 60 s).
     pub time_limit: Duration,
+    /// The camera profile the run renders with (a `[camera_profiles.NAME]` of `sim.toml`);
+    /// `None`: `sim.toml`'s `camera_profile`. The name is checked against `sim.toml` by
+    /// `momac_types::config::CameraProfiles::for_scenario`.
+    pub camera_profile: Option<String>,
 }
 
 /// The target: a bright LED.
@@ -177,6 +181,8 @@ struct RawScenario {
     motion: RawMotion,
     grasp: RawGrasp,
     distractors: Vec<RawDistractor>,
+    #[serde(default)]
+    camera_profile: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -412,6 +418,7 @@ pub fn validate_scenario(source: &Source) -> Result<Scenario, ConfigError> {
             pitch_tolerance_rad: g.pitch_tolerance_deg.to_radians(),
         },
         time_limit: Duration::from_secs_f64(raw.time_limit_s),
+        camera_profile: raw.camera_profile,
     })
 }
 
