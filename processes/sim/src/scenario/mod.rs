@@ -3,7 +3,10 @@
 //!
 //! - [`Scenario`], read from `config/scenarios/*.toml` by [`load_scenario`] /
 //!   [`parse_scenario`] in the two stages of `momac_types::config` (serde with unknown keys
-//!   refused, then validation naming file, key and line);
+//!   refused, then validation naming file, key and line); an optional top-level
+//!   `camera_profile = "NAME"` picks the simulated cameras' profile of `sim.toml` for the run
+//!   (checked against `sim.toml` by `momac_types::config::CameraProfiles::for_scenario`;
+//!   `capture` renders with it);
 //! - [`Motion`] / [`Trajectory`]: static, line, circle or waypoints, in closed form of the sim
 //!   time;
 //! - [`World`]: steps the target along with the robot's state ([`RobotTruth`], from the body

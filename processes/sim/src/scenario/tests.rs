@@ -332,6 +332,23 @@ fn distractors_are_off_the_target_s_rows() {
 // ---------------------------------------------------------------- file errors
 
 #[test]
+fn a_camera_profile_key_is_carried_and_checked_against_sim_toml() {
+    assert_eq!(parse(DEFAULT_TEXT).unwrap().camera_profile, None);
+    let text = format!("camera_profile = \"lab\"\n{DEFAULT_TEXT}");
+    assert_eq!(parse(&text).unwrap().camera_profile.as_deref(), Some("lab"));
+    let profiles =
+        momac_types::config::load_camera_profiles(config_dir().join("sim.toml")).unwrap();
+    let source = momac_types::config::Source::from_text("test.toml", text);
+    assert_eq!(profiles.for_scenario(&source).unwrap().0, "lab");
+    let bad = format!("camera_profile = \"lba\"\n{DEFAULT_TEXT}");
+    assert!(parse(&bad).is_ok(), "the name is sim.toml's to check");
+    let err = profiles
+        .for_scenario(&momac_types::config::Source::from_text("test.toml", bad))
+        .unwrap_err();
+    assert!(err.to_string().starts_with("test.toml:1: `camera_profile`"), "{err}");
+}
+
+#[test]
 fn an_unknown_key_names_its_line() {
     let text = DEFAULT_TEXT.replace("radius_mm = 10.0", "radius_mm = 10.0\ncolour = \"red\"");
     let err = parse(&text).unwrap_err();
