@@ -2,6 +2,8 @@
 //!
 //! - `momac calibrate`: stereo calibration from checkerboard pairs, written as the rig file
 //!   (needs the `opencv` feature; see `scripts/install-opencv.sh`);
+//! - `momac campaign`: randomized scenarios (or given ones) through `launch`, with the grip
+//!   rate, its confidence interval and the failures' reasons;
 //! - `momac recover`: makes recordings a crash cut short whole again;
 //! - `momac report`: a recorded session's HTML report;
 //! - `momac replay --check`: re-runs the vision stages on a recording and diffs their
@@ -15,6 +17,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod calibrate;
+mod campaign;
 mod recover;
 mod replay;
 mod report;
@@ -32,6 +35,10 @@ enum Command {
     /// Calibrate the stereo rig from checkerboard image pairs and write the rig file
     /// (Bouguet's convention, as config/rig.toml).
     Calibrate(calibrate::Args),
+    /// Run randomized scenarios (or the files of a folder) through `launch` and write
+    /// campaign.json and campaign.html: grip rate with its 95 % interval, time to grip,
+    /// failures by reason.
+    Campaign(campaign::Args),
     /// Make recordings a crash cut short (no summary, half a chunk) whole again.
     Recover(recover::Args),
     /// Write a recorded session's HTML report (trajectories, errors, wheels and joints,
@@ -46,6 +53,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse(); // clap prints usage errors itself and exits with 2
     let outcome = match cli.command {
         Command::Calibrate(args) => calibrate::run(&args),
+        Command::Campaign(args) => campaign::run(&args),
         Command::Recover(args) => recover::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Replay(args) => replay::run(&args),
