@@ -12,7 +12,7 @@
 //! computes one every control period, as the thesis (`launch/thesis.toml`).
 //!
 //! When the controller is certain the target can never be gripped it says so once in the
-//! log (`control: verdict: …`).
+//! log (`control: verdict: …`) and announces the run done as a failure with that reason.
 //!
 //! Exit codes: 0 clean stop (SIGINT/SIGTERM), 2 bad configuration or arguments, 1 runtime failure.
 
@@ -25,7 +25,7 @@ use anyhow::Result;
 use clap::{Parser, ValueEnum};
 use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
 use momac_types::config::{Config, ConfigError};
-use momac_types::msg::{ActuatorCommand, Phase, RobotTelemetry, TargetEstimate};
+use momac_types::msg::{ActuatorCommand, Phase, RobotTelemetry, RunOutcome, TargetEstimate};
 use tick::ControlTick;
 use tracing::{info, warn};
 
@@ -114,7 +114,10 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
         let mut command = control.command(lp.now_ns());
         commands.publish(&mut command, lp.now_ns())?;
         control.log_phase_change(&command);
-        control.log_verdict();
+        if let Some(reason) = control.new_verdict() {
+            lp.process()
+                .announce_done_because(RunOutcome::Failure, reason)?;
+        }
         if trigger == Trigger::Estimate {
             lp.unwatch(tick);
             tick = lp.after(fill_in);

@@ -8,7 +8,7 @@ use momac_control::{Controller, Verdict};
 use momac_types::config::Config;
 use momac_types::geometry::StereoRig;
 use momac_types::msg::telemetry::node;
-use momac_types::msg::{ActuatorCommand, Phase, RobotTelemetry, TargetEstimate};
+use momac_types::msg::{ActuatorCommand, Phase, RobotTelemetry, RunReason, TargetEstimate};
 use tracing::{info, warn};
 
 /// What control knows between ticks.
@@ -76,16 +76,18 @@ impl ControlTick {
         }
     }
 
-    /// Logs the controller's verdict, once, when there is one.
-    pub fn log_verdict(&mut self) {
-        if let Some(v) = self.controller.verdict()
-            && !self.verdict_logged
-        {
-            self.verdict_logged = true;
-            match v {
-                Verdict::Unreachable { why } => {
-                    warn!("control: verdict: the target is unreachable ({why})")
-                }
+    /// The controller's verdict, logged and returned once, when it is first made: the run's
+    /// outcome when the target can never be gripped.
+    pub fn new_verdict(&mut self) -> Option<RunReason> {
+        let v = self.controller.verdict()?;
+        if self.verdict_logged {
+            return None;
+        }
+        self.verdict_logged = true;
+        match v {
+            Verdict::Unreachable { why } => {
+                warn!("control: verdict: the target is unreachable ({why}); ending the run");
+                Some(RunReason::unreachable(why))
             }
         }
     }

@@ -188,7 +188,8 @@ impl Runner {
 }
 
 /// The run's launch file: `template` with the run named after the scenario, sim given the
-/// scenario, and sim and bridge the run's own pty.
+/// scenario, capture too when it renders the simulated cameras (the scenario's camera
+/// profile), and sim and bridge the run's own pty.
 pub fn launch_file_for(
     template: &str,
     index: usize,
@@ -218,7 +219,7 @@ pub fn launch_file_for(
             .unwrap_or_default()
             .unwrap_or_default();
         let is_sim = binary == "sim";
-        if !is_sim && binary != "bridge" {
+        if !is_sim && binary != "bridge" && binary != "capture" {
             continue;
         }
         has_sim |= is_sim;
@@ -228,6 +229,12 @@ pub fn launch_file_for(
         let Some(args) = p.get_mut("args").and_then(Item::as_array_mut) else {
             bail!("a [[process]]'s `args` is not an array");
         };
+        if binary == "capture" {
+            if renders_sim(args) {
+                set_flag(args, "--scenario", &scenario.to_string_lossy());
+            }
+            continue;
+        }
         set_flag(args, "--port", &port.to_string_lossy());
         if is_sim {
             set_flag(args, "--scenario", &scenario.to_string_lossy());
@@ -237,6 +244,15 @@ pub fn launch_file_for(
         bail!("the launch file runs no `sim`: a campaign needs the simulated robot");
     }
     Ok(doc.to_string())
+}
+
+/// Whether capture's arguments select the simulated renderer (`--source sim`, its default).
+fn renders_sim(args: &Array) -> bool {
+    let strs: Vec<&str> = args.iter().filter_map(|v| v.as_str()).collect();
+    match strs.iter().position(|s| *s == "--source") {
+        Some(i) => strs.get(i + 1) == Some(&"sim"),
+        None => !strs.iter().any(|s| s.starts_with("--source=")) || strs.contains(&"--source=sim"),
+    }
 }
 
 /// Sets `flag value` in an argument list: replaces the value after an existing `flag` (or
@@ -516,6 +532,11 @@ args = ["--scenario", "config/scenarios/static-1500-ahead.toml"]
 name = "bridge"
 binary = "bridge"
 cpu = 0
+
+[[process]]
+name = "capture"
+binary = "capture"
+args = ["--source", "sim"]
 "#;
 
     #[test]
@@ -547,6 +568,8 @@ cpu = 0
             ]
         );
         assert_eq!(args(2), ["--port", "/tmp/c/robot.tty"]);
+        // capture renders the scenario's camera profile, and has no port.
+        assert_eq!(args(3), ["--source", "sim", "--scenario", "/tmp/c/007.toml"]);
     }
 
     #[test]
