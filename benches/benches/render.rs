@@ -41,8 +41,8 @@ fn truth(stamp_ns: u64, heading_rad: f64) -> WorldTruth {
 fn render(c: &mut Criterion) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml");
     let text = std::fs::read_to_string(&path).expect("config/sim.toml");
-    let profiles = parse_camera_profiles(&Source::from_text(&path, text))
-        .unwrap_or_else(|e| panic!("{e}"));
+    let profiles =
+        parse_camera_profiles(&Source::from_text(&path, text)).unwrap_or_else(|e| panic!("{e}"));
     let ideal = SimRenderer::new(&StereoRig::thesis(), &SimOptions::default()).unwrap();
     let mut group = c.benchmark_group("sim_render/stereo_pair_640x480");
     group

@@ -69,7 +69,9 @@ pub fn parse_sim_settings(source: &Source) -> Result<SimSettings, ConfigError> {
             0.0
         })
     };
-    let settings = c.finish(source, || (ms(raw.telemetry_period_ms), ms(raw.truth_period_ms)));
+    let settings = c.finish(source, || {
+        (ms(raw.telemetry_period_ms), ms(raw.truth_period_ms))
+    });
     let cameras = parse_camera_profiles(source);
     let (telemetry_period, truth_period) = settings?;
     Ok(SimSettings {

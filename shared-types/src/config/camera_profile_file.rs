@@ -419,7 +419,13 @@ fn check_profile(c: &mut Checker, name: &str, r: &RawProfile) -> CameraProfile {
     for (i, v) in r.window_size_mm.iter().enumerate() {
         let key = format!("{}[{i}]", k("window_size_mm"));
         if window_grey > 0 {
-            c.within(&key, *v, 1.0, 100_000.0, "mm (a window with a grey level needs a size)");
+            c.within(
+                &key,
+                *v,
+                1.0,
+                100_000.0,
+                "mm (a window with a grey level needs a size)",
+            );
         } else {
             c.within(&key, *v, 0.0, 100_000.0, "mm");
         }
@@ -466,7 +472,13 @@ fn check_profile(c: &mut Checker, name: &str, r: &RawProfile) -> CameraProfile {
     c.within(&k("frame_jitter_ms"), r.frame_jitter_ms, 0.0, 100.0, "ms");
     c.within(&k("drop_probability"), r.drop_probability, 0.0, 0.5, "");
     c.within(&k("vignetting"), r.vignetting, 0.0, 0.9, "");
-    c.within(&k("right_gain"), r.right_gain, 0.5, 2.0, "× the left camera's");
+    c.within(
+        &k("right_gain"),
+        r.right_gain,
+        0.5,
+        2.0,
+        "× the left camera's",
+    );
     CameraProfile {
         seed: r.seed.max(0) as u64,
         max_skew: ms(r.max_skew_ms),
@@ -574,7 +586,10 @@ mod tests {
         let bad = text.replacen("drop_probability = 0.05", "drop_probability = 0.9", 1);
         assert_ne!(bad, text);
         let err = parse_camera_profiles(&Source::from_text("sim.toml", bad)).unwrap_err();
-        assert!(err.mentions("camera_profiles.harsh.drop_probability"), "{err}");
+        assert!(
+            err.mentions("camera_profiles.harsh.drop_probability"),
+            "{err}"
+        );
         assert!(err.problems[0].line.is_some(), "{err}");
         let bad = text.replacen("right_gain = 0.8", "right_gain = 0.8\nblurr = 1", 1);
         let err = parse_camera_profiles(&Source::from_text("sim.toml", bad)).unwrap_err();

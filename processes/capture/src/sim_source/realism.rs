@@ -74,11 +74,15 @@ impl Effects {
         for k in 0..2 {
             for v in 0..h {
                 for u in 0..w {
-                    let (x, y) = ((u as f64 - cx) / half_diagonal, (v as f64 - cy) / half_diagonal);
+                    let (x, y) = (
+                        (u as f64 - cx) / half_diagonal,
+                        (v as f64 - cy) / half_diagonal,
+                    );
                     let g = gradient * 0.5 * (1.0 + x * dx + y * dy);
                     add[k][v * w + u] = g.round().clamp(0.0, 255.0) as u8;
                     let m = gains[k] * (1.0 - profile.vignetting() * (x * x + y * y));
-                    mul[k][v * w + u] = (m * f64::from(GAIN_ONE)).round().clamp(0.0, 65535.0) as u16;
+                    mul[k][v * w + u] =
+                        (m * f64::from(GAIN_ONE)).round().clamp(0.0, 65535.0) as u16;
                 }
             }
             // Specular glints on the floor: the lower part of the image, each camera its own
@@ -191,6 +195,7 @@ impl Effects {
     }
 
     /// The lamps' centres, world frame mm.
+    #[cfg(test)]
     pub(crate) fn lamps_world_mm(&self) -> &[Point3<f64>] {
         &self.lamps_world_mm
     }

@@ -56,7 +56,10 @@ fn profile(overrides: &[(&str, &str)]) -> CameraProfile {
     .map(|(k, v)| (k.to_string(), v.to_string()))
     .collect();
     for (k, v) in overrides {
-        let slot = keys.iter_mut().find(|(key, _)| key == k).expect("a profile key");
+        let slot = keys
+            .iter_mut()
+            .find(|(key, _)| key == k)
+            .expect("a profile key");
         slot.1 = v.to_string();
     }
     let mut text = "camera_profile = \"t\"\n[camera_profiles.t]\n".to_string();
@@ -69,7 +72,12 @@ fn profile(overrides: &[(&str, &str)]) -> CameraProfile {
 }
 
 fn source_with(profile: &CameraProfile, period: Duration) -> SimSource {
-    SimSource::from_renderer(ideal().reprofiled(profile), ArmMount::THESIS_ASSUMED, period).unwrap()
+    SimSource::from_renderer(
+        ideal().reprofiled(profile),
+        ArmMount::THESIS_ASSUMED,
+        period,
+    )
+    .unwrap()
 }
 
 fn truth(stamp_ns: u64, pose: Pose2, target_world_mm: Point3<f64>, radius_mm: f64) -> WorldTruth {
@@ -157,7 +165,11 @@ fn the_right_image_is_exposed_skew_later_and_shows_the_motion_meanwhile() {
     let speed_mm_s = 1000.0;
     let t0 = 10_000 * MS;
     let at = |t_ns: u64| {
-        Point3::new(1500.0, -200.0 + speed_mm_s * (t_ns as f64 - t0 as f64) * 1e-9, 150.0)
+        Point3::new(
+            1500.0,
+            -200.0 + speed_mm_s * (t_ns as f64 - t0 as f64) * 1e-9,
+            150.0,
+        )
     };
     for t in [t0, t0 + 5 * MS] {
         sim.observe(&truth(t, HOME, at(t), 10.0));
@@ -174,7 +186,10 @@ fn the_right_image_is_exposed_skew_later_and_shows_the_motion_meanwhile() {
         let blobs = segment(&payload, seq, skew);
         assert!(blobs.left.is_seen() && blobs.right.is_seen());
         let left_px = rig.left.project(&(iso * at(capture))).unwrap();
-        let right_then = rig.right.project(&rig.to_right(&(iso * at(capture)))).unwrap();
+        let right_then = rig
+            .right
+            .project(&rig.to_right(&(iso * at(capture))))
+            .unwrap();
         let right_now = rig
             .right
             .project(&rig.to_right(&(iso * at(capture + skew as u64))))
@@ -182,7 +197,11 @@ fn the_right_image_is_exposed_skew_later_and_shows_the_motion_meanwhile() {
         let d = |b: &momac_types::msg::CameraBlob, p: momac_types::geometry::Pixel| {
             (b.centroid_u_px - p.u).hypot(b.centroid_v_px - p.v)
         };
-        assert!(d(&blobs.left, left_px) < 0.3, "left {}", d(&blobs.left, left_px));
+        assert!(
+            d(&blobs.left, left_px) < 0.3,
+            "left {}",
+            d(&blobs.left, left_px)
+        );
         assert!(
             d(&blobs.right, right_now) < 0.3,
             "right at its own instant: {}",
@@ -204,7 +223,10 @@ fn the_right_image_is_exposed_skew_later_and_shows_the_motion_meanwhile() {
     let info = sim.next_into_payload(&mut payload).unwrap().unwrap();
     let header = info.header(&FrameGeometry::mono8(640, 480), FrameSource::Simulated);
     assert_eq!(header.left_right_skew_ns, info.skew_ns);
-    assert_eq!(info.skew_ns, sim.renderer().effects().unwrap().skew_ns(info.sequence));
+    assert_eq!(
+        info.skew_ns,
+        sim.renderer().effects().unwrap().skew_ns(info.sequence)
+    );
 }
 
 /// The horizontal extent of the bright blob in the left image: columns with a pixel above
@@ -220,7 +242,11 @@ fn motion_blur_grows_with_the_angular_speed_during_the_exposure() {
     let exposure_ms = 16.0;
     // A bright LED (gain 8): the streak stays saturated, as a real LED's does, instead of
     // fading below the threshold.
-    let p = profile(&[("exposure_ms", "16.0"), ("blur_samples", "8"), ("led_gain", "8.0")]);
+    let p = profile(&[
+        ("exposure_ms", "16.0"),
+        ("blur_samples", "8"),
+        ("led_gain", "8.0"),
+    ]);
     let mut widths = Vec::new();
     for rate_rad_s in [0.0, 0.5, 1.0, 2.0] {
         let mut sim = source_with(&p, Duration::from_millis(30));
@@ -241,7 +267,10 @@ fn motion_blur_grows_with_the_angular_speed_during_the_exposure() {
     let streak = |rate: f64| fx * rate * exposure_ms * 1e-3 * 7.0 / 8.0;
     for (i, rate) in [0.5, 1.0, 2.0].iter().enumerate() {
         let grown = widths[i + 1] - widths[0];
-        assert!(widths[i + 1] > widths[i], "blur must grow with speed: {widths:?}");
+        assert!(
+            widths[i + 1] > widths[i],
+            "blur must grow with speed: {widths:?}"
+        );
         assert!(
             (grown - streak(*rate)).abs() < 0.35 * streak(*rate) + 2.0,
             "at {rate} rad/s the blob grew {grown} px, the streak is {:.1} px",
@@ -280,7 +309,10 @@ fn bloom_makes_leds_look_larger_and_a_far_small_one_still_saturates() {
             apparent > geometric.max(ideal_area) + ring,
             "bloomed {apparent} vs geometric {geometric:.1} and ideal {ideal_area}"
         );
-        assert!(saturated >= 3, "a far small LED still saturates a few pixels");
+        assert!(
+            saturated >= 3,
+            "a far small LED still saturates a few pixels"
+        );
         // Relatively, bloom matters more the smaller the LED looks.
         let ratio = apparent / geometric;
         assert!(ratio > last_ratio, "{ratio} after {last_ratio}");
@@ -300,9 +332,18 @@ fn the_lab_clutter_is_where_the_profile_puts_it() {
     // is not needed: with no truth there is no clutter in the world, only the image's own).
     let empty = render_scene(sim.renderer(), &Scene::empty());
     let (upper, lower) = (&empty[..LEN / 2], &empty[LEN / 2..LEN]);
-    assert!(lower.iter().any(|&v| v > 120), "floor highlights in the lower half");
-    assert!(upper.iter().all(|&v| v < 100), "nothing bright above the floor");
-    assert!(lower.iter().chain(upper).all(|&v| v < 200), "below segment's threshold");
+    assert!(
+        lower.iter().any(|&v| v > 120),
+        "floor highlights in the lower half"
+    );
+    assert!(
+        upper.iter().all(|&v| v < 100),
+        "nothing bright above the floor"
+    );
+    assert!(
+        lower.iter().chain(upper).all(|&v| v < 200),
+        "below segment's threshold"
+    );
 
     // A lamp: stand a few metres from it, facing it; it is drawn saturated where it projects.
     let mut seen_lamp = false;
@@ -323,7 +364,11 @@ fn the_lab_clutter_is_where_the_profile_puts_it() {
             }
             let t = 10_000 * MS;
             // The target far behind: only the clutter in view.
-            let behind = Point3::new(pose.x_mm - 3000.0 * heading.cos(), pose.y_mm - 3000.0 * heading.sin(), 150.0);
+            let behind = Point3::new(
+                pose.x_mm - 3000.0 * heading.cos(),
+                pose.y_mm - 3000.0 * heading.sin(),
+                150.0,
+            );
             sim.observe(&truth(t, pose, behind, 10.0));
             let (payload, _) = render(&mut sim, 1, t);
             let at = px.v.round() as usize * W + px.u.round() as usize;
@@ -344,11 +389,18 @@ fn the_lab_clutter_is_where_the_profile_puts_it() {
     };
     let mut sim = source_with(&lab, Duration::from_millis(30));
     let t = 10_000 * MS;
-    let behind = Point3::new(pose.x_mm - 3000.0 * heading.cos(), pose.y_mm - 3000.0 * heading.sin(), 150.0);
+    let behind = Point3::new(
+        pose.x_mm - 3000.0 * heading.cos(),
+        pose.y_mm - 3000.0 * heading.sin(),
+        150.0,
+    );
     sim.observe(&truth(t, pose, behind, 10.0));
     let (payload, _) = render(&mut sim, 1, t);
     let iso = left_from_world(&rig, &mount, pose);
-    let px = rig.left.project(&(iso * c)).expect("the window's centre is in view");
+    let px = rig
+        .left
+        .project(&(iso * c))
+        .expect("the window's centre is in view");
     let at = px.v.round() as usize * W + px.u.round() as usize;
     assert!(payload[at] >= 140, "window at {px:?}: {}", payload[at]);
     // And it moves in the image as the robot turns.
@@ -384,21 +436,34 @@ fn vignetting_darkens_the_corners_and_the_right_camera_has_its_own_gain() {
     let centre = mean(left, 300..340, 220..260);
     let corner = mean(left, 0..40, 0..40);
     println!("centre {centre:.2}, corner {corner:.2}");
-    assert!(corner < 0.75 * centre, "corners darker: {corner} vs {centre}");
+    assert!(
+        corner < 0.75 * centre,
+        "corners darker: {corner} vs {centre}"
+    );
     let ratio = mean(right, 0..W, 0..H) / mean(left, 0..W, 0..H);
     assert!((ratio - 0.8).abs() < 0.03, "right/left {ratio}");
 }
 
 #[test]
 fn jitter_and_drops_show_in_the_stamps_and_are_reproducible() {
-    let p = profile(&[("frame_jitter_ms", "4.0"), ("drop_probability", "0.2"), ("seed", "5")]);
+    let p = profile(&[
+        ("frame_jitter_ms", "4.0"),
+        ("drop_probability", "0.2"),
+        ("seed", "5"),
+    ]);
     let effects = ideal().reprofiled(&p).effects().unwrap().clone();
     let jitters: Vec<u64> = (0..2000).map(|s| effects.jitter_ns(s)).collect();
     assert!(jitters.iter().all(|&j| j <= 4 * MS));
     let mean = jitters.iter().sum::<u64>() as f64 / jitters.len() as f64;
-    assert!((mean - 2e6).abs() < 0.15e6, "uniform in 0..4 ms: mean {mean}");
+    assert!(
+        (mean - 2e6).abs() < 0.15e6,
+        "uniform in 0..4 ms: mean {mean}"
+    );
     let drops = (0..10_000).filter(|&s| effects.dropped(s)).count();
-    assert!((1700..2300).contains(&drops), "{drops} of 10 000 at p = 0.2");
+    assert!(
+        (1700..2300).contains(&drops),
+        "{drops} of 10 000 at p = 0.2"
+    );
     let again = ideal().reprofiled(&p).effects().unwrap().clone();
     assert!((0..100).all(|s| again.jitter_ns(s) == effects.jitter_ns(s)));
 
@@ -411,7 +476,11 @@ fn jitter_and_drops_show_in_the_stamps_and_are_reproducible() {
     let mut stamps = Vec::new();
     for _ in 0..25 {
         let info = sim.next_into_payload(&mut payload).unwrap().unwrap();
-        assert_eq!(info.sequence, stamps.len() as u64 + 1, "frames are numbered 1, 2, 3…");
+        assert_eq!(
+            info.sequence,
+            stamps.len() as u64 + 1,
+            "frames are numbered 1, 2, 3…"
+        );
         stamps.push(info.capture_ns);
     }
     let period_ns = period.as_nanos() as f64;
@@ -460,12 +529,24 @@ fn the_shipped_profiles_render_the_led_and_the_same_seed_the_same_frames() {
         let t = 10_000 * MS;
         for sim in [&mut a, &mut b] {
             sim.observe(&truth(t, HOME, Point3::new(1500.0, 100.0, 150.0), 10.0));
-            sim.observe(&truth(t + 5 * MS, HOME, Point3::new(1500.0, 100.0, 150.0), 10.0));
+            sim.observe(&truth(
+                t + 5 * MS,
+                HOME,
+                Point3::new(1500.0, 100.0, 150.0),
+                10.0,
+            ));
         }
         let (fa, sa) = render(&mut a, 4, t + 5 * MS);
         let (fb, sb) = render(&mut b, 4, t + 5 * MS);
         assert!(fa == fb && sa == sb);
-        let led = ideal().rig().left.project(&(left_from_world(ideal().rig(), &ArmMount::THESIS_ASSUMED, HOME) * Point3::new(1500.0, 100.0, 150.0))).unwrap();
+        let led = ideal()
+            .rig()
+            .left
+            .project(
+                &(left_from_world(ideal().rig(), &ArmMount::THESIS_ASSUMED, HOME)
+                    * Point3::new(1500.0, 100.0, 150.0)),
+            )
+            .unwrap();
         assert_eq!(fa[led.v.round() as usize * W + led.u.round() as usize], 255);
     }
     let lamps = |seed: &str| {
@@ -475,7 +556,12 @@ fn the_shipped_profiles_render_the_led_and_the_same_seed_the_same_frames() {
             ("lamp_radius_mm", "40.0"),
             ("lamp_spread_mm", "4000.0"),
         ]);
-        ideal().reprofiled(&p).effects().unwrap().lamps_world_mm().to_vec()
+        ideal()
+            .reprofiled(&p)
+            .effects()
+            .unwrap()
+            .lamps_world_mm()
+            .to_vec()
     };
     assert_eq!(lamps("2"), lamps("2"));
     assert_ne!(lamps("2"), lamps("3"));

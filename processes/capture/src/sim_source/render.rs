@@ -494,7 +494,10 @@ impl SimRenderer {
         scratch: &mut RenderScratch,
     ) -> Result<RenderStats, SourceError> {
         let Some(effects) = &self.effects else {
-            let scene = scenes[0].get(scenes[0].len() / 2).copied().unwrap_or_default();
+            let scene = scenes[0]
+                .get(scenes[0].len() / 2)
+                .copied()
+                .unwrap_or_default();
             return self.render(&scene, frame, left, right);
         };
         self.geometry.check_buffers(left, right)?;
@@ -530,7 +533,13 @@ impl SimRenderer {
             let subs = scenes[k];
             if let Some(window) = subs.get(subs.len() / 2).and_then(Scene::window) {
                 let grey = effects.profile().window_grey();
-                self.draw_window(rays, &window.transformed(&camera_from_left), grey, mul, image);
+                self.draw_window(
+                    rays,
+                    &window.transformed(&camera_from_left),
+                    grey,
+                    mul,
+                    image,
+                );
             }
             let weight = 1.0 / (subs.len().max(1) * self.subsamples.len()) as f32;
             for slot in 0..SCENE_SLOTS {
@@ -572,7 +581,10 @@ impl SimRenderer {
         image: &mut [u8],
         scratch: &mut RenderScratch,
     ) -> u32 {
-        let (w, h) = (self.geometry.width_px as usize, self.geometry.height_px as usize);
+        let (w, h) = (
+            self.geometry.width_px as usize,
+            self.geometry.height_px as usize,
+        );
         let kernel = &effects.kernel;
         let reach = kernel.len().saturating_sub(1);
         let rect = rect.grown(reach, w, h);
@@ -620,8 +632,8 @@ impl SimRenderer {
                     continue;
                 }
                 lit += u32::from(c > 0.0);
-                let light = level * gain * (c + fraction * halo) * f32::from(mul[index])
-                    / GAIN_ONE as f32;
+                let light =
+                    level * gain * (c + fraction * halo) * f32::from(mul[index]) / GAIN_ONE as f32;
                 let hidden = c.min(1.0);
                 let out = f32::from(image[index]) * (1.0 - hidden) + light;
                 image[index] = out.round().clamp(0.0, 255.0) as u8;
@@ -662,7 +674,9 @@ impl SimRenderer {
         } else {
             std::f64::consts::PI
         };
-        if distance > radius && angle_between(&c, &Vector3::z()) - spread > rays.field_half_angle_rad {
+        if distance > radius
+            && angle_between(&c, &Vector3::z()) - spread > rays.field_half_angle_rad
+        {
             return;
         }
         let cn = c.dot(&n);

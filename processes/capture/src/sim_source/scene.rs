@@ -1,9 +1,9 @@
 //! What the simulated cameras look at: bright spheres and capsules, placed from the world truth
 //! through the rig's frame chain (SPEC §2).
 
+use momac_types::config::MAX_LAMPS;
 use momac_types::geometry::frames::world_from_vehicle;
 use momac_types::geometry::{ArmMount, Pose2, StereoRig};
-use momac_types::config::MAX_LAMPS;
 use momac_types::msg::{MAX_DISTRACTORS, WorldTruth};
 use nalgebra::{Isometry3, Point3, Vector3};
 

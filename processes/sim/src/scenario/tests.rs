@@ -345,7 +345,10 @@ fn a_camera_profile_key_is_carried_and_checked_against_sim_toml() {
     let err = profiles
         .for_scenario(&momac_types::config::Source::from_text("test.toml", bad))
         .unwrap_err();
-    assert!(err.to_string().starts_with("test.toml:1: `camera_profile`"), "{err}");
+    assert!(
+        err.to_string().starts_with("test.toml:1: `camera_profile`"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -569,7 +569,10 @@ args = ["--source", "sim"]
         );
         assert_eq!(args(2), ["--port", "/tmp/c/robot.tty"]);
         // capture renders the scenario's camera profile, and has no port.
-        assert_eq!(args(3), ["--source", "sim", "--scenario", "/tmp/c/007.toml"]);
+        assert_eq!(
+            args(3),
+            ["--source", "sim", "--scenario", "/tmp/c/007.toml"]
+        );
     }
 
     #[test]
