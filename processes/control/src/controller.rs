@@ -22,13 +22,21 @@ pub const UNCOMMANDED_JOINT_COUNTS: [u16; 2] = [512, 512];
 
 /// What control has concluded about the run, once it is certain
 /// ([`Controller::verdict`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Verdict {
     /// The target can never be gripped: no platform position brings it into the efficient
     /// workspace (arm reach ∩ both cameras' view, fig 7.16).
     Unreachable {
         /// Why, in a few words (for the run's outcome and the log).
         why: &'static str,
+    },
+    /// Search turned `[search] give_up_after_turns` full turns in a row without a sighting:
+    /// the target is too small or too far to see from where the robot is, or not there.
+    NotFound {
+        /// Search cycles turned without a sighting.
+        turns: u32,
+        /// Seconds since the last sighting; `None` when the target was never seen.
+        since_seen_s: Option<f64>,
     },
 }
 
@@ -109,6 +117,8 @@ pub struct Controller {
     /// A target seen out of the height band: `(since, last)` measurement instants and why.
     out_of_band: Option<(u64, u64, &'static str)>,
     verdict: Option<Verdict>,
+    /// `[search] give_up_after_turns`.
+    give_up_after_turns: Option<u32>,
 }
 
 /// What one valid estimate says, worked out once per tick.
@@ -140,6 +150,7 @@ impl Controller {
             ),
             rig: rig.clone(),
             arm: ArmSolver::new(robot),
+            give_up_after_turns: cfg.search.give_up_after_turns(),
             sequencer: Sequencer::new(s, &cfg.search),
             share: CooperativeShare::new(s.workspace_limit_mm(), p.max_speed_mm_s()),
             mode: s.mode(),
@@ -166,6 +177,24 @@ impl Controller {
     /// reads what [`Controller::step`] saw; once given, it stays.
     pub fn verdict(&self) -> Option<Verdict> {
         self.verdict
+    }
+
+    /// Weighs a tick without a sighting for the verdict: so many search turns in a row find
+    /// nothing.
+    fn judge_search(&mut self, now_ns: u64) {
+        let (Some(turns), None) = (self.give_up_after_turns, self.verdict) else {
+            return;
+        };
+        if self.sequencer.search_cycles(now_ns) >= turns {
+            let since_seen_s = self
+                .sequencer
+                .last_seen_ns()
+                .map(|t| now_ns.saturating_sub(t) as f64 * 1e-9);
+            self.verdict = Some(Verdict::NotFound {
+                turns,
+                since_seen_s,
+            });
+        }
     }
 
     /// Weighs one fresh sighting for the verdict.
@@ -330,6 +359,8 @@ impl Controller {
         let seen = seen.filter(|_| !decision.target_lost);
         if let Some(seen) = &seen {
             self.judge(seen);
+        } else {
+            self.judge_search(now_ns);
         }
         self.command(now_ns, trace, &decision, seen.as_ref())
     }
@@ -469,7 +500,7 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use momac_types::config::SequencerConfig;
+    use momac_types::config::{SearchConfig, SequencerConfig};
     use momac_types::msg::{Predictor, Stage};
 
     const MS: u64 = 1_000_000;
@@ -847,6 +878,66 @@ mod tests {
                 proptest::prop_assert_eq!(v, None);
             }
         }
+    }
+
+    /// With `[search] give_up_after_turns`, so many search cycles without a sighting are a
+    /// verdict: "never seen" before any sighting, "lost" after one; a sighting in between
+    /// restarts the count.
+    #[test]
+    fn search_gives_up_after_its_turns() {
+        let search = SearchConfig::default()
+            .with_turn_rate_deg_s(90.0)
+            .unwrap()
+            .with_pause(Duration::from_millis(1000))
+            .unwrap()
+            .with_give_up_after_turns(2)
+            .unwrap();
+        let cfg = ControllerConfig {
+            search,
+            ..ControllerConfig::default()
+        };
+        let mut c = Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg);
+        // A cycle is a 4 s turn and a 1 s pause: two are 10 s from the first tick.
+        let tick = |c: &mut Controller, t_ms: u64| {
+            c.step(t_ms * MS, None);
+            c.verdict()
+        };
+        assert_eq!(tick(&mut c, 0), None);
+        assert_eq!(tick(&mut c, 9_900), None);
+        assert_eq!(
+            tick(&mut c, 10_000),
+            Some(Verdict::NotFound {
+                turns: 2,
+                since_seen_s: None
+            })
+        );
+
+        let mut c = Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg);
+        c.step(0, None);
+        // Seen at 6 s (mid-search): the count restarts once it is lost and searched for again.
+        c.step(6_000 * MS, Some(&estimate(1, 6_000, [1500.0, -100.0, 0.0])));
+        let mut t_ms = 6_060;
+        while c.verdict().is_none() && t_ms < 60_000 {
+            c.step(t_ms * MS, None);
+            t_ms += 60;
+        }
+        match c.verdict() {
+            Some(Verdict::NotFound {
+                turns: 2,
+                since_seen_s: Some(s),
+            }) => assert!(s > 10.0 && s < 20.0, "{s}"),
+            other => panic!("{other:?} at {t_ms} ms"),
+        }
+        assert!(t_ms > 16_000, "the sighting restarted the count: {t_ms}");
+
+        // 0 turns: search until the run ends.
+        let cfg = ControllerConfig {
+            search: search.with_give_up_after_turns(0).unwrap(),
+            ..ControllerConfig::default()
+        };
+        let mut c = Controller::new(&RobotConfig::default(), &StereoRig::thesis(), &cfg);
+        assert_eq!(tick(&mut c, 0), None);
+        assert_eq!(tick(&mut c, 600_000), None);
     }
 
     #[test]

@@ -267,6 +267,24 @@ impl Sequencer {
         self.phase = phase;
     }
 
+    /// Whole search cycles (a full turn and the pause) turned since Search last began without
+    /// a sighting; 0 outside Search.
+    pub fn search_cycles(&self, now_ns: u64) -> u32 {
+        match (self.phase, self.turning) {
+            (Phase::Search, Some((t, None))) => {
+                let cycle_ns = (self.search.full_turn() + self.search.pause()).as_nanos();
+                let cycles = u128::from(now_ns.saturating_sub(t.since_ns)) / cycle_ns.max(1);
+                u32::try_from(cycles).unwrap_or(u32::MAX)
+            }
+            _ => 0,
+        }
+    }
+
+    /// When the target was last seen (its measurement instant, ns); `None`: never.
+    pub fn last_seen_ns(&self) -> Option<u64> {
+        self.last_seen.map(|o| o.measured_ns)
+    }
+
     /// Where the target is predicted to be at `now_ns`, as a bearing (rad, positive left),
     /// from the latest sighting and its bearing rate; `None` before the first sighting.
     pub fn predicted_bearing_rad(&self, now_ns: u64) -> Option<f64> {

@@ -100,6 +100,7 @@ struct RawSearch {
     turn_rate_deg_s: f64,
     default_direction: TurnDirection,
     pause_ms: f64,
+    give_up_after_turns: u32,
 }
 
 #[derive(Debug, Deserialize)]
@@ -292,6 +293,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
     let r = &raw.search;
     rules::search_turn_rate_deg_s(&mut c, r.turn_rate_deg_s);
     let search_pause = rules::search_pause_ms(&mut c, r.pause_ms);
+    rules::search_give_up_after_turns(&mut c, r.give_up_after_turns);
 
     let wheel_pi = pi(&mut c, "wheels", &raw.wheels);
     let j = &raw.joints;
@@ -357,6 +359,7 @@ pub fn parse_controller(source: &Source) -> Result<ControllerConfig, ConfigError
             turn_rate_rad_s: r.turn_rate_deg_s.to_radians(),
             default_direction: r.default_direction,
             pause: search_pause,
+            give_up_after_turns: r.give_up_after_turns,
         },
         wheel_pi,
         joints,

@@ -143,6 +143,13 @@ pub(super) fn search_turn_rate_deg_s(c: &mut Checker, deg_s: f64) {
     );
 }
 
+/// `search.give_up_after_turns` (0: search until the run ends).
+pub(super) fn search_give_up_after_turns(c: &mut Checker, turns: u32) {
+    c.require(turns <= 100, "search.give_up_after_turns", || {
+        format!("must be at most 100 turns, or 0 to search until the run ends (got {turns})")
+    });
+}
+
 /// `search.pause_ms`.
 pub(super) fn search_pause_ms(c: &mut Checker, ms: f64) -> std::time::Duration {
     millis(c, "search.pause_ms", ms, 0.0, 60_000.0)

@@ -501,6 +501,11 @@ fn search_and_tracking_values_are_checked_with_key_and_line() {
         ),
         ("pause_ms = 1000.0", "pause_ms = -5.0", "search.pause_ms"),
         (
+            "give_up_after_turns = 2",
+            "give_up_after_turns = 101",
+            "search.give_up_after_turns",
+        ),
+        (
             "track_integral_ms = 1500.0",
             "track_integral_ms = -1.0",
             "platform.track_integral_ms",
@@ -528,6 +533,11 @@ fn search_and_tracking_values_are_checked_with_key_and_line() {
     assert!(s.with_turn_rate_deg_s(0.0).is_err());
     assert!(s.with_turn_rate_deg_s(400.0).is_err());
     assert!(s.with_pause(std::time::Duration::from_secs(61)).is_err());
+    assert!(s.with_give_up_after_turns(101).is_err());
+    assert_eq!(
+        s.with_give_up_after_turns(0).unwrap().give_up_after_turns(),
+        None
+    );
     let full = s.with_turn_rate_deg_s(30.0).unwrap().full_turn();
     assert!((full.as_secs_f64() - 12.0).abs() < 1e-9, "{full:?}");
     assert!(

@@ -901,6 +901,7 @@ pub struct SearchConfig {
     pub(super) turn_rate_rad_s: f64,
     pub(super) default_direction: TurnDirection,
     pub(super) pause: Duration,
+    pub(super) give_up_after_turns: u32,
 }
 
 impl SearchConfig {
@@ -917,6 +918,22 @@ impl SearchConfig {
     /// Standing still between two turns (up to 60 s).
     pub fn pause(&self) -> Duration {
         self.pause
+    }
+
+    /// Search cycles (a full turn and the pause) in a row without a sighting after which the
+    /// target counts as not to be found and the run ends; `None`: search until the run ends.
+    pub fn give_up_after_turns(&self) -> Option<u32> {
+        (self.give_up_after_turns > 0).then_some(self.give_up_after_turns)
+    }
+
+    /// With another give-up count (`search.give_up_after_turns`; 0: never).
+    pub fn with_give_up_after_turns(self, turns: u32) -> Result<Self, ConfigError> {
+        let mut c = Checker::default();
+        rules::search_give_up_after_turns(&mut c, turns);
+        c.in_code(|| Self {
+            give_up_after_turns: turns,
+            ..self
+        })
     }
 
     /// How long one full turn takes at [`turn_rate_rad_s`](Self::turn_rate_rad_s).
@@ -957,6 +974,7 @@ impl Default for SearchConfig {
             turn_rate_rad_s: 20f64.to_radians(),
             default_direction: TurnDirection::Left,
             pause: Duration::from_millis(1000),
+            give_up_after_turns: 2,
         }
     }
 }

@@ -8,7 +8,9 @@ use momac_control::{Controller, Verdict};
 use momac_types::config::Config;
 use momac_types::geometry::StereoRig;
 use momac_types::msg::telemetry::node;
-use momac_types::msg::{ActuatorCommand, Phase, RobotTelemetry, RunReason, TargetEstimate};
+use momac_types::msg::{
+    ActuatorCommand, OutcomeReason, Phase, RobotTelemetry, RunReason, TargetEstimate,
+};
 use tracing::{info, warn};
 
 /// What control knows between ticks.
@@ -88,6 +90,18 @@ impl ControlTick {
             Verdict::Unreachable { why } => {
                 warn!("control: verdict: the target is unreachable ({why}); ending the run");
                 Some(RunReason::unreachable(why))
+            }
+            Verdict::NotFound {
+                turns,
+                since_seen_s,
+            } => {
+                let searched = format!("{turns} search turns found nothing");
+                let reason = match since_seen_s {
+                    None => RunReason::new(OutcomeReason::NeverSeen).with_detail(&searched),
+                    Some(s) => RunReason::lost(s).with_detail(&searched),
+                };
+                warn!("control: verdict: {reason}; ending the run");
+                Some(reason)
             }
         }
     }

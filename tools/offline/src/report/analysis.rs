@@ -50,9 +50,13 @@ impl Geometry {
             }
         };
         let stop = match rec.config_file("controller.toml") {
-            Some((path, text)) => config::parse_controller(&Source::from_text(path, text))
-                .map(|c| c.platform.stop_distance_mm())
-                .ok(),
+            Some((path, text)) => match config::parse_controller(&Source::from_text(path, text)) {
+                Ok(c) => Some(c.platform.stop_distance_mm()),
+                Err(e) => {
+                    notes.push(format!("the session's controller.toml does not load ({e})"));
+                    None
+                }
+            },
             None => None,
         };
         if stop.is_none() {
