@@ -621,9 +621,10 @@ fn a_target_crossing_at_40_mm_s_is_gripped() {
 }
 
 /// A target 900 mm above the floor, seen from 3 m: control's verdict says it is unreachable
-/// while it is still in view.
+/// while it is still in view, and the run ends there, long before its time limit, with the
+/// reason on launch's last line.
 #[test]
-fn a_target_above_the_reach_gets_a_verdict() {
+fn a_target_above_the_reach_ends_the_run_early_with_its_reason() {
     let trial = Trial::start(
         "cl-unreachable",
         &Setup {
@@ -631,22 +632,24 @@ fn a_target_above_the_reach_gets_a_verdict() {
             ..Setup::default()
         },
     );
-    let sessions = trial.run.dir.join("sessions");
-    let log = || -> String {
-        std::fs::read_dir(&sessions)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .map(|e| std::fs::read_to_string(e.path().join("logs/control.log")).unwrap_or_default())
-            .collect()
-    };
-    wait_until(Duration::from_secs(40), "control's verdict", || {
-        log()
+    let started = std::time::Instant::now();
+    let f = trial.finish(Duration::from_secs(90));
+    let took = started.elapsed();
+    assert_eq!(f.code, Some(1), "launch:\n{}\n{}", f.log, f.out);
+    assert_eq!(f.report["run"]["outcome"], "failure", "{}", f.report);
+    assert_eq!(f.report["run"]["reason"], "unreachable", "{}", f.report);
+    let last = f.out.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("failure: the target cannot be reached (above the highest point"),
+        "{}",
+        f.out
+    );
+    assert!(
+        f.process_log("control")
             .contains("verdict: the target is unreachable")
-            .then_some(())
-    });
-    let f = trial.stop();
-    assert!(f.process_log("control").contains("above the highest point"));
+    );
+    // Early: well before the scenario's 60 s time limit.
+    assert!(took < Duration::from_secs(45), "ended after {took:?}");
     assert!(f.truths.iter().all(|t| !t.is_grasped()));
 }
 

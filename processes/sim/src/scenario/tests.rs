@@ -215,11 +215,61 @@ fn the_view_check_fails_off_screen_and_for_tiny_targets() {
     assert!(err.contains("distractor"), "{err}");
 }
 
+/// Words of a scenario name that say it is hard on purpose: out of view at the start, out of
+/// reach, named for its speed rather than its distance.
+const HARD_WORDS: [&str; 3] = ["behind", "unreachable", "crossing"];
+
+/// Each hard scenario is hard the way its name says: `behind` starts out of both images
+/// (the search must find it), `unreachable` stays above the heights the arm reaches in view
+/// (SPEC §1, 40–310 mm), `crossing` starts in view and moves at the speed its name gives.
+#[test]
+fn hard_scenarios_are_hard_as_their_names_say() {
+    let dir = config_dir();
+    let robot = load_robot(dir.join("robot.toml")).unwrap();
+    let rig = load_rig(dir.join("rig.toml")).unwrap();
+    let controller: ControllerConfig = load_controller(dir.join("controller.toml")).unwrap();
+    let min_radius_px = (controller.segment.min_area_px() as f64 / PI).sqrt();
+    let mut seen = [false; HARD_WORDS.len()];
+    for path in shipped() {
+        let s = load_scenario(&path).unwrap();
+        let name = s.name.clone();
+        let view = start_view(&s, &robot, &rig, min_radius_px);
+        if name.contains("behind") {
+            seen[0] = true;
+            assert!(view.is_err(), "{name} starts in view: {view:?}");
+        } else if name.contains("unreachable") {
+            seen[1] = true;
+            let steps = (s.time_limit.as_secs_f64() * 10.0) as usize;
+            for k in 0..=steps {
+                let z = s.target_position_at(k as f64 * 0.1)[2];
+                assert!(z > 310.0, "{name}: z = {z} at {} s", k as f64 * 0.1);
+            }
+        } else if name.contains("crossing") {
+            seen[2] = true;
+            view.unwrap_or_else(|e| panic!("{e}"));
+            let speed: f64 = name
+                .split('-')
+                .filter_map(|t| t.parse().ok())
+                .next_back()
+                .expect("a speed in the name");
+            let Motion::Line { speed_mm_s, .. } = s.motion else {
+                panic!("{name} is not a line")
+            };
+            assert!(
+                (speed_mm_s - speed).abs() < 1e-9,
+                "{name}: {speed_mm_s} mm/s"
+            );
+        }
+    }
+    assert_eq!(seen, [true; HARD_WORDS.len()], "a hard scenario is missing");
+}
+
 /// SPEC §1: each shipped target (and every distractor) is inside both 640×480
 /// images at t = 0, seen from the robot's start pose through the shipped rig; the start
 /// distance and bearing are what the name says; the LED is on its stand at a height the arm
 /// reaches at the stopping distance; it is big enough to segment; an elongated one looks
-/// elongated.
+/// elongated. Scenarios named for what makes them hard ([`HARD_WORDS`]) break one of these
+/// on purpose and are checked by [`hard_scenarios_are_hard_as_their_names_say`].
 #[test]
 fn shipped_targets_start_inside_both_images_at_the_named_distance() {
     let dir = config_dir();
@@ -230,6 +280,9 @@ fn shipped_targets_start_inside_both_images_at_the_named_distance() {
     for path in shipped() {
         let s = load_scenario(&path).unwrap();
         let name = s.name.clone();
+        if HARD_WORDS.iter().any(|w| name.contains(w)) {
+            continue;
+        }
         let pose = s.robot_start;
         let arm_in_world = world_from_vehicle(pose) * robot.mount().vehicle_from_arm();
 
