@@ -175,7 +175,7 @@ fn values_the_stages_cannot_use_are_refused_by_loading() {
             "triangulation.max_range_mm",
         ),
         (
-            "ceiling_mm = 2000.0",
+            "ceiling_mm = 1200.0",
             "ceiling_mm = nan",
             "triangulation.ceiling_mm",
         ),

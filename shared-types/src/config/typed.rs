@@ -538,7 +538,7 @@ impl Default for TriangulationConfig {
             epipolar_tolerance_px: 3.0,
             max_range_mm: 6000.0,
             floor_margin_mm: 100.0,
-            ceiling_mm: 2000.0,
+            ceiling_mm: 1200.0,
             skew_compensation: true,
             skew_velocity_max_gap: Duration::from_millis(400),
         }
