@@ -447,14 +447,11 @@ fn read_session(r: &mut RunResult, session: Option<&Path>, run_dir: &Path) {
     if !success {
         r.time_to_grip_s = None;
     }
-    // launch's own reason when it writes one; else what the logs and the processes say.
-    let given = ["reason", "outcome_reason"]
-        .iter()
-        .map(|k| &run[*k])
-        .find(|v| !v.is_null());
-    if let Some(v) = given {
-        r.reason = reason_code(v);
-        r.reason_detail = Some(v.clone());
+    // launch's reason (its code, and the sentence it printed last) when it gives one; else
+    // what the logs and the processes say.
+    if let Some(code) = run["reason"].as_str().filter(|c| !c.is_empty()) {
+        r.reason = code.to_string();
+        r.reason_detail = run["reason_text"].as_str().map(serde_json::Value::from);
         return;
     }
     if success {
@@ -486,20 +483,6 @@ fn read_session(r: &mut RunResult, session: Option<&Path>, run_dir: &Path) {
     } else {
         ("failure".into(), Some(end.into()))
     };
-}
-
-/// A reason code from report.json's reason: a string, `{"code": …}`/`{"kind": …}`, or an
-/// externally tagged enum (`{"lost": {…}}`).
-fn reason_code(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::String(s) => s.clone(),
-        serde_json::Value::Object(m) => ["code", "kind", "reason"]
-            .iter()
-            .find_map(|k| m.get(*k).and_then(|c| c.as_str()).map(str::to_string))
-            .or_else(|| (m.len() == 1).then(|| m.keys().next().cloned()).flatten())
-            .unwrap_or_else(|| v.to_string()),
-        other => other.to_string(),
-    }
 }
 
 /// The sim time of the grasp that held: the last "target grasped at T s" sim logged.
@@ -595,20 +578,6 @@ args = ["--source", "sim"]
                    x sim: the target is gripped (held 1.0 s); run done at 13.25 s\n";
         assert_eq!(grasp_time_s(log), Some(12.25));
         assert_eq!(grasp_time_s("nothing"), None);
-    }
-
-    #[test]
-    fn reason_codes_from_any_shape() {
-        use serde_json::json;
-        assert_eq!(reason_code(&json!("never_seen")), "never_seen");
-        assert_eq!(
-            reason_code(&json!({"code": "lost", "seconds": 3.0})),
-            "lost"
-        );
-        assert_eq!(
-            reason_code(&json!({"grip_missed": {"count": 2}})),
-            "grip_missed"
-        );
     }
 
     #[test]
