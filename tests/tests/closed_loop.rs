@@ -464,7 +464,7 @@ fn a_target_too_small_to_see_fails_with_the_reason_on_the_terminal() {
                 "{}",
                 f.out
             );
-            assert!(last.contains("min_area_px = 12"), "{last}");
+            assert!(last.contains("min_area_px = 4"), "{last}");
         }
         Some("unreachable") => assert!(last.starts_with("failure: the target cannot be reached")),
         other => panic!("reason {other:?}: {}", f.report),

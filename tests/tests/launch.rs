@@ -410,7 +410,7 @@ fn a_bad_controller_value_starts_nothing_and_names_the_line() {
     let (config, line) = config_with(
         &run,
         "controller.toml",
-        "min_area_px = 12",
+        "min_area_px = 4 ",
         "min_area_px = 0",
     );
     let file = pipeline_file(

@@ -88,7 +88,7 @@ fn every_process_binary_checks_its_configuration_and_starts_nothing() {
     let bad = config_with(
         &run,
         "controller.toml",
-        "min_area_px = 12",
+        "min_area_px = 4 ",
         "min_area_px = 0",
     );
     let line = 1 + std::fs::read_to_string(bad.join("controller.toml"))

@@ -120,7 +120,7 @@ fn out_of_range_values_name_key_and_line() {
 fn values_the_stages_cannot_use_are_refused_by_loading() {
     let cases: [(&str, &str, &str); 17] = [
         ("threshold = 200", "threshold = 255", "segment.threshold"),
-        ("min_area_px = 12", "min_area_px = 0", "segment.min_area_px"),
+        ("min_area_px = 4 ", "min_area_px = 0", "segment.min_area_px"),
         (
             "elongation_ratio = 2.0",
             "elongation_ratio = 0.5",
@@ -413,7 +413,7 @@ fn wrong_types_name_key_and_line() {
 #[test]
 fn unknown_keys_are_rejected_with_their_line() {
     // A typo must not silently leave the real key at a default.
-    let (source, line) = edit("controller.toml", "min_area_px = 12", "min_aera_px = 12");
+    let (source, line) = edit("controller.toml", "min_area_px = 4 ", "min_aera_px = 4 ");
     let err = parse_controller(&source).unwrap_err();
     assert_eq!(err.problems[0].line, Some(line), "{err}");
     assert!(err.problems[0].message.contains("min_aera_px"), "{err}");

@@ -429,7 +429,7 @@ impl Default for SegmentConfig {
     fn default() -> Self {
         Self {
             threshold: 200,
-            min_area_px: 12,
+            min_area_px: 4,
             max_area_px: 8000,
             elongation_ratio: 2.0,
             selection: BlobSelection::Scored,
