@@ -129,3 +129,80 @@ fn scored_segmentation_allocates_nothing_per_frame() {
     }
     assert_eq!(crate::tests::counting_alloc::allocations() - before, 0);
 }
+
+/// Draws a saturated disc of `radius_px` at `(u, v)` into a mono8 image `w` wide.
+fn disc(image: &mut [u8], w: usize, u: f64, v: f64, radius_px: f64) {
+    let h = image.len() / w;
+    for y in 0..h {
+        for x in 0..w {
+            if (x as f64 + 0.5 - u).hypot(y as f64 + 0.5 - v) <= radius_px {
+                image[y * w + x] = 255;
+            }
+        }
+    }
+}
+
+/// A lamp that outshines the LED in both images is tracked until the pair is judged: the
+/// stereo check replaces the implausible pair by the LED's, which is then tracked; a frame
+/// with the lamp alone keeps the lamp (triangulation flags it); any placement, any order.
+#[test]
+fn the_stereo_check_takes_the_led_from_a_brighter_lamp() {
+    use crate::StereoSegmenter;
+    use momac_types::msg::StereoFrameHeader;
+
+    let mut rng = Rng::new(0x57e7e0);
+    let config = SegmentConfig::default();
+    for _ in 0..50 {
+        let header = StereoFrameHeader::mono8(1, 0, W, H);
+        // The lamp high in the image (it measures above the ceiling), larger than the LED;
+        // the LED low. "Plausible" stands for the rig's check: both centroids low.
+        let lamp = (
+            rng.range(40.0, 600.0),
+            rng.range(20.0, 120.0),
+            rng.range(6.0, 9.0),
+        );
+        let led = (
+            rng.range(40.0, 600.0),
+            rng.range(260.0, 440.0),
+            rng.range(2.0, 5.0),
+        );
+        let disparity = rng.range(10.0, 40.0);
+        let plausible =
+            |l: &CameraBlob, r: &CameraBlob| l.centroid_v_px > 200.0 && r.centroid_v_px > 200.0;
+        let frame = |with_led: bool| {
+            let mut payload = vec![0u8; header.payload_len()];
+            let (left, right) = header.split_mut(&mut payload).unwrap();
+            for (img, shift) in [(left, 0.0), (right, disparity)] {
+                disc(img, W as usize, lamp.0 - shift, lamp.1, lamp.2);
+                if with_led {
+                    disc(img, W as usize, led.0 - shift, led.1, led.2);
+                }
+            }
+            payload
+        };
+        let mut seg = StereoSegmenter::for_header(&config, &header).unwrap();
+        seg.set_selection(Selection::Scored);
+        // The lamp alone: selected and tracked; nothing better to take.
+        let alone = seg.step_checked(&header, &frame(false), plausible).unwrap();
+        assert!(alone.both_seen() && alone.left.centroid_v_px < 200.0);
+        assert_eq!(seg.pairs_replaced(), 0);
+        // The LED comes into view: the plain step keeps the tracked lamp...
+        let with_led = frame(true);
+        let plain = seg.clone().step(&header, &with_led).unwrap();
+        assert!(plain.left.centroid_v_px < 200.0, "{plain:?}");
+        // ...the checked one takes the LED, and keeps it.
+        for k in 0..3 {
+            let pair = seg.step_checked(&header, &with_led, plausible).unwrap();
+            assert!(
+                (pair.left.centroid_u_px - led.0).abs() < 1.0
+                    && (pair.right.centroid_u_px - (led.0 - disparity)).abs() < 1.0,
+                "frame {k}: {pair:?} (LED at {led:?})"
+            );
+        }
+        assert_eq!(
+            seg.pairs_replaced(),
+            1,
+            "tracked after the first replacement"
+        );
+    }
+}

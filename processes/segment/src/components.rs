@@ -424,6 +424,72 @@ impl Labeller {
             self.len = 0;
             return Labelled::Overflow(RawMoments::default());
         }
+        self.gather(image, stride, &areas);
+        let n = self.len;
+        let (mut best, mut best_score) = (None, f64::NEG_INFINITY);
+        for i in 0..n {
+            if self.parent[i] as usize == i && areas.contains(&self.count[i]) {
+                let c = &self.stats[i];
+                let mut score = led_score(c, threshold);
+                if let (Some(near), Some(shape)) = (near, c.moments.shape()) {
+                    score *= near.weight(shape.centroid_u_px, shape.centroid_v_px);
+                }
+                if score > best_score {
+                    (best, best_score) = (Some(i), score);
+                }
+            }
+        }
+        Labelled::Largest(best.map_or_else(RawMoments::default, |i| self.stats[i].moments))
+    }
+
+    /// The candidate regions of `window` (as [`Labeller::label_scored`] finds them) that
+    /// [`led_score`] rates highest, best first, at most `out`'s capacity of them, into `out`
+    /// (cleared first; nothing on an overflow). No allocation while `out` has its capacity.
+    pub(crate) fn top_scored(
+        &mut self,
+        image: &[u8],
+        stride: usize,
+        window: Window,
+        threshold: u8,
+        areas: std::ops::RangeInclusive<u32>,
+        out: &mut Vec<(f64, RawMoments)>,
+    ) {
+        let k = out.capacity();
+        out.clear();
+        self.len = 0;
+        self.last_regions = 0;
+        if window.is_empty() || k == 0 {
+            return;
+        }
+        if self.scan(image, stride, window, threshold).is_err() {
+            self.overflows += 1;
+            self.len = 0;
+            return;
+        }
+        self.gather(image, stride, &areas);
+        for i in 0..self.len {
+            if self.parent[i] as usize != i || !areas.contains(&self.count[i]) {
+                continue;
+            }
+            let c = &self.stats[i];
+            let score = led_score(c, threshold);
+            // Insertion into the short sorted list (ties keep scan order).
+            let at = out
+                .iter()
+                .position(|(s, _)| score > *s)
+                .unwrap_or(out.len());
+            if at < k {
+                if out.len() == k {
+                    out.pop();
+                }
+                out.insert(at, (score, c.moments));
+            }
+        }
+    }
+
+    /// After a successful scan: flattens the table and sums each candidate region's moments,
+    /// peak and saturated pixels (regions of `areas` pixels only).
+    fn gather(&mut self, image: &[u8], stride: usize, areas: &std::ops::RangeInclusive<u32>) {
         self.flatten();
         let n = self.len;
         // The candidates' moments, peak and saturated pixels, run by run (a region's root is
@@ -440,20 +506,6 @@ impl Labeller {
             let start = run.v as usize * stride;
             self.stats[root].add(run, &image[start + run.s as usize..start + run.e as usize]);
         }
-        let (mut best, mut best_score) = (None, f64::NEG_INFINITY);
-        for i in 0..n {
-            if self.parent[i] as usize == i && areas.contains(&self.count[i]) {
-                let c = &self.stats[i];
-                let mut score = led_score(c, threshold);
-                if let (Some(near), Some(shape)) = (near, c.moments.shape()) {
-                    score *= near.weight(shape.centroid_u_px, shape.centroid_v_px);
-                }
-                if score > best_score {
-                    (best, best_score) = (Some(i), score);
-                }
-            }
-        }
-        Labelled::Largest(best.map_or_else(RawMoments::default, |i| self.stats[i].moments))
     }
 
     /// Points every run at its root, counts the pixels of each region and the regions.

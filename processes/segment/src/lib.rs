@@ -114,7 +114,7 @@ pub use components::{
 pub use error::{CreateError, FrameError};
 pub use moments::{RawMoments, Shape};
 pub use roi::Roi;
-pub use segmenter::{MAX_HEIGHT_PX, MAX_WIDTH_PX, Segmenter, StereoSegmenter};
+pub use segmenter::{MAX_HEIGHT_PX, MAX_WIDTH_PX, STEREO_CANDIDATES, Segmenter, StereoSegmenter};
 
 #[cfg(test)]
 mod clutter_tests;

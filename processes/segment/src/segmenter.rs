@@ -367,6 +367,41 @@ impl Segmenter {
     }
 
     /// Checks the buffer length; the pixels to look at (the tracking window or the image).
+    /// The [`Selection::Scored`] candidates of `image`'s search window that [`led_score`]
+    /// rates highest (continuity not weighed), best first, at most `out`'s capacity, as
+    /// blobs; none with another selection. `scratch` is working space of the same capacity.
+    ///
+    /// [`led_score`]: crate::led_score
+    fn candidates(
+        &mut self,
+        image: &[u8],
+        scratch: &mut Vec<(f64, RawMoments)>,
+        out: &mut Vec<CameraBlob>,
+    ) -> Result<(), FrameError> {
+        out.clear();
+        let window = self.window_for(image)?;
+        let (stride, threshold) = (self.stride_bytes as usize, self.config.threshold());
+        let (min_area_px, areas) = (
+            self.config.min_area_px(),
+            self.config.min_area_px()..=self.config.max_area_px(),
+        );
+        if self.selection != Selection::Scored {
+            return Ok(());
+        }
+        if let Some(labeller) = self.labeller.as_mut() {
+            labeller.top_scored(image, stride, window, threshold, areas, scratch);
+            out.extend(scratch.iter().map(|(_, m)| m.to_blob(min_area_px)));
+        }
+        Ok(())
+    }
+
+    /// Tracks `blob` from now on (a stereo check chose it over the one the selection took).
+    fn track_blob(&mut self, blob: &CameraBlob) {
+        if self.selection.tracks() {
+            self.track = Some(Track::around(blob, self.tracking_gate_px));
+        }
+    }
+
     fn window_for(&self, image: &[u8]) -> Result<Window, FrameError> {
         if image.len() != self.image_len {
             return Err(FrameError::ImageLength {
@@ -394,6 +429,44 @@ fn max_runs(width_px: u32, height_px: u32) -> usize {
 pub struct StereoSegmenter {
     left: Segmenter,
     right: Segmenter,
+    /// Working space of [`StereoSegmenter::step_checked`].
+    scratch: PairScratch,
+    /// Frames in which [`StereoSegmenter::step_checked`] replaced an implausible pair.
+    pairs_replaced: u64,
+}
+
+/// How many candidates per camera [`StereoSegmenter::step_checked`] pairs up: the LED and a
+/// few lights that outshine it (16 pairs checked at most).
+pub const STEREO_CANDIDATES: usize = 4;
+
+/// Buffers of [`StereoSegmenter::step_checked`], allocated once; never part of equality.
+#[derive(Clone)]
+struct PairScratch {
+    scored: Vec<(f64, RawMoments)>,
+    left: Vec<CameraBlob>,
+    right: Vec<CameraBlob>,
+}
+
+impl PairScratch {
+    fn new() -> Self {
+        Self {
+            scored: Vec::with_capacity(STEREO_CANDIDATES),
+            left: Vec::with_capacity(STEREO_CANDIDATES),
+            right: Vec::with_capacity(STEREO_CANDIDATES),
+        }
+    }
+}
+
+impl PartialEq for PairScratch {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for PairScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("PairScratch")
+    }
 }
 
 impl StereoSegmenter {
@@ -412,6 +485,8 @@ impl StereoSegmenter {
         Ok(Self {
             right: left.clone(),
             left,
+            scratch: PairScratch::new(),
+            pairs_replaced: 0,
         })
     }
 
@@ -486,6 +561,12 @@ impl StereoSegmenter {
         self.left.run_overflows() + self.right.run_overflows()
     }
 
+    /// Frames in which [`StereoSegmenter::step_checked`] found the selected pair implausible
+    /// and took another.
+    pub fn pairs_replaced(&self) -> u64 {
+        self.pairs_replaced
+    }
+
     /// The left camera's segmenter.
     pub fn left(&self) -> &Segmenter {
         &self.left
@@ -520,6 +601,75 @@ impl StereoSegmenter {
         header: &StereoFrameHeader,
         payload: &[u8],
     ) -> Result<BlobPair, FrameError> {
+        let (left, right) = self.images(header, payload)?;
+        Ok(BlobPair {
+            trace: header.trace,
+            left: self.left.step(left)?,
+            right: self.right.step(right)?,
+            left_right_skew_ns: header.left_right_skew_ns,
+        })
+    }
+
+    /// [`StereoSegmenter::step`], and with [`Selection::Scored`] a stereo check: when both
+    /// cameras see a blob but `plausible(left, right)` says the two cannot be one target (the
+    /// rig's geometry: off the epipolar line, beyond range, above the ceiling — a lamp seen
+    /// by both, or a lamp in one and the LED in the other), the [`STEREO_CANDIDATES`] best
+    /// candidates of each image are paired up and the plausible pair with the highest score
+    /// product is taken (and tracked from then on). Without one, the selected pair stands and
+    /// triangulation flags it. One camera's selection alone cannot tell a lamp 5 m away from
+    /// the LED at 1 m; the pair can.
+    ///
+    /// # Errors
+    ///
+    /// As [`StereoSegmenter::step`].
+    pub fn step_checked(
+        &mut self,
+        header: &StereoFrameHeader,
+        payload: &[u8],
+        mut plausible: impl FnMut(&CameraBlob, &CameraBlob) -> bool,
+    ) -> Result<BlobPair, FrameError> {
+        let mut pair = self.step(header, payload)?;
+        if self.selection() != Selection::Scored
+            || !pair.left.is_seen()
+            || !pair.right.is_seen()
+            || plausible(&pair.left, &pair.right)
+        {
+            return Ok(pair);
+        }
+        let (left, right) = self.images(header, payload)?;
+        let s = &mut self.scratch;
+        self.left.candidates(left, &mut s.scored, &mut s.left)?;
+        self.right.candidates(right, &mut s.scored, &mut s.right)?;
+        // Candidates come best first: the first plausible pair in order of rank sum is
+        // (nearly) the best product; ties go to the left's better candidate.
+        let mut best = None;
+        'ranks: for rank in 0..(s.left.len() + s.right.len()) {
+            for i in 0..=rank.min(s.left.len().saturating_sub(1)) {
+                let j = rank - i;
+                let (Some(l), Some(r)) = (s.left.get(i), s.right.get(j)) else {
+                    continue;
+                };
+                if plausible(l, r) {
+                    best = Some((*l, *r));
+                    break 'ranks;
+                }
+            }
+        }
+        if let Some((l, r)) = best {
+            self.left.track_blob(&l);
+            self.right.track_blob(&r);
+            (pair.left, pair.right) = (l, r);
+            self.pairs_replaced += 1;
+        }
+        Ok(pair)
+    }
+
+    /// The two images of a frame, once its header is checked against the configuration.
+    fn images<'a>(
+        &self,
+        header: &StereoFrameHeader,
+        payload: &'a [u8],
+    ) -> Result<(&'a [u8], &'a [u8]), FrameError> {
         if header.encoding() != Some(Encoding::Mono8) {
             return Err(FrameError::Encoding {
                 code: header.encoding,
@@ -542,15 +692,9 @@ impl StereoSegmenter {
                 expected_stride_bytes: expected.2,
             });
         }
-        let (left, right) = header.split(payload).ok_or(FrameError::PayloadLength {
+        header.split(payload).ok_or(FrameError::PayloadLength {
             actual: payload.len(),
             expected: header.payload_len(),
-        })?;
-        Ok(BlobPair {
-            trace: header.trace,
-            left: self.left.step(left)?,
-            right: self.right.step(right)?,
-            left_right_skew_ns: header.left_right_skew_ns,
         })
     }
 }

@@ -10,7 +10,7 @@ use momac_types::msg::{BlobPair, CameraBlob, Stage, TargetEstimate, Triangulatio
 
 use crate::predict::MotionPredictor;
 use crate::skew::{SkewCompensator, SkewOutcome};
-use crate::triangulation::{Plausibility, Triangulator, camera_is_usable};
+use crate::triangulation::{Triangulator, camera_is_usable};
 
 pub use momac_types::msg::blob::PIXEL_MINOR_AXIS_PX;
 
@@ -82,8 +82,7 @@ impl Triangulate {
         if !(finite(&rig.right_from_left) && finite(&rig.arm_from_left)) {
             return Err(ConfigError::Extrinsics);
         }
-        let mut triangulator = Triangulator::new(rig, triangulation.method());
-        triangulator.set_plausibility(Plausibility::new(triangulation, mount));
+        let triangulator = Triangulator::configured(rig, triangulation, mount);
         let max_gap_ns =
             u64::try_from(triangulation.skew_velocity_max_gap().as_nanos()).unwrap_or(u64::MAX);
         Ok(Self {
@@ -117,6 +116,12 @@ impl Triangulate {
     /// methods measure the same point).
     pub fn set_method(&mut self, method: Triangulation) {
         self.triangulator.set_method(method);
+    }
+
+    /// Whether two seen blobs can be one target by this stage's rig and bounds (segment's
+    /// stereo check, [`Triangulator::pair_is_plausible`]).
+    pub fn pair_is_plausible(&self, left: &CameraBlob, right: &CameraBlob) -> bool {
+        self.triangulator.pair_is_plausible(left, right)
     }
 
     /// Triangulates one blob pair.

@@ -231,6 +231,28 @@ impl Triangulator {
         self.method = method;
     }
 
+    /// A triangulator for `rig` by `config`'s method that checks pairs against `config`'s
+    /// bounds for an arm base mounted as `mount`: the triangulate stage's, and the one
+    /// segment's stereo check asks.
+    pub fn configured(rig: StereoRig, config: &TriangulationConfig, mount: ArmMount) -> Self {
+        let mut t = Self::new(rig, config.method());
+        t.set_plausibility(Plausibility::new(config, mount));
+        t
+    }
+
+    /// Whether the centroids of two seen blobs can be one target: they triangulate, and the
+    /// point keeps the plausibility bounds (skew not compensated: a check, not an estimate).
+    pub fn pair_is_plausible(&self, left: &CameraBlob, right: &CameraBlob) -> bool {
+        left.is_seen()
+            && right.is_seen()
+            && self
+                .triangulate_px(
+                    Pixel::new(left.centroid_u_px, left.centroid_v_px),
+                    Pixel::new(right.centroid_u_px, right.centroid_v_px),
+                )
+                .is_ok()
+    }
+
     /// Sets the bounds a pair must keep ([`Plausibility::NONE`] by default).
     pub fn set_plausibility(&mut self, plausibility: Plausibility) {
         self.plausibility = plausibility;

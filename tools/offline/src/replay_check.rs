@@ -539,7 +539,10 @@ impl Rerun {
         self.payload.extend_from_slice(&left.data);
         self.payload.extend_from_slice(&right.data);
         let recorded = self.recorded.blobs[k];
-        let pair = match segmenter.step(header, &self.payload) {
+        let check = &self.triangulate;
+        let pair = match segmenter
+            .step_checked(header, &self.payload, |l, r| check.pair_is_plausible(l, r))
+        {
             Ok(mut pair) => {
                 // Live, triangulate got segment's pair with `Stage::Segment` stamped: the
                 // recorded trace is that one.

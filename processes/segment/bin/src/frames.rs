@@ -3,6 +3,7 @@
 //! that explain a lost track or an overflowing region table.
 
 use momac_segment::{Roi, StereoSegmenter};
+use momac_triangulate::Triangulate;
 use momac_types::config::SegmentConfig;
 use momac_types::msg::{BlobPair, CameraBlob, StereoFrameHeader};
 use tracing::{info, warn};
@@ -12,14 +13,17 @@ pub struct Frames {
     cfg: SegmentConfig,
     /// The segmenter for the current frame shape (`None` before the first frame).
     segmenter: Option<StereoSegmenter>,
+    /// The stereo check: whether a pair can be one target (triangulate's rig and bounds).
+    check: Triangulate,
 }
 
 impl Frames {
-    /// No segmenter yet: it is built for the first frame's shape.
-    pub fn new(cfg: SegmentConfig) -> Self {
+    /// No segmenter yet: it is built for the first frame's shape. `check` judges pairs.
+    pub fn new(cfg: SegmentConfig, check: Triangulate) -> Self {
         Self {
             cfg,
             segmenter: None,
+            check,
         }
     }
 
@@ -39,7 +43,15 @@ impl Frames {
         let s = self.segmenter.as_mut()?;
         let overflows = s.run_overflows();
         let (losses, windows) = (s.track_losses(), tracking_windows(s));
-        let result = s.step(header, payload);
+        let replaced = s.pairs_replaced();
+        let check = &self.check;
+        let result = s.step_checked(header, payload, |l, r| check.pair_is_plausible(l, r));
+        if s.pairs_replaced() > replaced && replaced == 0 {
+            info!(
+                "segment: frame {}: the selected pair cannot be one target (rig geometry); took the best plausible pair of the leading candidates (counted; logged once)",
+                header.sequence()
+            );
+        }
         if s.track_losses() > losses {
             let brightest = payload.iter().copied().max().unwrap_or(0);
             info!(

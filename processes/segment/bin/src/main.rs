@@ -3,6 +3,11 @@
 //! `momac-segment` (eq 3.46–3.47) and publishes a `vision/blobs` pair carrying the frame's
 //! trace, `Stage::Segment` stamped.
 //!
+//! With the scored selection, a pair the rig's geometry says cannot be one target (a lamp
+//! seen by both cameras, measured above the ceiling or beyond range) is replaced by the best
+//! plausible pair of each image's leading candidates: the same check as triangulate's, with
+//! the same rig and bounds.
+//!
 //! A frame that arrives while an older one waits makes the older one stale: segment always
 //! works on the newest (the skipped ones are counted as dropped in its stats).
 //!
@@ -12,11 +17,12 @@ mod frames;
 
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Parser;
 use frames::Frames;
 use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
-use momac_types::config::{self, ConfigError, SegmentConfig};
+use momac_triangulate::Triangulate;
+use momac_types::config::{Config, ConfigError};
 use momac_types::msg::BlobPair;
 use tracing::info;
 
@@ -26,13 +32,14 @@ use tracing::info;
 struct Args {
     #[command(flatten)]
     process: ProcessOptions,
-    /// Reads controller.toml (`[segment]`).
+    /// Reads controller.toml (`[segment]`, `[triangulation]`), rig.toml and robot.toml
+    /// (`[mount]`: where the floor is) for the stereo check.
     #[command(flatten)]
     config: ConfigArgs,
 }
 
-fn load(args: &Args) -> Result<SegmentConfig, ConfigError> {
-    Ok(config::load_controller(args.config.paths().controller)?.segment)
+fn load(args: &Args) -> Result<Config, ConfigError> {
+    Config::load(&args.config.paths())
 }
 
 fn main() -> ExitCode {
@@ -42,8 +49,10 @@ fn main() -> ExitCode {
     momac_harness::exit_code_for(opts, load(&args), run)
 }
 
-fn run(opts: ProcessOptions, cfg: SegmentConfig) -> Result<()> {
-    let mut stage = Frames::new(cfg);
+fn run(opts: ProcessOptions, cfg: Config) -> Result<()> {
+    let check = Triangulate::new(cfg.rig.clone(), &cfg.controller, cfg.robot.mount())
+        .context("segment: rig.toml / controller.toml")?;
+    let mut stage = Frames::new(cfg.controller.segment, check);
     let process = Process::start(opts)?;
     let frames = process.frame_subscriber()?;
     let blobs = process.stage_publisher::<BlobPair>()?;
