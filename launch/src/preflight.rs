@@ -97,10 +97,26 @@ pub fn failure_message(verdicts: &[Verdict]) -> Option<String> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    // Processes that share a file say the same thing: each problem once, with who said it.
+    let mut said: Vec<(Vec<&str>, Vec<&str>)> = Vec::new();
     for v in bad {
-        for line in v.problem.as_deref().unwrap_or_default().lines() {
-            msg.push_str("\n  ");
-            msg.push_str(line);
+        let prefix = format!("{}: ", v.name);
+        let lines: Vec<&str> = v
+            .problem
+            .as_deref()
+            .unwrap_or_default()
+            .lines()
+            .map(|l| l.strip_prefix(prefix.as_str()).unwrap_or(l))
+            .collect();
+        match said.iter_mut().find(|(_, l)| *l == lines) {
+            Some((names, _)) => names.push(&v.name),
+            None => said.push((vec![&v.name], lines)),
+        }
+    }
+    for (names, lines) in said {
+        let who = names.join(", ");
+        for line in lines {
+            msg.push_str(&format!("\n  {who}: {line}"));
         }
     }
     Some(msg)
@@ -139,6 +155,15 @@ mod tests {
         assert!(silent.problem.unwrap().contains("exit 1"));
         let missing = verdict("x", Err(io::Error::from(io::ErrorKind::NotFound)));
         assert!(missing.problem.unwrap().contains("cannot run"));
+        let same = verdict(
+            "sim",
+            out(2, "sim: config/controller.toml:14: `sequencer.mode`: bad\n"),
+        );
+        let twice = failure_message(&[bad.clone(), same]).unwrap();
+        assert!(
+            twice.ends_with("\n  control, sim: config/controller.toml:14: `sequencer.mode`: bad"),
+            "{twice}"
+        );
         let msg = failure_message(&[ok.clone(), bad]).unwrap();
         assert!(
             msg.starts_with("the configuration of control cannot be used"),

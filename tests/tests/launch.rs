@@ -423,10 +423,16 @@ fn a_bad_controller_value_starts_nothing_and_names_the_line() {
     assert_refused(&run, &mut launch, &want);
     let err = launch.log();
     assert!(err.contains("segment.min_area_px"), "{err}");
-    // Every process that reads the file said so, each in its own words.
+    // Every process that reads the file said so; the same words are shown once, with the
+    // names of all who said them.
+    let problem: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("  ") && l.contains("segment.min_area_px"))
+        .collect();
+    assert_eq!(problem.len(), 1, "{err}");
     for name in ["sim", "bridge", "segment", "triangulate", "control"] {
         assert!(
-            err.contains(&format!("\n  {name}: ")),
+            problem[0].contains(&format!("{name}, ")) || problem[0].contains(&format!("{name}: ")),
             "{name} not in:\n{err}"
         );
     }

@@ -256,10 +256,10 @@ pub struct CameraProfiles {
 }
 
 impl Default for CameraProfiles {
-    /// The shipped `sim.toml`: `ideal`, `lab` and `harsh`, `ideal` selected.
+    /// The shipped `sim.toml`: `ideal`, `lab` and `harsh`, `lab` selected.
     fn default() -> Self {
         Self {
-            selected: "ideal".into(),
+            selected: "lab".into(),
             profiles: [
                 ("ideal", CameraProfile::ideal()),
                 ("lab", CameraProfile::lab()),
@@ -601,7 +601,7 @@ mod tests {
     fn a_scenario_overrides_the_selection_and_an_unknown_name_is_refused() {
         let profiles = CameraProfiles::default();
         let plain = Source::from_text("s.toml", "name = \"x\"\n");
-        assert_eq!(profiles.for_scenario(&plain).unwrap().0, "ideal");
+        assert_eq!(profiles.for_scenario(&plain).unwrap().0, "lab");
         let lab = Source::from_text("s.toml", "name = \"x\"\ncamera_profile = \"harsh\"\n");
         let (name, p) = profiles.for_scenario(&lab).unwrap();
         assert_eq!((name, p), ("harsh", &CameraProfile::harsh()));
