@@ -179,6 +179,17 @@ pub(crate) enum Labelled {
     Overflow(RawMoments),
 }
 
+/// What [`Labeller::scan_window`] left in the table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Scanned {
+    /// The window is empty: nothing scanned.
+    Empty,
+    /// More runs than the table holds: nothing usable in it.
+    Overflow,
+    /// The window's runs, united into regions.
+    Regions,
+}
+
 /// The region table of [`Selection::Largest`]: preallocated buffers and the overflow counter.
 ///
 /// Cloning copies the buffers at their full length (boxed slices, not `Vec`s whose clone
@@ -242,17 +253,35 @@ impl Labeller {
         window: Window,
         threshold: u8,
     ) -> Labelled {
+        match self.scan_window(image, stride, window, threshold) {
+            Scanned::Empty => Labelled::Largest(RawMoments::default()),
+            Scanned::Overflow => {
+                Labelled::Overflow(kernel::accumulate(image, stride, window, threshold))
+            }
+            Scanned::Regions => Labelled::Largest(self.largest()),
+        }
+    }
+
+    /// Labels `window` afresh: the runs found and united, or why there are none to look at
+    /// (an empty window; a table overflow, counted).
+    fn scan_window(
+        &mut self,
+        image: &[u8],
+        stride: usize,
+        window: Window,
+        threshold: u8,
+    ) -> Scanned {
         self.len = 0;
         self.last_regions = 0;
         if window.is_empty() {
-            return Labelled::Largest(RawMoments::default());
+            return Scanned::Empty;
         }
         if self.scan(image, stride, window, threshold).is_err() {
             self.overflows += 1;
             self.len = 0;
-            return Labelled::Overflow(kernel::accumulate(image, stride, window, threshold));
+            return Scanned::Overflow;
         }
-        Labelled::Largest(self.largest())
+        Scanned::Regions
     }
 
     /// Finds the runs and unites the connected ones. `Err` when the table is full.
@@ -414,17 +443,11 @@ impl Labeller {
         areas: std::ops::RangeInclusive<u32>,
         near: Option<Near>,
     ) -> Labelled {
-        self.len = 0;
-        self.last_regions = 0;
-        if window.is_empty() {
-            return Labelled::Largest(RawMoments::default());
+        match self.scan_window(image, stride, window, threshold) {
+            Scanned::Empty => return Labelled::Largest(RawMoments::default()),
+            Scanned::Overflow => return Labelled::Overflow(RawMoments::default()),
+            Scanned::Regions => self.gather(image, stride, &areas),
         }
-        if self.scan(image, stride, window, threshold).is_err() {
-            self.overflows += 1;
-            self.len = 0;
-            return Labelled::Overflow(RawMoments::default());
-        }
-        self.gather(image, stride, &areas);
         let n = self.len;
         let (mut best, mut best_score) = (None, f64::NEG_INFINITY);
         for i in 0..n {
@@ -456,14 +479,7 @@ impl Labeller {
     ) {
         let k = out.capacity();
         out.clear();
-        self.len = 0;
-        self.last_regions = 0;
-        if window.is_empty() || k == 0 {
-            return;
-        }
-        if self.scan(image, stride, window, threshold).is_err() {
-            self.overflows += 1;
-            self.len = 0;
+        if k == 0 || self.scan_window(image, stride, window, threshold) != Scanned::Regions {
             return;
         }
         self.gather(image, stride, &areas);
