@@ -320,7 +320,7 @@ fn run_all(runner: &Arc<Runner>, plan: &[Planned], args: &Args) -> Vec<Entry> {
             println!("{}", progress_line(done + 1, total, &r, p));
             entries.push(Entry::new(p.file.clone(), p.seed, p.params.clone(), r));
         }
-        entries.sort_by_key(|e| e.index);
+        entries.sort_by_key(|e| e.run.index);
         entries
     })
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::generate::Params;
-use super::runner::{Kill, Outcome, RunResult};
+use super::runner::{Outcome, RunResult};
 use super::stats::{Percentiles, Z_95, percentiles, wilson_interval};
 
 /// The campaign file.
@@ -63,51 +63,29 @@ pub struct Summary {
     pub failures_by_reason: BTreeMap<String, usize>,
 }
 
-/// One scenario in `campaign.json`.
+/// One scenario in `campaign.json`: the scenario and how its run went (the run's fields
+/// inline).
 #[derive(Debug, Clone, Serialize)]
 pub struct Entry {
-    /// Index in the campaign.
-    pub index: usize,
     /// The scenario file.
     pub file: PathBuf,
     /// Its seed (generated scenarios).
     pub seed: Option<u64>,
     /// What it was.
     pub parameters: Params,
-    /// How it ended.
-    pub outcome: Outcome,
-    /// Why.
-    pub reason: String,
-    /// The reason in full (report.json's, or what the logs said).
-    pub reason_detail: Option<serde_json::Value>,
-    /// Sim time of the grasp that held, s.
-    pub time_to_grip_s: Option<f64>,
-    /// launch's wall time, s.
-    pub wall_s: f64,
-    /// launch's exit code.
-    pub exit_code: Option<i32>,
-    /// The session folder, when kept.
-    pub session: Option<PathBuf>,
-    /// The `kill -9`s.
-    pub kills: Vec<Kill>,
+    /// How it went.
+    #[serde(flatten)]
+    pub run: RunResult,
 }
 
 impl Entry {
     /// The entry of a run.
-    pub fn new(file: PathBuf, seed: Option<u64>, parameters: Params, r: RunResult) -> Self {
+    pub fn new(file: PathBuf, seed: Option<u64>, parameters: Params, run: RunResult) -> Self {
         Self {
-            index: r.index,
             file,
             seed,
             parameters,
-            outcome: r.outcome,
-            reason: r.reason,
-            reason_detail: r.reason_detail,
-            time_to_grip_s: r.time_to_grip_s,
-            wall_s: r.wall_s,
-            exit_code: r.exit_code,
-            session: r.session,
-            kills: r.kills,
+            run,
         }
     }
 }
@@ -117,20 +95,20 @@ pub fn summarize(entries: &[Entry]) -> Summary {
     let n = entries.len();
     let gripped = entries
         .iter()
-        .filter(|e| e.outcome == Outcome::Gripped)
+        .filter(|e| e.run.outcome == Outcome::Gripped)
         .count();
     let errors = entries
         .iter()
-        .filter(|e| e.outcome == Outcome::Error)
+        .filter(|e| e.run.outcome == Outcome::Error)
         .count();
     let times: Vec<f64> = entries
         .iter()
-        .filter(|e| e.outcome == Outcome::Gripped)
-        .filter_map(|e| e.time_to_grip_s)
+        .filter(|e| e.run.outcome == Outcome::Gripped)
+        .filter_map(|e| e.run.time_to_grip_s)
         .collect();
     let mut failures_by_reason = BTreeMap::new();
-    for e in entries.iter().filter(|e| e.outcome != Outcome::Gripped) {
-        *failures_by_reason.entry(e.reason.clone()).or_insert(0) += 1;
+    for e in entries.iter().filter(|e| e.run.outcome != Outcome::Gripped) {
+        *failures_by_reason.entry(e.run.reason.clone()).or_insert(0) += 1;
     }
     Summary {
         scenarios: n,
@@ -263,12 +241,12 @@ fn html(out: &Path, c: &Campaign) -> String {
     );
     for e in &c.scenarios {
         let p = &e.parameters;
-        let class = match e.outcome {
+        let class = match e.run.outcome {
             Outcome::Gripped => "gripped",
             Outcome::Failed => "failed",
             Outcome::Error => "error",
         };
-        let session = e.session.as_ref().map_or(String::new(), |s| {
+        let session = e.run.session.as_ref().map_or(String::new(), |s| {
             let link = href(out, s);
             format!("<a href=\"{}\">{}</a>", esc(&link), esc(&link))
         });
@@ -278,9 +256,10 @@ fn html(out: &Path, c: &Campaign) -> String {
             "<tr><td>{}</td><td class=\"l {class}\">{class}</td><td class=\"l\">{}</td><td>{}</td>\
              <td class=\"l\">{}</td><td>{:.1}</td><td>{:.0}</td><td>{:.1}</td><td>{:.0}</td><td>{:.1}</td>\
              <td class=\"l\">{}</td><td>{}</td><td class=\"l\"><a href=\"{}\">{}</a></td><td class=\"l\">{session}</td></tr>",
-            e.index,
-            esc(&e.reason),
-            e.time_to_grip_s
+            e.run.index,
+            esc(&e.run.reason),
+            e.run
+                .time_to_grip_s
                 .map_or(String::new(), |t| format!("{t:.1}")),
             p.motion.kind(),
             p.motion.speed_mm_s(),
@@ -289,7 +268,7 @@ fn html(out: &Path, c: &Campaign) -> String {
             p.target_mm[2],
             p.radius_mm,
             esc(p.camera_profile.as_deref().unwrap_or("default")),
-            e.kills.len(),
+            e.run.kills.len(),
             esc(&file),
             esc(&file),
         );

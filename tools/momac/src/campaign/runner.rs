@@ -92,6 +92,7 @@ pub struct RunResult {
     /// The session folder (removed after a grip unless `--keep-all`).
     pub session: Option<PathBuf>,
     /// The run's folder (launch file, launch's output, sessions).
+    #[serde(skip)]
     pub run_dir: PathBuf,
     /// The `kill -9`s made.
     pub kills: Vec<Kill>,
