@@ -178,6 +178,7 @@ args = ["--port", "{port}"]
 [[process]]
 name = "capture"
 binary = "capture"
+args = ["--source", "sim", "--scenario", "{scenario}"]
 {cpu1}
 
 [[process]]
@@ -434,7 +435,12 @@ fn a_target_too_small_to_see_fails_with_the_reason_on_the_terminal() {
     let scenario = scenario_dir.join("tiny-far.toml");
     let text = std::fs::read_to_string(workspace().join("config/scenarios/static-1500-ahead.toml"))
         .unwrap()
-        .replace("name = \"static-1500-ahead\"", "name = \"tiny-far\"")
+        .replace(
+            "name = \"static-1500-ahead\"",
+            // Ideal cameras: the LED's size alone decides (lab's bloom would make it a few
+            // pixels, seen but too small to triangulate reliably).
+            "camera_profile = \"ideal\"\nname = \"tiny-far\"",
+        )
         .replace("time_limit_s = 60.0", "time_limit_s = 12.0")
         .replace(
             "position_mm = [1650.0, 39.0, 150.0]",

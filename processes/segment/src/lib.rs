@@ -32,8 +32,21 @@
 //! runs, in tables allocated once, and exactly the global moments when only one region is
 //! bright (SPEC §4: the thesis's behaviour stays available and stays the default).
 //!
+//! [`Selection::Scored`] (the configuration's default) takes the region that looks most like a
+//! lit LED ([`led_score`]) and tracks it; [`StereoSegmenter::step_checked`] replaces a pair
+//! the rig's geometry refuses with the best plausible pair of each image's leading
+//! candidates.
+//!
+//! What still fools it, found with randomized campaigns and the synthetic rooms of
+//! [`synthetic`]: a light that is round, saturated and plausible in both images — a lamp
+//! within the ceiling bound and the range, a second LED — is a target as good as the LED
+//! (the scene has no other cue); more than [`STEREO_CANDIDATES`] lights that outscore the
+//! LED in one image hide it from the stereo check; a frame with more bright runs than the
+//! region table holds gives no candidate at all; an LED smaller than `min_area_px` at its
+//! range is never seen.
+//!
 //! The library knows nothing of IPC: the `segment` binary receives frames, calls
-//! [`StereoSegmenter::step`], stamps `Stage::Segment` and publishes.
+//! [`StereoSegmenter::step_checked`], stamps `Stage::Segment` and publishes.
 //!
 //! ```
 //! use momac_segment::{Roi, Segmenter, Selection};

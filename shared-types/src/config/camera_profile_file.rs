@@ -566,7 +566,7 @@ mod tests {
 
     #[test]
     fn an_unknown_selection_lists_the_known_profiles_with_its_line() {
-        let text = shipped().replace("camera_profile = \"ideal\"", "camera_profile = \"lab2\"");
+        let text = shipped().replace("camera_profile = \"lab\"", "camera_profile = \"lab2\"");
         let err = parse_camera_profiles(&Source::from_text("sim.toml", text.clone())).unwrap_err();
         let line = 1 + text
             .lines()
