@@ -94,7 +94,7 @@ where
 }
 
 /// A process binary's `main` after parsing: like [`exit_code`] for the process `opts` names,
-/// and with `--check-config` ([`ProcessOptions::check_config`]) it stops once the settings
+/// and with `--check-config` ([`ProcessOptions::check_config`](crate::ProcessOptions::check_config)) it stops once the settings
 /// loaded — `NAME: configuration ok` on stdout and exit 0, or the error and exit 2 — without
 /// running anything. A name that cannot be a process name is an unusable argument (exit 2).
 ///

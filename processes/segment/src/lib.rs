@@ -121,8 +121,8 @@ mod segmenter;
 pub mod synthetic;
 
 pub use components::{
-    Candidate, DEFAULT_RUN_CAPACITY, MIN_SHAPE_AREA_PX, ParseSelectionError, SIZE_SATURATION_PX,
-    Selection, led_score,
+    Candidate, DEFAULT_RUN_CAPACITY, ELLIPTICITY_SLACK, MIN_SHAPE_AREA_PX, ParseSelectionError,
+    SIZE_SATURATION_PX, Selection, led_score,
 };
 pub use error::{CreateError, FrameError};
 pub use moments::{RawMoments, Shape};

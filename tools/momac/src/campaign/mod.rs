@@ -1,7 +1,7 @@
 //! `momac campaign`: randomized scenarios through `launch`, and what share of them grip.
 //!
 //! - [`distribution`]: the distribution file (`config/campaign.toml`), validated once;
-//! - [`generate`]: one scenario file per seed, a pure function of the distribution;
+//! - [`generate`](mod@generate): one scenario file per seed, a pure function of the distribution;
 //! - [`runner`]: one scenario through `launch`, isolated from every other run, with the
 //!   optional `kill -9` of a pipeline process;
 //! - [`stats`]: the Wilson interval and percentiles;
@@ -54,7 +54,7 @@ pub(crate) struct Args {
     /// against (the launch file's processes read their own `config`).
     #[arg(long, default_value = "config", value_name = "DIR")]
     config: PathBuf,
-    /// Output folder (default campaigns/<YYYYmmdd-HHMMSS>-seed<SEED>).
+    /// Output folder (default `campaigns/<YYYYmmdd-HHMMSS>-seed<SEED>`).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Scenarios run at once, each with its own iceoryx2 prefix and root, pty and session.
