@@ -12,7 +12,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::machine::alone;
-use common::{Launch, Run, Watcher, alive, binary, kill, session, workspace, zombies_of};
+use common::{
+    Launch, Run, Watcher, alive, binary, config_with, kill, session, workspace, zombies_of,
+};
 use momac_harness::monotonic_ns;
 
 /// A launch file for `run`: sim + bridge on the run's pty, plus `extra` process tables.
@@ -325,27 +327,6 @@ fn the_shipped_launch_files_validate() {
             launch.out()
         );
     }
-}
-
-/// A copy of `config/` in the run's folder with one edit of `file`; the edited line's number.
-fn config_with(run: &Run, file: &str, old: &str, new: &str) -> (PathBuf, usize) {
-    let dir = run.dir.join("config");
-    std::fs::create_dir_all(&dir).unwrap();
-    for e in std::fs::read_dir(workspace().join("config"))
-        .unwrap()
-        .flatten()
-    {
-        if e.path().is_file() {
-            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
-        }
-    }
-    let path = dir.join(file);
-    let text = std::fs::read_to_string(&path).unwrap();
-    assert!(text.contains(old), "{file} has no {old:?}");
-    let text = text.replacen(old, new, 1);
-    let line = 1 + text.lines().position(|l| l.contains(new)).unwrap();
-    std::fs::write(&path, text).unwrap();
-    (dir, line)
 }
 
 /// The pipeline's processes (sim, bridge, segment, triangulate, control; all required) on

@@ -5,26 +5,7 @@ mod common;
 
 use std::process::Command;
 
-use common::{Run, binary, workspace};
-
-/// A copy of `config/` with one file's text edited.
-fn config_with(run: &Run, file: &str, from: &str, to: &str) -> std::path::PathBuf {
-    let dir = run.dir.join("config");
-    std::fs::create_dir_all(&dir).unwrap();
-    for e in std::fs::read_dir(workspace().join("config"))
-        .unwrap()
-        .flatten()
-    {
-        if e.path().is_file() {
-            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
-        }
-    }
-    let path = dir.join(file);
-    let text = std::fs::read_to_string(&path).unwrap();
-    assert!(text.contains(from), "{file} has no {from:?}");
-    std::fs::write(&path, text.replace(from, to)).unwrap();
-    dir
-}
+use common::{Run, binary, config_with, workspace};
 
 fn run_bin(run: &Run, bin: &str, args: &[&str]) -> (Option<i32>, String) {
     let out = Command::new(binary(bin))
@@ -44,7 +25,7 @@ fn run_bin(run: &Run, bin: &str, args: &[&str]) -> (Option<i32>, String) {
 #[test]
 fn bridge_refuses_a_bad_serial_file_with_its_line() {
     let run = Run::new("cli-bridge");
-    let dir = config_with(&run, "serial.toml", "baud = 38400", "baud = 38000");
+    let dir = config_with(&run, "serial.toml", "baud = 38400", "baud = 38000").0;
     let (code, err) = run_bin(&run, "bridge", &["--config", dir.to_str().unwrap()]);
     assert_eq!(code, Some(2), "{err}");
     let line = std::fs::read_to_string(dir.join("serial.toml"))
@@ -60,7 +41,7 @@ fn bridge_refuses_a_bad_serial_file_with_its_line() {
 #[test]
 fn sim_refuses_a_bad_physics_file_and_a_missing_scenario() {
     let run = Run::new("cli-sim");
-    let dir = config_with(&run, "physics.toml", "mass_kg = 10.0", "mass_kg = -1.0");
+    let dir = config_with(&run, "physics.toml", "mass_kg = 10.0", "mass_kg = -1.0").0;
     let (code, err) = run_bin(&run, "sim", &["--config", dir.to_str().unwrap()]);
     assert_eq!(code, Some(2), "{err}");
     assert!(
@@ -85,7 +66,7 @@ fn sim_refuses_a_bad_physics_file_and_a_missing_scenario() {
 #[test]
 fn every_process_binary_checks_its_configuration_and_starts_nothing() {
     let run = Run::new("cli-check");
-    let bad = config_with(
+    let (bad, _) = config_with(
         &run,
         "controller.toml",
         "min_area_px = 4 ",

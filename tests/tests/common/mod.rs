@@ -462,3 +462,24 @@ pub fn session(run: &Run) -> PathBuf {
     assert_eq!(dirs.len(), 1, "{dirs:?}");
     dirs[0].clone()
 }
+
+/// A copy of `config/` in the run's folder with one edit of `file`; the edited line's number.
+pub fn config_with(run: &Run, file: &str, old: &str, new: &str) -> (PathBuf, usize) {
+    let dir = run.dir.join("config");
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir(workspace().join("config"))
+        .unwrap()
+        .flatten()
+    {
+        if e.path().is_file() {
+            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+        }
+    }
+    let path = dir.join(file);
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains(old), "{file} has no {old:?}");
+    let text = text.replacen(old, new, 1);
+    let line = 1 + text.lines().position(|l| l.contains(new)).unwrap();
+    std::fs::write(&path, text).unwrap();
+    (dir, line)
+}
