@@ -155,7 +155,7 @@ pub fn telemetry(
         }),
         servo_pulse_us: t.servo_pulse_us,
         watchdog: wd,
-        reserved: 0,
+        operator_hold: 0, // the bridge process sets it while the operator holds the robot
     }
 }
 

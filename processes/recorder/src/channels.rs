@@ -6,8 +6,8 @@ use anyhow::Result;
 use momac_harness::{EventLoop, FrameSub, Process, Sub, Token, monotonic_ns};
 use momac_recording_schema::tap::Recordable;
 use momac_types::msg::{
-    ActuatorCommand, BlobPair, Heartbeat, Message, ProcessStats, RobotTelemetry, TargetEstimate,
-    WorldTruth,
+    ActuatorCommand, BlobPair, ConfigStatus, ConfigUpdate, Heartbeat, Message, OperatorRequest,
+    ProcessStats, RobotTelemetry, TargetEstimate, WorldTruth,
 };
 
 use crate::recorder::Recorder;
@@ -22,11 +22,14 @@ pub struct Channels {
     world: Sub<WorldTruth>,
     stats: Sub<ProcessStats>,
     heartbeats: Sub<Heartbeat>,
+    operator: Sub<OperatorRequest>,
+    config_updates: Sub<ConfigUpdate>,
+    config_statuses: Sub<ConfigStatus>,
 }
 
 /// The event loop's token of each subscription, in [`Channels`] order.
 #[derive(Debug, Clone)]
-pub struct Watched([Token; 8]);
+pub struct Watched([Token; 11]);
 
 impl Channels {
     /// Subscribes to every channel.
@@ -44,6 +47,9 @@ impl Channels {
             world: process.subscriber()?,
             stats: process.subscriber()?,
             heartbeats: process.subscriber()?,
+            operator: process.subscriber()?,
+            config_updates: process.subscriber()?,
+            config_statuses: process.subscriber()?,
         })
     }
 
@@ -58,6 +64,9 @@ impl Channels {
             lp.watch(&self.world, None),
             lp.watch(&self.stats, None),
             lp.watch(&self.heartbeats, None),
+            lp.watch(&self.operator, None),
+            lp.watch(&self.config_updates, None),
+            lp.watch(&self.config_statuses, None),
         ])
     }
 
@@ -85,7 +94,7 @@ impl Channels {
     ///
     /// As [`Recorder::write`].
     pub fn record_all(&self, rec: &mut Recorder) -> Result<()> {
-        (0..8).try_for_each(|k| self.record(k, rec))
+        (0..11).try_for_each(|k| self.record(k, rec))
     }
 
     fn record(&self, k: usize, rec: &mut Recorder) -> Result<()> {
@@ -103,7 +112,10 @@ impl Channels {
             4 => drain(&self.telemetry, rec),
             5 => drain(&self.world, rec),
             6 => drain(&self.stats, rec),
-            _ => drain(&self.heartbeats, rec),
+            7 => drain(&self.heartbeats, rec),
+            8 => drain(&self.operator, rec),
+            9 => drain(&self.config_updates, rec),
+            _ => drain(&self.config_statuses, rec),
         }
     }
 }

@@ -10,9 +10,10 @@
 //! Every mirror is `From<&Message>`; the ones replay and the checks need also convert back.
 
 use momac_types::msg::{
-    self, ActuatorCommand, BlobPair, CameraBlob, Heartbeat, JointLaw, LatencySummary, Phase,
-    Predictor, ProcessStats, RobotTelemetry, RunOutcome, Stage, StereoFrameHeader, TargetEstimate,
-    Trace, Triangulation, WorldTruth,
+    self, ActuatorCommand, BlobPair, CameraBlob, ConfigStatus, ConfigUpdate, Heartbeat, JointLaw,
+    LatencySummary, OperatorAction, OperatorRequest, Phase, Predictor, ProcessStats, RequestSource,
+    RobotTelemetry, RunOutcome, Stage, StereoFrameHeader, TargetEstimate, Trace, Triangulation,
+    WorldTruth,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -488,6 +489,9 @@ pub struct RobotTelemetryJson {
     pub firmware_watchdog_tripped: bool,
     /// Bridge sent a watchdog Stop.
     pub bridge_stop: bool,
+    /// The operator holds the robot stopped (`/momac/stop`, `momac stop`).
+    #[serde(default)]
+    pub operator_hold: bool,
 }
 
 impl From<&RobotTelemetry> for RobotTelemetryJson {
@@ -516,6 +520,7 @@ impl From<&RobotTelemetry> for RobotTelemetryJson {
             servo_pulse_us: t.servo_pulse_us,
             firmware_watchdog_tripped: t.watchdog & watchdog::FIRMWARE_TRIPPED != 0,
             bridge_stop: t.watchdog & watchdog::BRIDGE_STOP != 0,
+            operator_hold: t.is_operator_hold(),
         }
     }
 }
@@ -888,5 +893,99 @@ mod tests {
             v["properties"]["trace"]["properties"]["stamps"]["type"],
             "object"
         );
+    }
+}
+
+/// `/operator/request`: a person's stop or resume.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct OperatorRequestJson {
+    /// Trace (no frame).
+    pub trace: TraceJson,
+    /// `stop` or `resume`.
+    pub action: String,
+    /// `terminal` or `live`.
+    pub source: String,
+    /// The sender's number for it.
+    pub request_id: u32,
+    /// Monotonic time it was asked, ns.
+    pub stamp_ns: u64,
+}
+
+impl From<&OperatorRequest> for OperatorRequestJson {
+    fn from(r: &OperatorRequest) -> Self {
+        Self {
+            trace: (&r.trace).into(),
+            action: code_name(OperatorAction::from_code(r.action), r.action),
+            source: code_name(RequestSource::from_code(r.source), r.source),
+            request_id: r.request_id,
+            stamp_ns: r.stamp_ns,
+        }
+    }
+}
+
+/// `/config/update`: "set `key` to `value`", as asked.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct ConfigUpdateJson {
+    /// Trace (no frame).
+    pub trace: TraceJson,
+    /// The dotted key of `controller.toml`.
+    pub key: String,
+    /// The value, a TOML literal.
+    pub value: String,
+    /// The sender's number for it.
+    pub request_id: u32,
+    /// Monotonic time it was asked, ns.
+    pub stamp_ns: u64,
+}
+
+impl From<&ConfigUpdate> for ConfigUpdateJson {
+    fn from(u: &ConfigUpdate) -> Self {
+        Self {
+            trace: (&u.trace).into(),
+            key: u.key().to_owned(),
+            value: u.value().to_owned(),
+            request_id: u.request_id,
+            stamp_ns: u.stamp_ns,
+        }
+    }
+}
+
+/// `/config/status`: what the owning process did with an update. The replay check applies
+/// the accepted ones from `applied_from_frame_seq` on.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct ConfigStatusJson {
+    /// Trace (no frame).
+    pub trace: TraceJson,
+    /// The process that decided.
+    pub owner: String,
+    /// The dotted key.
+    pub key: String,
+    /// The value, a TOML literal.
+    pub value: String,
+    /// Applied.
+    pub accepted: bool,
+    /// Why not (empty when accepted).
+    pub reason: String,
+    /// The first frame processed with it (0: not per frame, or refused).
+    pub applied_from_frame_seq: u64,
+    /// The update's number.
+    pub request_id: u32,
+    /// Monotonic time it was decided, ns.
+    pub stamp_ns: u64,
+}
+
+impl From<&ConfigStatus> for ConfigStatusJson {
+    fn from(s: &ConfigStatus) -> Self {
+        Self {
+            trace: (&s.trace).into(),
+            owner: s.owner.as_str().to_owned(),
+            key: s.key().to_owned(),
+            value: s.value().to_owned(),
+            accepted: s.is_accepted(),
+            reason: s.reason().to_owned(),
+            applied_from_frame_seq: s.applied_from_frame_seq,
+            request_id: s.request_id,
+            stamp_ns: s.stamp_ns,
+        }
     }
 }

@@ -8,8 +8,8 @@
 use foxglove::messages::{FrameTransforms, RawImage, SceneUpdate};
 use momac_types::config::Config;
 use momac_types::msg::{
-    ActuatorCommand, BlobPair, Heartbeat, ProcessStats, RobotTelemetry, Stage, StereoFrameHeader,
-    TargetEstimate, Trace, WorldTruth,
+    ActuatorCommand, BlobPair, ConfigStatus, ConfigUpdate, Heartbeat, OperatorRequest,
+    ProcessStats, RobotTelemetry, Stage, StereoFrameHeader, TargetEstimate, Trace, WorldTruth,
 };
 
 use crate::clock::EpochClock;
@@ -76,6 +76,9 @@ recordable! {
     WorldTruth => topics::WORLD, json::WorldTruthJson, |m| m.stamp_ns;
     ProcessStats => topics::STATS, json::ProcessStatsJson, |m| m.stamp_ns;
     Heartbeat => topics::HEARTBEAT, json::HeartbeatJson, |m| m.stamp_ns;
+    OperatorRequest => topics::OPERATOR, json::OperatorRequestJson, |m| m.stamp_ns;
+    ConfigUpdate => topics::CONFIG_UPDATE, json::ConfigUpdateJson, |m| m.stamp_ns;
+    ConfigStatus => topics::CONFIG_STATUS, json::ConfigStatusJson, |m| m.stamp_ns;
 }
 
 /// The recorder's state: the clock, the scene model, the miss counts, the last world truth
@@ -289,6 +292,9 @@ fn json_schema(t: &Topic) -> Vec<u8> {
         n if n == topics::WORLD.name => schema_bytes::<WorldTruthJson>(),
         n if n == topics::STATS.name => schema_bytes::<ProcessStatsJson>(),
         n if n == topics::HEARTBEAT.name => schema_bytes::<HeartbeatJson>(),
+        n if n == topics::OPERATOR.name => schema_bytes::<OperatorRequestJson>(),
+        n if n == topics::CONFIG_UPDATE.name => schema_bytes::<ConfigUpdateJson>(),
+        n if n == topics::CONFIG_STATUS.name => schema_bytes::<ConfigStatusJson>(),
         n if n == topics::MISSED.name => schema_bytes::<MissedJson>(),
         other => unreachable!("{other} is not a JSON topic"),
     }

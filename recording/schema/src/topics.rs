@@ -122,6 +122,24 @@ pub const HEARTBEAT: Topic = json(
     "momac.Heartbeat",
     msg::stats::HEARTBEAT_CHANNEL.service,
 );
+/// `operator/request`: stop and resume.
+pub const OPERATOR: Topic = json(
+    "/operator/request",
+    "momac.OperatorRequest",
+    msg::operator::CHANNEL.service,
+);
+/// `config/update`: a parameter change asked while running.
+pub const CONFIG_UPDATE: Topic = json(
+    "/config/update",
+    "momac.ConfigUpdate",
+    msg::tuning::UPDATE_CHANNEL.service,
+);
+/// `config/status`: the owning process's answer (applied from which frame, or refused).
+pub const CONFIG_STATUS: Topic = json(
+    "/config/status",
+    "momac.ConfigStatus",
+    msg::tuning::STATUS_CHANNEL.service,
+);
 /// The frame tree (world, robot, arm, links, cameras, target) for Foxglove's 3D panel.
 pub const TF: Topic = proto("/tf", "foxglove.FrameTransforms", "");
 /// The scene (target, distractors, robot, arm, rays) for Foxglove's 3D panel.
@@ -140,7 +158,7 @@ pub const FRAME: momac_recording_file::frames::FrameTopics<'static> =
     };
 
 /// Every topic, in the order the recorder registers them.
-pub const ALL: [Topic; 13] = [
+pub const ALL: [Topic; 16] = [
     LEFT_IMAGE,
     RIGHT_IMAGE,
     STEREO_FRAME,
@@ -151,6 +169,9 @@ pub const ALL: [Topic; 13] = [
     WORLD,
     STATS,
     HEARTBEAT,
+    OPERATOR,
+    CONFIG_UPDATE,
+    CONFIG_STATUS,
     TF,
     SCENE,
     MISSED,

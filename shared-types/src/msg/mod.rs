@@ -15,9 +15,12 @@ pub mod channel;
 pub mod command;
 pub mod estimate;
 pub mod frame;
+pub mod operator;
 pub mod stats;
 pub mod telemetry;
+pub mod text;
 pub mod trace;
+pub mod tuning;
 pub mod world;
 
 pub use blob::{BlobPair, CameraBlob};
@@ -25,16 +28,18 @@ pub use channel::{Channel, ChannelQos};
 pub use command::{ActuatorCommand, JointLaw, Phase};
 pub use estimate::{Predictor, TargetEstimate, Triangulation};
 pub use frame::{Encoding, FrameSource, StereoFrameHeader};
+pub use operator::{OperatorAction, OperatorRequest, RequestSource};
 pub use stats::{
     Heartbeat, LatencySummary, OutcomeReason, ProcessName, ProcessStats, REASON_DETAIL_BYTES,
     RunOutcome, RunReason,
 };
 pub use telemetry::{NodeTelemetry, RobotTelemetry};
 pub use trace::{Stage, Trace};
+pub use tuning::{ConfigStatus, ConfigUpdate};
 pub use world::{MAX_DISTRACTORS, WorldTruth};
 
 /// Every channel of the pipeline, in data-flow order (for the recorder and for docs).
-pub const ALL_CHANNELS: [Channel; 8] = [
+pub const ALL_CHANNELS: [Channel; 11] = [
     frame::CHANNEL,
     blob::CHANNEL,
     estimate::CHANNEL,
@@ -43,6 +48,9 @@ pub const ALL_CHANNELS: [Channel; 8] = [
     world::CHANNEL,
     stats::STATS_CHANNEL,
     stats::HEARTBEAT_CHANNEL,
+    operator::CHANNEL,
+    tuning::UPDATE_CHANNEL,
+    tuning::STATUS_CHANNEL,
 ];
 
 /// A message of one channel: what the process harness needs to publish and subscribe to it
@@ -81,6 +89,9 @@ impl_message! {
     WorldTruth => world::CHANNEL,
     ProcessStats => stats::STATS_CHANNEL,
     Heartbeat => stats::HEARTBEAT_CHANNEL,
+    OperatorRequest => operator::CHANNEL,
+    ConfigUpdate => tuning::UPDATE_CHANNEL,
+    ConfigStatus => tuning::STATUS_CHANNEL,
 }
 
 /// Reads a `u8` code back into an enum; unknown codes give `None`.
@@ -131,6 +142,9 @@ mod tests {
             channel_of::<WorldTruth>(),
             channel_of::<ProcessStats>(),
             channel_of::<Heartbeat>(),
+            channel_of::<OperatorRequest>(),
+            channel_of::<ConfigUpdate>(),
+            channel_of::<ConfigStatus>(),
         ]
         .map(|c| c.service);
         let mut all = ALL_CHANNELS.map(|c| c.service);
@@ -142,7 +156,8 @@ mod tests {
     #[test]
     fn messages_stay_small() {
         // The shared-memory budget of docs/ARCHITECTURE.md counts ≤ 256 B a state sample, and
-        // 384 B for the world truth (sim's whole scene: the target and up to 4 distractors).
+        // 384 B for the world truth (sim's whole scene: the target and up to 4 distractors),
+        // 288 B for a config status (its key, value and a refusal's reason as text; rare).
         for (name, size, budget) in [
             ("BlobPair", std::mem::size_of::<BlobPair>(), 256),
             ("TargetEstimate", std::mem::size_of::<TargetEstimate>(), 256),
@@ -155,6 +170,13 @@ mod tests {
             ("WorldTruth", std::mem::size_of::<WorldTruth>(), 384),
             ("ProcessStats", std::mem::size_of::<ProcessStats>(), 256),
             ("Heartbeat", std::mem::size_of::<Heartbeat>(), 256),
+            (
+                "OperatorRequest",
+                std::mem::size_of::<OperatorRequest>(),
+                256,
+            ),
+            ("ConfigUpdate", std::mem::size_of::<ConfigUpdate>(), 256),
+            ("ConfigStatus", std::mem::size_of::<ConfigStatus>(), 288),
         ] {
             assert!(size <= budget, "{name} is {size} B, budget {budget} B");
         }

@@ -136,12 +136,7 @@ impl RunReason {
     /// The same reason with `detail`, cut at a character boundary to
     /// [`REASON_DETAIL_BYTES`].
     pub fn with_detail(mut self, detail: &str) -> Self {
-        let mut end = detail.len().min(REASON_DETAIL_BYTES);
-        while !detail.is_char_boundary(end) {
-            end -= 1;
-        }
-        self.detail = [0; REASON_DETAIL_BYTES];
-        self.detail[..end].copy_from_slice(&detail.as_bytes()[..end]);
+        self.detail = super::text::pack(detail);
         self
     }
 
@@ -157,12 +152,7 @@ impl RunReason {
 
     /// The detail; bytes that are not UTF-8 (a misbehaving peer) give `"?"`.
     pub fn detail(&self) -> &str {
-        let len = self
-            .detail
-            .iter()
-            .position(|&b| b == 0)
-            .unwrap_or(self.detail.len());
-        std::str::from_utf8(&self.detail[..len]).unwrap_or("?")
+        super::text::unpack(&self.detail)
     }
 
     /// The code's name as reports spell it (`never_seen`), `""` when none was given.
@@ -256,23 +246,14 @@ pub struct ProcessName {
 impl ProcessName {
     /// The name, cut at a character boundary to the 24-byte capacity.
     pub fn new(name: &str) -> Self {
-        let mut end = name.len().min(24);
-        while !name.is_char_boundary(end) {
-            end -= 1;
+        Self {
+            bytes: super::text::pack(name),
         }
-        let mut bytes = [0u8; 24];
-        bytes[..end].copy_from_slice(&name.as_bytes()[..end]);
-        Self { bytes }
     }
 
     /// The name; bytes that are not UTF-8 (a misbehaving peer) give `"?"`.
     pub fn as_str(&self) -> &str {
-        let len = self
-            .bytes
-            .iter()
-            .position(|&b| b == 0)
-            .unwrap_or(self.bytes.len());
-        std::str::from_utf8(&self.bytes[..len]).unwrap_or("?")
+        super::text::unpack(&self.bytes)
     }
 }
 

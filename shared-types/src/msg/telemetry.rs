@@ -75,6 +75,14 @@ pub struct RobotTelemetry {
     pub servo_pulse_us: [u16; 3],
     /// Bit set of [`watchdog`].
     pub watchdog: u8,
-    /// Reserved, zero.
-    pub reserved: u8,
+    /// Non-zero while the operator holds the robot (`operator/request` Stop): bridge sends
+    /// Stop and ignores control's commands until a Resume.
+    pub operator_hold: u8,
+}
+
+impl RobotTelemetry {
+    /// Whether the operator holds the robot stopped.
+    pub fn is_operator_hold(&self) -> bool {
+        self.operator_hold != 0
+    }
 }
