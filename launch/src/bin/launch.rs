@@ -51,6 +51,9 @@ struct Args {
     /// Do not record the session: leaves out the launch file's `recorder` process(es).
     #[arg(long)]
     no_record: bool,
+    /// No live view: leaves out the launch file's `live` process(es) (Foxglove WebSocket).
+    #[arg(long)]
+    no_live: bool,
 }
 
 fn main() -> ExitCode {
@@ -99,6 +102,9 @@ fn prepare(args: &Args) -> Result<(LaunchFile, Vec<PathBuf>)> {
     }
     if args.no_record {
         file.processes.retain(|p| p.binary != "recorder");
+    }
+    if args.no_live {
+        file.processes.retain(|p| p.binary != "live");
     }
     let exe = std::env::current_exe().context("finding launch's own binary")?;
     let beside = exe.parent().map(Path::to_path_buf);

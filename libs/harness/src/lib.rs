@@ -79,6 +79,7 @@ pub use iox::{
 };
 pub use options::{
     ConfigArgs, DEFAULT_PREFIX, MAX_NAME_BYTES, ProcessOptions, SerialArgs, init_logging,
+    init_logging_with,
 };
 pub use ports::{
     FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSample, FrameSub, PUBLISHER_LINGER, Pub, Sub, Watchable,

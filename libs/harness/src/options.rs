@@ -150,12 +150,26 @@ impl ProcessOptions {
 /// iceoryx2's own console logger at `warn` unless `IOX2_LOG_LEVEL` says otherwise. Calling it
 /// twice is harmless.
 pub fn init_logging() {
-    use tracing_subscriber::EnvFilter;
+    init_logging_with(None);
+}
+
+/// [`init_logging`] with one more layer first in line, which may veto events
+/// (`Layer::event_enabled`): e.g. a server's per-connection errors logged once per client.
+pub fn init_logging_with(
+    first: Option<Box<dyn tracing_subscriber::Layer<tracing_subscriber::Registry> + Send + Sync>>,
+) {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::{EnvFilter, fmt};
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+    let _ = tracing_subscriber::registry()
+        .with(first)
+        .with(filter)
+        .with(
+            fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())),
+        )
         .try_init();
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
 }

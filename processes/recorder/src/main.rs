@@ -29,13 +29,12 @@ use momac_recording_schema::tap::{self, Tap};
 use momac_types::config::{Config, ConfigError};
 use tracing::{info, warn};
 
-mod channels;
 mod metadata;
 mod recorder;
 mod settings;
 
-use channels::Channels;
 use metadata::MetadataSources;
+use momac_recorder::channels::Channels;
 use recorder::Recorder;
 use settings::Rotation;
 
@@ -130,7 +129,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
     let exit = lp.run(|lp, wake| {
         let before = monotonic_ns();
         match wake {
-            Wake::Message(t) if channels.record_woken(&watched, t, &mut rec)? => {}
+            Wake::Message(t) if channels.deliver_woken(&watched, t, &mut rec)? => {}
             Wake::Timer(t) if t == flush => rec.flush(),
             Wake::Timer(t) if t == report => {
                 // What it missed is its stats' `dropped`: launch's status and report show it
@@ -148,7 +147,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
         Ok(())
     })?;
     info!("recorder: stopping ({exit:?})");
-    channels.record_all(&mut rec)?;
+    channels.deliver_all(&mut rec)?;
     drop(lp);
     drop(channels);
     let done = rec

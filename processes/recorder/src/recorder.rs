@@ -150,6 +150,20 @@ impl Recorder {
     }
 }
 
+impl momac_recorder::channels::TapSink for Recorder {
+    fn frame(&mut self, sample: &momac_harness::FrameSample, now_ns: u64) -> Result<()> {
+        Recorder::frame(self, sample.header(), sample.left(), sample.right(), now_ns)
+    }
+
+    fn message<M: Recordable + momac_types::msg::Message + 'static>(&mut self, m: &M, now_ns: u64) {
+        Recorder::message(self, m, now_ns);
+    }
+
+    fn batch_done(&mut self) -> Result<()> {
+        self.write_batch()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use momac_recording_file::Session;

@@ -105,6 +105,19 @@ impl Roi {
         }
     }
 
+    /// `[u0, v0, u1, v1]` (ends exclusive) as [`momac_types::msg::CameraBlob::window_px`]
+    /// carries them, saturated to `u16` (images are far smaller).
+    pub fn corners_px(&self) -> [u16; 4] {
+        let px = |x: u64| u16::try_from(x).unwrap_or(u16::MAX);
+        let (u0, v0) = (u64::from(self.u0), u64::from(self.v0));
+        [
+            px(u0),
+            px(v0),
+            px(u0 + u64::from(self.width)),
+            px(v0 + u64::from(self.height)),
+        ]
+    }
+
     /// Whether the window holds no pixel.
     pub fn is_empty(&self) -> bool {
         self.width == 0 || self.height == 0

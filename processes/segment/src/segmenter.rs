@@ -264,21 +264,24 @@ impl Segmenter {
         }
         let search = self.window_for(image)?;
         let min_area_px = self.config.min_area_px();
-        if let Some(window) = self.tracking_window() {
+        let tracking = self.tracking_window();
+        if let Some(window) = tracking {
             let near = self.near();
-            let blob = self
+            let mut blob = self
                 .region_in(image, window.window(), near)
                 .to_blob(min_area_px);
             if blob.is_seen() {
                 self.track = Some(Track::around(&blob, self.tracking_gate_px));
+                blob.window_px = window.corners_px();
                 return Ok(blob);
             }
             self.track_losses += 1;
         }
-        let blob = self.region_in(image, search, None).to_blob(min_area_px);
+        let mut blob = self.region_in(image, search, None).to_blob(min_area_px);
         self.track = blob
             .is_seen()
             .then(|| Track::around(&blob, self.tracking_gate_px));
+        blob.window_px = tracking.map_or([0; 4], |w| w.corners_px());
         Ok(blob)
     }
 
@@ -655,9 +658,10 @@ impl StereoSegmenter {
                 }
             }
         }
-        if let Some((l, r)) = best {
+        if let Some((mut l, mut r)) = best {
             self.left.track_blob(&l);
             self.right.track_blob(&r);
+            (l.window_px, r.window_px) = (pair.left.window_px, pair.right.window_px);
             (pair.left, pair.right) = (l, r);
             self.pairs_replaced += 1;
         }

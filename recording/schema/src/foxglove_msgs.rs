@@ -117,14 +117,48 @@ pub fn raw_image(
     pixels: &[u8],
     stamp_epoch_ns: u64,
 ) -> RawImage {
+    mono8_image(
+        side,
+        header.width_px,
+        header.height_px,
+        header.stride_bytes,
+        pixels,
+        stamp_epoch_ns,
+    )
+}
+
+/// A mono8 image of camera `side` as `foxglove.RawImage` (rows `stride_bytes` apart): a
+/// frame's image as captured ([`raw_image`]) or made smaller for a viewer.
+pub fn mono8_image(
+    side: Side,
+    width_px: u32,
+    height_px: u32,
+    stride_bytes: u32,
+    pixels: &[u8],
+    stamp_epoch_ns: u64,
+) -> RawImage {
     RawImage {
         timestamp: Some(timestamp(stamp_epoch_ns)),
         frame_id: side.frame_id().to_owned(),
-        width: header.width_px,
-        height: header.height_px,
+        width: width_px,
+        height: height_px,
         encoding: "mono8".to_owned(),
-        step: header.stride_bytes,
+        step: stride_bytes,
         data: prost::bytes::Bytes::copy_from_slice(pixels),
+    }
+}
+
+/// A JPEG of camera `side` as `foxglove.CompressedImage`.
+pub fn jpeg_image(
+    side: Side,
+    jpeg: &[u8],
+    stamp_epoch_ns: u64,
+) -> foxglove::messages::CompressedImage {
+    foxglove::messages::CompressedImage {
+        timestamp: Some(timestamp(stamp_epoch_ns)),
+        frame_id: side.frame_id().to_owned(),
+        data: prost::bytes::Bytes::copy_from_slice(jpeg),
+        format: "jpeg".to_owned(),
     }
 }
 

@@ -157,6 +157,10 @@ pub struct CameraBlobJson {
     pub major_axis_px: f64,
     /// Minor axis length, px.
     pub minor_axis_px: f64,
+    /// The tracking window searched first: u0, v0, u1, v1 (px, end exclusive); all zero
+    /// for the whole image.
+    #[serde(default)]
+    pub window_px: [u16; 4],
 }
 
 impl From<&CameraBlob> for CameraBlobJson {
@@ -174,6 +178,7 @@ impl From<&CameraBlob> for CameraBlobJson {
             orientation_rad: b.orientation_rad,
             major_axis_px: b.major_axis_px,
             minor_axis_px: b.minor_axis_px,
+            window_px: b.window_px,
         }
     }
 }
@@ -193,6 +198,7 @@ impl From<&CameraBlobJson> for CameraBlob {
             orientation_rad: b.orientation_rad,
             major_axis_px: b.major_axis_px,
             minor_axis_px: b.minor_axis_px,
+            window_px: b.window_px,
             ..CameraBlob::default()
         }
     }

@@ -11,6 +11,7 @@
 //!   whose floats read back bit for bit;
 //! - [`foxglove_msgs`]: the camera images as `foxglove.RawImage`, and the robot, arm, cameras
 //!   and target as `foxglove.FrameTransforms` / `SceneUpdate` for the 3D panel;
+//! - [`annotations`]: what segment found, drawn over each image (`foxglove.ImageAnnotations`);
 //! - [`tap`]: one sample in, its MCAP records out, with [`clock`] (monotonic → epoch, one
 //!   offset per run) and [`missed`] (gaps in the publishers' own sequence numbers).
 //!
@@ -18,6 +19,7 @@
 //! job; this crate knows nothing of files or shared memory.
 #![warn(missing_docs)]
 
+pub mod annotations;
 pub mod clock;
 pub mod foxglove_msgs;
 pub mod json;

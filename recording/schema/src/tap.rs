@@ -12,11 +12,31 @@ use momac_types::msg::{
     ProcessStats, RobotTelemetry, Stage, StereoFrameHeader, TargetEstimate, Trace, WorldTruth,
 };
 
+use crate::annotations::OverlayModel;
 use crate::clock::EpochClock;
 use crate::foxglove_msgs::{self, SceneModel, Side};
 use crate::json::{self, MissedJson};
 use crate::missed::MissedCounter;
 use crate::topics::{self, Topic};
+
+/// What a state message brings besides its own record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Derives {
+    /// Nothing.
+    Nothing,
+    /// The frame tree and scene, when due (world truth, estimates).
+    FrameTree,
+    /// Both images' annotations (blob pairs).
+    Annotations,
+}
+
+/// The image topic of a camera.
+pub const fn image_topic(side: Side) -> Topic {
+    match side {
+        Side::Left => topics::LEFT_IMAGE,
+        Side::Right => topics::RIGHT_IMAGE,
+    }
+}
 
 /// One MCAP message ready to be written.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -31,6 +51,16 @@ pub struct Encoded {
     pub publish_time_ns: u64,
     /// The encoded message.
     pub data: Vec<u8>,
+}
+
+impl Encoded {
+    /// The same topic, sequence and times, without the bytes.
+    pub fn clone_without_data(&self) -> Self {
+        Self {
+            data: Vec::new(),
+            ..*self
+        }
+    }
 }
 
 /// A state message the recorder writes as JSON: its topic, its JSON mirror, its own stamp.
@@ -87,11 +117,13 @@ recordable! {
 pub struct Tap {
     clock: EpochClock,
     scene: SceneModel,
+    overlay: OverlayModel,
     missed: MissedCounter,
     world: Option<WorldTruth>,
     estimate: Option<TargetEstimate>,
     telemetry: Option<RobotTelemetry>,
     tf_period_ns: u64,
+    annotation_downscale: u32,
     last_tf_ns: Option<u64>,
 }
 
@@ -103,13 +135,22 @@ impl Tap {
         Self {
             clock,
             scene: SceneModel::new(config),
+            overlay: OverlayModel::new(config),
             missed: MissedCounter::new(),
             world: None,
             estimate: None,
             telemetry: None,
             tf_period_ns,
+            annotation_downscale: 1,
             last_tf_ns: None,
         }
+    }
+
+    /// The same tap drawing its image annotations for images shown `downscale` times smaller
+    /// than the cameras' (the live view's `--image-scale`; 1, the recorder's, by default).
+    pub fn with_annotation_downscale(mut self, downscale: u32) -> Self {
+        self.annotation_downscale = downscale.max(1);
+        self
     }
 
     /// The run's clock.
@@ -136,6 +177,33 @@ impl Tap {
         (log, publish)
     }
 
+    /// A state message read, without encoding it: the misses counted and the state the
+    /// derived topics are drawn from (world, estimate, telemetry, phase) updated — what a tap
+    /// that nobody reads (a live view without viewers) still does, so that the first viewer
+    /// sees the current scene. What the message derives.
+    pub fn observe<M: Recordable + 'static>(&mut self, m: &M) -> Derives {
+        self.missed.observe(M::TOPIC.name, m.trace_of());
+        let any = m as &dyn std::any::Any;
+        if let Some(w) = any.downcast_ref::<WorldTruth>() {
+            self.world = Some(*w);
+            Derives::FrameTree
+        } else if let Some(e) = any.downcast_ref::<TargetEstimate>() {
+            self.estimate = Some(*e);
+            self.overlay.observe_estimate(e);
+            Derives::FrameTree
+        } else if let Some(t) = any.downcast_ref::<RobotTelemetry>() {
+            self.telemetry = Some(*t);
+            Derives::Nothing
+        } else if let Some(c) = any.downcast_ref::<ActuatorCommand>() {
+            self.overlay.observe_command(c);
+            Derives::Nothing
+        } else if any.is::<BlobPair>() {
+            Derives::Annotations
+        } else {
+            Derives::Nothing
+        }
+    }
+
     /// A stereo frame read at monotonic `now_ns`: the left and right images and the header,
     /// in that order (replay pairs them by this order).
     pub fn frame(
@@ -145,37 +213,37 @@ impl Tap {
         right: &[u8],
         now_ns: u64,
     ) -> [Encoded; 3] {
+        let head = self.frame_header(header, now_ns);
+        let image = |side: Side, px: &[u8]| -> Encoded {
+            let img: RawImage = foxglove_msgs::raw_image(header, side, px, head.publish_time_ns);
+            Encoded {
+                topic: image_topic(side),
+                data: foxglove_msgs::encode(&img),
+                ..head.clone_without_data()
+            }
+        };
+        [image(Side::Left, left), image(Side::Right, right), head]
+    }
+
+    /// The header record of a stereo frame read at monotonic `now_ns` (its misses counted):
+    /// what a tap that does not keep every image (the live view) writes for every frame. Its
+    /// times are the images' too.
+    pub fn frame_header(&mut self, header: &StereoFrameHeader, now_ns: u64) -> Encoded {
         self.missed
             .observe(topics::STEREO_FRAME.name, &header.trace);
         let (log, publish) = self.times(header.capture_ns(), now_ns);
-        let seq = header.trace.publish_seq;
-        let image = |topic: Topic, side: Side, px: &[u8]| -> Encoded {
-            let img: RawImage = foxglove_msgs::raw_image(header, side, px, publish);
-            Encoded {
-                topic,
-                sequence: seq,
-                log_time_ns: log,
-                publish_time_ns: publish,
-                data: foxglove_msgs::encode(&img),
-            }
-        };
-        [
-            image(topics::LEFT_IMAGE, Side::Left, left),
-            image(topics::RIGHT_IMAGE, Side::Right, right),
-            Encoded {
-                topic: topics::STEREO_FRAME,
-                sequence: seq,
-                log_time_ns: log,
-                publish_time_ns: publish,
-                data: json::to_bytes(&json::StereoFrameJson::from(header)),
-            },
-        ]
+        Encoded {
+            topic: topics::STEREO_FRAME,
+            sequence: header.trace.publish_seq,
+            log_time_ns: log,
+            publish_time_ns: publish,
+            data: json::to_bytes(&json::StereoFrameJson::from(header)),
+        }
     }
 
     /// A state message read at monotonic `now_ns`: its record, and the frame tree and scene
     /// when a world truth or estimate makes them due.
     pub fn message<M: Recordable + 'static>(&mut self, m: &M, now_ns: u64, out: &mut Vec<Encoded>) {
-        self.missed.observe(M::TOPIC.name, m.trace_of());
         let (log, publish) = self.times(m.stamp_ns(), now_ns);
         out.push(Encoded {
             topic: M::TOPIC,
@@ -184,16 +252,16 @@ impl Tap {
             publish_time_ns: publish,
             data: m.json(),
         });
-        let any = m as &dyn std::any::Any;
-        if let Some(w) = any.downcast_ref::<WorldTruth>() {
-            self.world = Some(*w);
-        } else if let Some(e) = any.downcast_ref::<TargetEstimate>() {
-            self.estimate = Some(*e);
-        } else {
-            if let Some(t) = any.downcast_ref::<RobotTelemetry>() {
-                self.telemetry = Some(*t);
+        match self.observe(m) {
+            Derives::Nothing => return,
+            Derives::Annotations => {
+                let any = m as &dyn std::any::Any;
+                if let Some(b) = any.downcast_ref::<BlobPair>() {
+                    out.extend(self.annotations(b, now_ns, self.annotation_downscale));
+                }
+                return;
             }
-            return;
+            Derives::FrameTree => {}
         }
         let due = self
             .last_tf_ns
@@ -230,6 +298,24 @@ impl Tap {
         }
     }
 
+    /// The annotations of both images of the frame `blobs` came from, read at monotonic
+    /// `now_ns`, for images shown `downscale` times smaller (1: as recorded). Stamped with the
+    /// frame's capture instant, as its images are.
+    pub fn annotations(&self, blobs: &BlobPair, now_ns: u64, downscale: u32) -> [Encoded; 2] {
+        let (log, capture) = self.times(blobs.trace.at(Stage::Capture).unwrap_or(0), now_ns);
+        let side = |topic: Topic, side: Side, blob| Encoded {
+            topic,
+            sequence: blobs.trace.publish_seq,
+            log_time_ns: log,
+            publish_time_ns: capture,
+            data: foxglove_msgs::encode(&self.overlay.annotations(blob, side, capture, downscale)),
+        };
+        [
+            side(topics::LEFT_ANNOTATIONS, Side::Left, &blobs.left),
+            side(topics::RIGHT_ANNOTATIONS, Side::Right, &blobs.right),
+        ]
+    }
+
     /// The `/recorder/missed` record at monotonic `now_ns`.
     pub fn missed_report(&self, now_ns: u64) -> Encoded {
         let log = self.clock.epoch_ns(now_ns);
@@ -262,6 +348,10 @@ pub fn channel_specs() -> Vec<momac_recording_file::writer::ChannelSpec> {
                 }
                 n if n == topics::SCENE.name => {
                     let s = foxglove_msgs::schema_of::<fg::SceneUpdate>();
+                    (s.name, s.encoding, s.data)
+                }
+                n if n == topics::LEFT_ANNOTATIONS.name || n == topics::RIGHT_ANNOTATIONS.name => {
+                    let s = foxglove_msgs::schema_of::<fg::ImageAnnotations>();
                     (s.name, s.encoding, s.data)
                 }
                 _ => (

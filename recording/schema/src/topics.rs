@@ -74,6 +74,12 @@ pub const RIGHT_IMAGE: Topic = proto(
     "foxglove.RawImage",
     msg::frame::CHANNEL.service,
 );
+/// What segment found in the left image, drawn over it (`foxglove.ImageAnnotations`).
+pub const LEFT_ANNOTATIONS: Topic =
+    proto("/camera/left/annotations", "foxglove.ImageAnnotations", "");
+/// What segment found in the right image.
+pub const RIGHT_ANNOTATIONS: Topic =
+    proto("/camera/right/annotations", "foxglove.ImageAnnotations", "");
 /// The stereo frame's header (sequence, capture instant, size, source).
 pub const STEREO_FRAME: Topic = json(
     "/stereo/frame",
@@ -158,7 +164,7 @@ pub const FRAME: momac_recording_file::frames::FrameTopics<'static> =
     };
 
 /// Every topic, in the order the recorder registers them.
-pub const ALL: [Topic; 16] = [
+pub const ALL: [Topic; 18] = [
     LEFT_IMAGE,
     RIGHT_IMAGE,
     STEREO_FRAME,
@@ -174,6 +180,8 @@ pub const ALL: [Topic; 16] = [
     CONFIG_STATUS,
     TF,
     SCENE,
+    LEFT_ANNOTATIONS,
+    RIGHT_ANNOTATIONS,
     MISSED,
 ];
 

@@ -47,12 +47,23 @@ pub struct CameraBlob {
     pub major_axis_px: f64,
     /// Semi-minor axis of the equivalent ellipse `2√λ2`, px.
     pub minor_axis_px: f64,
+    /// The tracking window this image was searched in first: first column, first row, one
+    /// past the last column, one past the last row, px; all zero when the whole image was
+    /// (nothing tracked yet). Set whether or not the target was seen: what a viewer draws.
+    pub window_px: [u16; 4],
 }
 
 impl CameraBlob {
     /// Whether the target was seen.
     pub fn is_seen(&self) -> bool {
         self.seen != 0
+    }
+
+    /// The tracking window searched first (columns `u0..u1`, rows `v0..v1`), `None` when the
+    /// whole image was.
+    pub fn window(&self) -> Option<[u16; 4]> {
+        let [u0, v0, u1, v1] = self.window_px;
+        (u1 > u0 && v1 > v0).then_some(self.window_px)
     }
 
     /// Major over minor axis (1 for a disc; large for an elongated target); `None` when not

@@ -48,14 +48,14 @@ pub const STATE_QOS: ChannelQos = ChannelQos {
 };
 
 /// QoS for stereo frames (≈ 600 KiB each at 2×640×480): no history (a late subscriber wants the
-/// next frame, not an old one), a queue of two, three subscribers (segment, recorder, one spare
-/// for tools): `3 × (2 + 1) + 0 + 1 = 10` samples ≈ 6 MiB of `/dev/shm`.
+/// next frame, not an old one), a queue of two, four subscribers (segment, recorder, live, one
+/// spare for tools): `4 × (2 + 1) + 0 + 1 = 13` samples ≈ 7.6 MiB of `/dev/shm`.
 pub const FRAME_QOS: ChannelQos = ChannelQos {
     history_size: 0,
     subscriber_max_buffer_size: 2,
     subscriber_max_borrowed_samples: 1,
     publisher_max_loaned_samples: 1,
-    max_subscribers: 3,
+    max_subscribers: 4,
     max_publishers: 1,
     enable_safe_overflow: true,
 };

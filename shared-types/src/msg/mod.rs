@@ -157,9 +157,9 @@ mod tests {
     fn messages_stay_small() {
         // The shared-memory budget of docs/ARCHITECTURE.md counts ≤ 256 B a state sample, and
         // 384 B for the world truth (sim's whole scene: the target and up to 4 distractors),
-        // 288 B for a config status (its key, value and a refusal's reason as text; rare).
+        // 272 B for a blob pair (the tracking windows), 288 B for a config status (its key, value and a refusal's reason as text; rare).
         for (name, size, budget) in [
-            ("BlobPair", std::mem::size_of::<BlobPair>(), 256),
+            ("BlobPair", std::mem::size_of::<BlobPair>(), 272),
             ("TargetEstimate", std::mem::size_of::<TargetEstimate>(), 256),
             (
                 "ActuatorCommand",

@@ -50,9 +50,9 @@ pub fn binary(name: &str) -> PathBuf {
         cmd.current_dir(workspace())
             .args(["build", "--quiet"])
             .args(PROCESS_BINARIES.iter().flat_map(|b| ["-p", b]))
-            .args(["-p", "momac-launch", "-p", "momac-cli"])
+            .args(["-p", "momac-launch", "-p", "momac-cli", "-p", "momac-live"])
             .args(PROCESS_BINARIES.iter().flat_map(|b| ["--bin", b]))
-            .args(["--bin", "launch", "--bin", "momac"])
+            .args(["--bin", "launch", "--bin", "momac", "--bin", "live"])
             .env("CARGO_TARGET_DIR", &target_dir);
         if release {
             cmd.arg("--release");

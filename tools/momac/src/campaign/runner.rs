@@ -132,8 +132,15 @@ impl Runner {
                 cmd.env_remove(k);
             }
         }
+        // No live view: runs go on side by side, and nobody watches a campaign's runs.
         cmd.arg(&launch_file)
-            .args(["--no-status", "--no-build", "--iox-prefix", &prefix])
+            .args([
+                "--no-status",
+                "--no-build",
+                "--no-live",
+                "--iox-prefix",
+                &prefix,
+            ])
             .arg("--iox-root")
             .arg(&iox_root)
             .arg("--session-dir")

@@ -1,0 +1,244 @@
+//! The live view end to end: the real pipeline in simulation with `live`, and an independent
+//! Foxglove client (tests/python/foxglove_live.py: the protocol from its description,
+//! protobuf decoded with the advertised descriptors, JSON validated against the advertised
+//! schemas) watching, hostile, stalled, tuning and stopping.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use common::{Launch, Run, workspace};
+use momac_recording_schema::topics;
+
+/// A free TCP port on loopback (bound, read, released: another test could take it in
+/// between, which would fail this one loudly, not silently).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// The closed loop with the recorder and `live` on `port` (with `live_args`), sim on
+/// `scenario`, in the run's prefix, pty and session folder.
+fn launch_file(run: &Run, port: u16, live_args: &[&str], scenario: &str) -> PathBuf {
+    let live_args = live_args
+        .iter()
+        .map(|a| format!("{a:?}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let scenario = workspace().join(scenario);
+    let text = format!(
+        r#"[run]
+name = "live"
+session_dir = "{sessions}"
+iox_prefix = "{prefix}"
+heartbeat_period_ms = 200
+stop_grace_ms = 3000
+
+[defaults]
+config = "{config}"
+restart = "on-failure"
+health_timeout_ms = 3000
+
+[[process]]
+name = "recorder"
+binary = "recorder"
+restart = "always"
+
+[[process]]
+name = "live"
+binary = "live"
+args = ["--bind", "127.0.0.1:{port}", {live_args}]
+restart = "always"
+
+[[process]]
+name = "sim"
+binary = "sim"
+required = true
+args = ["--port", "{pty}", "--scenario", "{scenario}"]
+
+[[process]]
+name = "bridge"
+binary = "bridge"
+required = true
+args = ["--port", "{pty}"]
+
+[[process]]
+name = "segment"
+binary = "segment"
+required = true
+
+[[process]]
+name = "triangulate"
+binary = "triangulate"
+required = true
+
+[[process]]
+name = "control"
+binary = "control"
+required = true
+
+[[process]]
+name = "capture"
+binary = "capture"
+required = true
+args = ["--source", "sim", "--scenario", "{scenario}"]
+"#,
+        sessions = run.dir.join("sessions").display(),
+        prefix = run.prefix,
+        config = workspace().join("config").display(),
+        pty = run.port().display(),
+        scenario = scenario.display(),
+    );
+    let path = run.dir.join("live.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Whether the client's Python modules are there; in CI they must be.
+fn python_client_available() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import websocket, jsonschema, google.protobuf"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "python3 with websocket-client, jsonschema and protobuf is required in CI (.ci/run)"
+        );
+        eprintln!(
+            "SKIP: python3 with websocket-client, jsonschema and protobuf is not installed \
+             (pip install websocket-client jsonschema protobuf)"
+        );
+    }
+    ok
+}
+
+/// Runs the client; its JSON answer (the test fails with its stderr if it failed).
+fn client(args: &[&str]) -> serde_json::Value {
+    let out = Command::new("python3")
+        .arg(workspace().join("tests/python/foxglove_live.py"))
+        .args(args)
+        .output()
+        .expect("running python3");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "client {args:?} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"))
+}
+
+/// The session folder launch made.
+fn session(run: &Run) -> PathBuf {
+    std::fs::read_dir(run.dir.join("sessions"))
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .find(|p| p.is_dir())
+        .expect("a session folder")
+}
+
+fn report(session: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(session.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_viewer_sees_every_recorded_topic_and_hostile_or_stalled_ones_change_nothing() {
+    if !python_client_available() {
+        return;
+    }
+    let run = Run::new("live-watch");
+    let port = free_port();
+    let file = launch_file(&run, port, &[], "config/scenarios/static-1500-ahead.toml");
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    launch.wait_for_log("capture: up", Duration::from_secs(60));
+    let url = format!("ws://127.0.0.1:{port}");
+
+    // Every topic of the recording, with the recording's schema name.
+    let expect: serde_json::Map<String, serde_json::Value> = topics::ALL
+        .iter()
+        .map(|t| (t.name.to_owned(), t.schema_name.into()))
+        .collect();
+    let expect_file = run.dir.join("expect.json");
+    std::fs::write(&expect_file, serde_json::to_string(&expect).unwrap()).unwrap();
+    let watch = client(&[
+        "watch",
+        "--url",
+        &url,
+        "--expect",
+        expect_file.to_str().unwrap(),
+        "--seconds",
+        "3",
+    ]);
+    eprintln!("live view: {watch}");
+    assert_eq!(
+        watch["capabilities"],
+        serde_json::json!([]),
+        "watch only by default"
+    );
+    assert_eq!(watch["services"], serde_json::json!([]));
+    assert!(watch["advertised"].as_u64().unwrap() >= topics::ALL.len() as u64);
+    let image = &watch["image"];
+    assert_eq!(
+        (image["width"].as_u64(), image["height"].as_u64()),
+        (Some(640), Some(480))
+    );
+    assert_eq!(
+        image["max_px"].as_u64(),
+        Some(255),
+        "the LED saturates: {image}"
+    );
+    // 10 Hz for 3 s, give or take the edges and a loaded machine.
+    let images = watch["counts"]["/camera/left/image"].as_u64().unwrap();
+    assert!(
+        (15..=35).contains(&images),
+        "{images} images in 3 s at 10 Hz"
+    );
+    assert!(watch["estimates_valid"].as_u64().unwrap() > 0);
+    let annotations = &watch["annotations"];
+    assert!(
+        annotations["texts"][0].as_str().unwrap().contains("d_T"),
+        "{annotations}"
+    );
+    eprintln!(
+        "live latency, capture stamp → client, p50 {:.1} ms, p99 {:.1} ms over {} images; JPEG {} B",
+        watch["latency_ms_p50"].as_f64().unwrap(),
+        watch["latency_ms_p99"].as_f64().unwrap(),
+        watch["latency_samples"],
+        watch["jpeg_bytes_median"]
+    );
+
+    // Hostile and stalled clients.
+    let hostile = client(&["hostile", "--url", &url]);
+    assert!(hostile["advertised_after"].as_u64().unwrap() >= topics::ALL.len() as u64);
+    let stall = client(&["stall", "--url", &url, "--seconds", "4"]);
+    assert_eq!(stall["stalled_s"].as_f64(), Some(4.0));
+
+    let code = launch.wait(Duration::from_secs(120));
+    let session = session(&run);
+    let report = report(&session);
+    assert_eq!(code, Some(0), "{}\n{}", launch.log(), launch.out());
+    assert_eq!(report["run"]["reason"], "gripped", "{}", report["run"]);
+    for p in report["processes"].as_array().unwrap() {
+        assert_eq!(p["restarts"].as_u64(), Some(0), "{p}");
+    }
+    let recorder = report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "recorder")
+        .unwrap();
+    assert_eq!(recorder["usage"]["dropped"].as_u64(), Some(0), "{recorder}");
+    // The garbage client sent thousands of bad messages: its complaints are logged once.
+    let live_log = std::fs::read_to_string(session.join("logs/live.log")).unwrap();
+    let complaints = live_log.matches("Invalid message from").count();
+    assert!(
+        (1..=6).contains(&complaints),
+        "{complaints} complaint lines in the live log"
+    );
+}
