@@ -1,10 +1,11 @@
 //! The serial connection's life around the [`Link`]: the port opening, failing to open,
 //! vanishing and being reopened with [`Backoff`]; its read watch paused while a frame is
-//! crossing the line; the link's own timers; and the command latency the bridge reports.
+//! crossing the line; the link's own timers; the operator's hold ([`OperatorHold`]) carried
+//! out on the link; and the command latency the bridge reports.
 //!
 //! Sans-IO like [`crate::link`]: the caller (the `bridge` process) tells a [`Connection`] what
 //! happened — the port opened or would not, bytes were read, a frame was written, the port
-//! failed, time passed, a command arrived — and carries out what it asks for: the
+//! failed, time passed, a command or an operator request arrived — and carries out what it asks for: the
 //! [`PortAction`]s ([`Connection::poll_action`]), the frames to write
 //! ([`Connection::next_frame`]) and one timer at [`Connection::next_deadline_ns`]. What it
 //! should log, count or publish comes out as [`ConnectionEvent`]s. No port, no clock, no
@@ -14,9 +15,10 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use momac_types::config::{ControllerConfig, RobotConfig, SerialConfig};
-use momac_types::msg::{ActuatorCommand, Stage, Trace};
+use momac_types::msg::{ActuatorCommand, OperatorRequest, Stage, Trace};
 
 use crate::backoff::Backoff;
+use crate::hold::{Obeyed, OperatorEvent, OperatorHold};
 use crate::link::{Link, LinkConfig, LinkCounters, LinkEvent, OutFrame};
 
 /// A frame in progress needs at least this many more bytes for the bridge to stop watching
@@ -45,6 +47,9 @@ pub enum PortAction {
 pub enum ConnectionEvent {
     /// Something the link reported ([`LinkEvent::Telemetry`] carries the command latency).
     Link(LinkEvent),
+    /// What an operator request decided (already carried out on the link); write
+    /// [`OperatorEvent::to_persist`] to the hold file.
+    Operator(OperatorEvent),
     /// The port opened; the link is handshaking.
     Opened {
         /// Failed attempts before this one.
@@ -108,6 +113,7 @@ enum PortState {
 /// The serial connection: the [`Link`] and the life of the port under it.
 pub struct Connection {
     link: Link,
+    operator: OperatorHold,
     backoff: Backoff,
     byte_ns: u64,
     port: PortState,
@@ -133,6 +139,7 @@ impl Connection {
         };
         Self {
             link: Link::new(config, robot, controller),
+            operator: OperatorHold::default(),
             backoff: Backoff::new(serial.reconnect_min, serial.reconnect_max),
             byte_ns: serial.byte_time().as_nanos() as u64,
             port: PortState::Closed {
@@ -149,6 +156,39 @@ impl Connection {
     /// The link (its state, counters, decode counts).
     pub fn link(&self) -> &Link {
         &self.link
+    }
+
+    /// The operator's decisions so far (the hold in force).
+    pub fn operator(&self) -> &OperatorHold {
+        &self.operator
+    }
+
+    /// Starts from the operator request a previous bridge obeyed (the hold file), before
+    /// anything else happens: a Stop holds the robot from its first session on.
+    pub fn restore_operator(&mut self, last: Option<Obeyed>, now_ns: u64) {
+        self.operator = OperatorHold::new(last);
+        if let Some(&by) = self.operator.held_by() {
+            self.link.hold(now_ns);
+            self.events
+                .push_back(ConnectionEvent::Operator(OperatorEvent::Held {
+                    by,
+                    restored: true,
+                }));
+        }
+    }
+
+    /// An operator request arrived at `now_ns`: a Stop holds the robot (its Stop frame is the
+    /// next frame written), a Resume releases it.
+    pub fn operator_request(&mut self, req: &OperatorRequest, now_ns: u64) {
+        let mut event = self.operator.request(req, now_ns);
+        match &mut event {
+            OperatorEvent::Held { .. } => self.link.hold(now_ns),
+            OperatorEvent::Released {
+                commands_ignored, ..
+            } => *commands_ignored = self.link.release(),
+            _ => {}
+        }
+        self.events.push_back(ConnectionEvent::Operator(event));
     }
 
     /// The link's counters.

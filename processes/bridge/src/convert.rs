@@ -124,7 +124,8 @@ pub fn law_configs(controller: &ControllerConfig, law: JointLaw) -> [LawConfig; 
 }
 
 /// The `robot/telemetry` message for a telemetry frame received at `received_ns`, carrying
-/// the trace of the last command the robot acknowledged.
+/// the trace of the last command the robot acknowledged, the bridge's watchdog Stop and the
+/// operator's hold.
 pub fn telemetry(
     t: &Telemetry,
     telemetry_seq: u16,
@@ -132,6 +133,7 @@ pub fn telemetry(
     firmware_time_us: u64,
     acked_trace: Trace,
     bridge_stop: bool,
+    operator_hold: bool,
 ) -> RobotTelemetry {
     let mut wd = 0;
     if t.watchdog & watchdog_bits::FIRMWARE_TRIPPED != 0 {
@@ -155,7 +157,7 @@ pub fn telemetry(
         }),
         servo_pulse_us: t.servo_pulse_us,
         watchdog: wd,
-        operator_hold: 0, // the bridge process sets it while the operator holds the robot
+        operator_hold: u8::from(operator_hold),
     }
 }
 

@@ -12,6 +12,8 @@
 //! - [`connection`]: the port's life around the link, sans I/O — opening, losing and
 //!   reopening it with backoff, pausing its read watch while a frame crosses the line, the
 //!   link's timers, the command latency;
+//! - [`hold`]: the operator's Stop and Resume — their order, and the session file that makes
+//!   a hold outlive a restarted bridge;
 //! - [`backoff`]: reopening a lost port without a busy loop.
 //!
 //! ```
@@ -34,5 +36,6 @@
 pub mod backoff;
 pub mod connection;
 pub mod convert;
+pub mod hold;
 pub mod link;
 pub mod port;

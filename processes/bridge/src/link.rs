@@ -1,6 +1,7 @@
 //! The PC end of the serial protocol, without the port: handshake, sequence numbers, the
 //! acknowledgement bookkeeping that makes the command → ack round trip measurable, the law
-//! set-up, and the watchdog that stops the robot when control goes quiet.
+//! set-up, the watchdog that stops the robot when control goes quiet, and the operator's hold
+//! (Stop now, control ignored until released).
 //!
 //! Sans-IO (like quinn-proto): the caller feeds it what happened — a command from control,
 //! bytes from the port, the port opening or vanishing, the time — and drains the frames it
@@ -56,7 +57,7 @@ pub enum FrameKind {
     SetLaw,
     /// An actuator command from control.
     Command,
-    /// A Stop (from control or from the watchdog).
+    /// A Stop (from control, the watchdog or the operator's hold).
     Stop,
     /// A ping.
     Ping,
@@ -131,6 +132,9 @@ pub enum LinkEvent {
     },
     /// Control is back after a watchdog Stop.
     WatchdogCleared,
+    /// The operator holds the robot and control sent a command: ignored (and counted), as
+    /// every command until the Resume; reported once per hold.
+    CommandsIgnored,
     /// A frame from the robot did not decode (line noise, a truncated frame): skipped and
     /// counted; the decoder resynchronises on the next delimiter.
     BadFrame(DecodeError),
@@ -145,6 +149,10 @@ pub struct LinkCounters {
     pub commands_dropped: u64,
     /// Stops the watchdog sent (each resend counted).
     pub watchdog_stops: u64,
+    /// Commands from control ignored because the operator held the robot.
+    pub commands_held: u64,
+    /// Stops sent while the operator held the robot (each resend counted).
+    pub hold_stops: u64,
     /// Frames the robot acknowledged.
     pub acked: u64,
     /// Frames the robot refused.
@@ -153,6 +161,15 @@ pub struct LinkCounters {
     pub hellos: u64,
     /// Robot resets noticed.
     pub robot_resets: u64,
+}
+
+/// The operator's hold in force on the link.
+#[derive(Debug, Clone, Copy, Default)]
+struct Hold {
+    /// When its Stop was last sent (`None`: not yet on this port's session).
+    stop_sent_ns: Option<u64>,
+    /// Control's commands ignored since it began.
+    commands_ignored: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -182,6 +199,8 @@ pub struct Link {
     up_since_ns: u64,
     /// The watchdog's Stop is in force; when it was last sent.
     watchdog_stop_ns: Option<u64>,
+    /// The operator holds the robot ([`Link::hold`]).
+    hold: Option<Hold>,
     acked_trace: Trace,
     last_firmware_us: Option<u32>,
     firmware_epoch_us: u64,
@@ -204,6 +223,7 @@ impl Link {
             last_command: None,
             up_since_ns: 0,
             watchdog_stop_ns: None,
+            hold: None,
             acked_trace: Trace::default(),
             last_firmware_us: None,
             firmware_epoch_us: 0,
@@ -231,6 +251,42 @@ impl Link {
         self.watchdog_stop_ns.is_some()
     }
 
+    /// Whether the operator holds the robot.
+    pub fn is_held(&self) -> bool {
+        self.hold.is_some()
+    }
+
+    /// The operator holds the robot from `now_ns`: its Stop goes out at once (first in line:
+    /// commands not yet written are dropped) — or right after the handshake when the link is
+    /// not up — and again every `command_timeout` while held, which keeps the wheels stopped
+    /// and the firmware's own watchdog fed. Control's commands are ignored until
+    /// [`Link::release`]; the bridge's watchdog rests meanwhile (the hold's Stops do its work).
+    /// Holding again while held changes nothing.
+    pub fn hold(&mut self, now_ns: u64) {
+        if self.hold.is_some() {
+            return;
+        }
+        self.hold = Some(Hold::default());
+        self.out.retain(|f| f.kind != FrameKind::Command);
+        if self.state == LinkState::Up {
+            self.hold_stop(now_ns);
+        }
+    }
+
+    /// The operator released the robot: control's next fresh command goes through. Returns how
+    /// many of control's commands the hold ignored (0 if there was no hold).
+    pub fn release(&mut self) -> u64 {
+        self.hold.take().map_or(0, |h| h.commands_ignored)
+    }
+
+    fn hold_stop(&mut self, now_ns: u64) {
+        if let Some(h) = &mut self.hold {
+            h.stop_sent_ns = Some(now_ns);
+            self.counters.hold_stops += 1;
+            self.queue(ToRobot::Stop, FrameKind::Stop, Trace::default());
+        }
+    }
+
     /// The port opened: handshake.
     pub fn port_opened(&mut self, now_ns: u64) {
         // Whatever half frame was in the decoder belongs to the old port.
@@ -249,6 +305,9 @@ impl Link {
     }
 
     fn hello(&mut self, now_ns: u64) {
+        if let Some(h) = &mut self.hold {
+            h.stop_sent_ns = None; // the new session gets its Stop once agreed
+        }
         self.state = LinkState::Handshaking {
             hello_sent_ns: now_ns,
         };
@@ -323,6 +382,16 @@ impl Link {
         if self.watchdog_stop_ns.take().is_some() {
             events(LinkEvent::WatchdogCleared);
         }
+        // A held robot ignores control, but control is alive: the command still counts as
+        // fresh for the watchdog once the hold ends.
+        if let Some(h) = &mut self.hold {
+            h.commands_ignored += 1;
+            self.counters.commands_held += 1;
+            if h.commands_ignored == 1 {
+                events(LinkEvent::CommandsIgnored);
+            }
+            return;
+        }
         if self.state != LinkState::Up {
             self.counters.commands_dropped += 1;
             return;
@@ -358,6 +427,14 @@ impl Link {
             }
             LinkState::Up => {
                 let timeout = self.config.command_timeout.as_nanos() as u64;
+                if let Some(h) = self.hold {
+                    if h.stop_sent_ns
+                        .is_none_or(|t| now_ns.saturating_sub(t) >= timeout)
+                    {
+                        self.hold_stop(now_ns);
+                    }
+                    return;
+                }
                 let last = self
                     .last_command
                     .map_or(self.up_since_ns, |(_, t)| t.max(self.up_since_ns));
@@ -392,6 +469,9 @@ impl Link {
             }
             LinkState::Up => {
                 let timeout = self.config.command_timeout.as_nanos() as u64;
+                if let Some(h) = self.hold {
+                    return Some(h.stop_sent_ns.unwrap_or(self.up_since_ns) + timeout);
+                }
                 Some(match self.watchdog_stop_ns {
                     Some(t) => t + timeout,
                     None => {
@@ -446,6 +526,9 @@ impl Link {
                     for cfg in law_configs(&self.controller, self.law) {
                         self.queue(ToRobot::SetLaw(cfg), FrameKind::SetLaw, Trace::default());
                     }
+                    // A new session starts stopped anyway; the Stop says so explicitly and
+                    // starts the hold's period.
+                    self.hold_stop(now_ns);
                     events(LinkEvent::Up { firmware_id });
                 }
             }
@@ -501,6 +584,7 @@ impl Link {
                     fw_us,
                     self.acked_trace,
                     self.watchdog_stopped(),
+                    self.is_held(),
                 )));
             }
             // The bridge measures round trips with Acks; a Pong answers a ping from a tool.

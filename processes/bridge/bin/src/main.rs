@@ -1,6 +1,8 @@
 //! `bridge`: the only process that touches the robot. Subscribes to `control/command`, writes
 //! each command to the serial line as soon as it arrives, publishes `robot/telemetry` from what
-//! the robot reports, stops the robot when control goes quiet, and survives the port vanishing.
+//! the robot reports, stops the robot when control goes quiet, obeys the operator's Stop and
+//! Resume (`operator/request`; the hold kept in the session folder outlives a restart), and
+//! survives the port vanishing.
 //!
 //! Exit codes: 0 clean stop (SIGINT/SIGTERM), 2 bad configuration or arguments, 1 runtime failure.
 
@@ -11,6 +13,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 use momac_bridge::connection::{Connection, ConnectionEvent, PortAction};
+use momac_bridge::hold::{HoldFile, OperatorEvent};
 use momac_bridge::link::{FrameKind, LinkEvent};
 use momac_bridge::port::Port;
 use momac_harness::{
@@ -18,8 +21,8 @@ use momac_harness::{
     Stats, Token, Wake,
 };
 use momac_types::config::{self, ConfigError};
-use momac_types::display::latency_summary_ms;
-use momac_types::msg::{ActuatorCommand, RobotTelemetry, Stage};
+use momac_types::display::{latency_summary_ms, ns_ms_or_secs};
+use momac_types::msg::{ActuatorCommand, OperatorRequest, RobotTelemetry, Stage};
 use tracing::{debug, info, warn};
 
 /// The bridge between control and the robot's serial line.
@@ -60,13 +63,16 @@ fn main() -> ExitCode {
 }
 
 fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
+    let hold_file = opts.session.as_deref().map(HoldFile::in_session);
     let process = Process::start(opts)?;
     let commands = process.subscriber::<ActuatorCommand>()?;
+    let requests = process.subscriber::<OperatorRequest>()?;
     let telemetry = process.publisher::<RobotTelemetry>()?;
     let stats = process.stats();
     let figures = Figures::new(stats);
     let mut lp = process.event_loop();
     let command_token = lp.watch(&commands, None);
+    let request_token = lp.watch(&requests, None);
     let mut conn = Connection::new(
         &s.serial,
         s.timing.command_timeout(),
@@ -74,6 +80,21 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         &s.controller,
         lp.now_ns(),
     );
+    match &hold_file {
+        Some(file) => {
+            let restored = file.restore();
+            if let Some(e) = restored.problem {
+                stats.count_error();
+                warn!("bridge: {e}; holding the robot stopped until a Resume");
+            }
+            conn.restore_operator(restored.last, lp.now_ns());
+        }
+        None => info!(
+            "bridge: no session folder (--session): an operator's hold lasts as long as this bridge"
+        ),
+    }
+    // A request sent while no bridge ran (history) waits in the queue without a wake.
+    requests.drain(|r| conn.operator_request(r, lp.now_ns()));
     let mut serial = Serial::new(s.serial.port.clone(), s.serial.baud);
     // The first open attempt is due now: the first wake makes it.
     let mut timer = Deadline::default();
@@ -95,6 +116,9 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                     conn.command(&cmd, now);
                 }
             }
+            Wake::Message(t) if t == request_token => {
+                requests.drain(|r| conn.operator_request(r, now));
+            }
             Wake::Readable(t) if serial.watches(t) => serial.read(&mut conn, lp),
             Wake::Hangup(t) if serial.watches(t) => {
                 conn.port_lost(format_args!("{}: hung up", serial.path.display()), now);
@@ -106,6 +130,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         serial.carry_out(&mut conn, lp);
         serial.write(&mut conn, lp, &figures);
         serial.carry_out(&mut conn, lp);
+        // After the writes: the operator's Stop is on its way before its file is written.
         while let Some(event) = conn.poll_event() {
             report(
                 event,
@@ -113,6 +138,8 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
                 &figures,
                 s.timing.command_timeout(),
                 &s.serial,
+                hold_file.as_ref(),
+                now,
             );
         }
         timer.set(lp, conn.next_deadline_ns());
@@ -121,9 +148,10 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let exit = exit.context("bridge: event loop")?;
     let c = conn.counters();
     info!(
-        "bridge: stopping ({exit:?}): {} commands sent, {} dropped while down, {} acked, {} watchdog stops, {} bad frames",
+        "bridge: stopping ({exit:?}): {} commands sent, {} dropped while down, {} ignored while held by the operator, {} acked, {} watchdog stops, {} bad frames",
         c.commands_sent,
         c.commands_dropped,
+        c.commands_held,
         c.acked,
         c.watchdog_stops,
         conn.link().decode_counts().bad_frames(),
@@ -271,16 +299,27 @@ impl Serial {
     }
 }
 
-/// Logs, counts or publishes what the connection reports.
+/// Logs, counts, publishes or persists what the connection reports.
 fn report(
     event: ConnectionEvent,
     telemetry: &momac_harness::Pub<RobotTelemetry>,
     f: &Figures<'_>,
     command_timeout: Duration,
     serial: &config::SerialConfig,
+    hold_file: Option<&HoldFile>,
+    now_ns: u64,
 ) {
     let stats = f.stats;
     match event {
+        ConnectionEvent::Operator(e) => {
+            if let (Some(file), Some(obeyed)) = (hold_file, e.to_persist())
+                && let Err(e) = file.save(obeyed)
+            {
+                stats.count_error();
+                warn!("bridge: {e}; a restarted bridge would not know it");
+            }
+            report_operator(e, now_ns, hold_file);
+        }
         ConnectionEvent::Opened {
             failed_attempts,
             down_ms,
@@ -351,9 +390,53 @@ fn report(
         ConnectionEvent::Link(LinkEvent::WatchdogCleared) => {
             info!("bridge: commands are back; watchdog cleared")
         }
+        ConnectionEvent::Link(LinkEvent::CommandsIgnored) => {
+            info!(
+                "bridge: held by the operator: control's commands are ignored (counted) until a Resume"
+            )
+        }
         ConnectionEvent::Link(LinkEvent::BadFrame(e)) => {
             debug!("bridge: skipped a bad frame from the robot: {e}");
             stats.count_error();
         }
+    }
+}
+
+/// Logs what an operator request decided.
+fn report_operator(event: OperatorEvent, now_ns: u64, hold_file: Option<&HoldFile>) {
+    let ago = |stamp_ns: u64| ns_ms_or_secs(now_ns.saturating_sub(stamp_ns));
+    match event {
+        OperatorEvent::Held {
+            by,
+            restored: false,
+        } => {
+            warn!("bridge: operator {by}: robot stopped; control's commands ignored until a Resume")
+        }
+        OperatorEvent::Held { by, restored: true } => warn!(
+            "bridge: the operator's hold is in force ({}: {by}, asked {} ago): the robot stays stopped until a Resume",
+            hold_file.map_or_else(Default::default, |f| f.path().display().to_string()),
+            ago(by.stamp_ns),
+        ),
+        OperatorEvent::Released {
+            by,
+            held_ns,
+            commands_ignored,
+        } => info!(
+            "bridge: operator {by}: released after {} held ({commands_ignored} commands ignored); control drives again",
+            ns_ms_or_secs(held_ns),
+        ),
+        OperatorEvent::Repeated(by) => debug!("bridge: operator {by}: already in force"),
+        OperatorEvent::Stale {
+            request_id,
+            in_force,
+            ..
+        } => debug!("bridge: operator request {request_id} is not newer than {in_force}: ignored"),
+        OperatorEvent::UnknownAction {
+            code,
+            request_id,
+            source,
+        } => warn!(
+            "bridge: operator request {request_id} (source code {source}) has action code {code}, which this build does not know: ignored"
+        ),
     }
 }
