@@ -7,7 +7,9 @@
 //! - `momac recover`: makes recordings a crash cut short whole again;
 //! - `momac report`: a recorded session's HTML report;
 //! - `momac replay --check`: re-runs the vision stages on a recording and diffs their
-//!   estimates against the recorded ones.
+//!   estimates against the recorded ones;
+//! - `momac stop` / `momac resume`: the operator's stop and resume of a running robot, through
+//!   bridge (acknowledged by its telemetry).
 //!
 //! Exit codes (the harness's policy): 0 done, 2 bad arguments or input that cannot be used (too
 //! few usable calibration pairs, no images, a build without OpenCV), 1 a failure while running.
@@ -15,9 +17,11 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use momac_types::msg::OperatorAction;
 
 mod calibrate;
 mod campaign;
+mod operator;
 mod recover;
 mod replay;
 mod report;
@@ -47,6 +51,11 @@ enum Command {
     /// Check a recording: re-run segment and triangulate on its frames and diff the
     /// estimates against the recorded ones.
     Replay(replay::Args),
+    /// Stop the robot now and hold it stopped (control's commands ignored) until
+    /// `momac resume`; waits for bridge's telemetry to show the hold.
+    Stop(operator::Args),
+    /// Let control drive the robot again after `momac stop` (or the live view's stop).
+    Resume(operator::Args),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +66,8 @@ fn main() -> ExitCode {
         Command::Recover(args) => recover::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Stop(args) => operator::run(OperatorAction::Stop, &args),
+        Command::Resume(args) => operator::run(OperatorAction::Resume, &args),
     };
     momac_harness::exit("momac", outcome)
 }
