@@ -9,8 +9,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
+use common::stopping::{assert_stopped_in_time, at_rest, platform_speed_mm_s};
 use common::{Launch, Run, workspace};
 use momac_recording_schema::topics;
+use momac_types::msg::{OperatorAction, OperatorRequest, RequestSource, WorldTruth};
 
 /// A free TCP port on loopback (bound, read, released: another test could take it in
 /// between, which would fail this one loudly, not silently).
@@ -241,4 +243,136 @@ fn a_viewer_sees_every_recorded_topic_and_hostile_or_stalled_ones_change_nothing
         (1..=6).contains(&complaints),
         "{complaints} complaint lines in the live log"
     );
+}
+
+/// The test's own view of what the robot does and what the viewer asked.
+struct Truth {
+    world: momac_harness::Sub<WorldTruth>,
+    operator: momac_harness::Sub<OperatorRequest>,
+    truths: Vec<WorldTruth>,
+    requests: Vec<OperatorRequest>,
+    _process: momac_harness::Process,
+}
+
+impl Truth {
+    fn new(run: &Run) -> Self {
+        let process = run.process("live-test");
+        Self {
+            world: process.subscriber().unwrap(),
+            operator: process.subscriber().unwrap(),
+            truths: Vec::new(),
+            requests: Vec::new(),
+            _process: process,
+        }
+    }
+
+    fn poll(&mut self) {
+        self.world.drain(|w| self.truths.push(*w));
+        self.operator.drain(|r| self.requests.push(*r));
+    }
+
+    /// Reads until `until` holds (fails after `timeout`).
+    fn until(&mut self, timeout: Duration, what: &str, mut until: impl FnMut(&Self) -> bool) {
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            self.poll();
+            if until(self) {
+                return;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "timed out after {timeout:?} waiting for {what}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+/// Runs the client on a thread while the test keeps reading world truth.
+fn client_while(truth: &mut Truth, args: Vec<String>) -> serde_json::Value {
+    let handle = std::thread::spawn(move || {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        client(&args)
+    });
+    while !handle.is_finished() {
+        truth.poll();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    truth.poll();
+    handle.join().expect("client thread")
+}
+
+#[test]
+fn a_viewer_with_control_stops_the_robot_in_time_and_resumes_it_to_the_grip() {
+    if !python_client_available() {
+        return;
+    }
+    let run = Run::new("live-stop");
+    let port = free_port();
+    let file = launch_file(
+        &run,
+        port,
+        &["--allow-control"],
+        "config/scenarios/static-1500-ahead.toml",
+    );
+    let mut truth = Truth::new(&run);
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let url = format!("ws://127.0.0.1:{port}");
+    truth.until(Duration::from_secs(60), "the platform approaching", |t| {
+        t.truths
+            .last()
+            .is_some_and(|w| platform_speed_mm_s(w) > 40.0)
+    });
+    let stop = client_while(
+        &mut truth,
+        vec![
+            "call".into(),
+            "--url".into(),
+            url.clone(),
+            "--service".into(),
+            "/momac/stop".into(),
+        ],
+    );
+    assert_eq!(stop["advertised"], true, "{stop}");
+    assert_eq!(stop["ok"], true, "{stop}");
+    eprintln!("/momac/stop answered: {stop}");
+    let request = *truth
+        .requests
+        .iter()
+        .find(|r| {
+            r.action() == Some(OperatorAction::Stop) && r.source() == Some(RequestSource::Live)
+        })
+        .expect("the viewer's stop on operator/request");
+    // Held a second: at rest in time, and staying at rest while control keeps commanding.
+    let held_from = truth.truths.len();
+    let held_until = std::time::Instant::now() + Duration::from_secs(1);
+    truth.until(Duration::from_secs(5), "a second of hold", |_| {
+        std::time::Instant::now() >= held_until
+    });
+    assert_stopped_in_time(&truth.truths, request.stamp_ns);
+    let late: Vec<&WorldTruth> = truth.truths[held_from..]
+        .iter()
+        .filter(|w| w.stamp_ns > request.stamp_ns + 200_000_000)
+        .collect();
+    assert!(
+        !late.is_empty() && late.iter().all(|w| at_rest(w)),
+        "the robot crept while held"
+    );
+
+    let resume = client_while(
+        &mut truth,
+        vec![
+            "call".into(),
+            "--url".into(),
+            url,
+            "--service".into(),
+            "/momac/resume".into(),
+        ],
+    );
+    assert_eq!(resume["ok"], true, "{resume}");
+    let code = launch.wait(Duration::from_secs(120));
+    let session = session(&run);
+    let report = report(&session);
+    assert_eq!(code, Some(0), "{}\n{}", launch.log(), launch.out());
+    assert_eq!(report["run"]["reason"], "gripped", "{}", report["run"]);
 }

@@ -5,6 +5,7 @@
 #![allow(dead_code)] // each test binary uses a different part
 
 pub mod machine;
+pub mod stopping;
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
