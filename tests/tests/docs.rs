@@ -173,3 +173,90 @@ fn issue_references_are_recognised() {
     assert!(!issue_reference("let x = a#1;"));
     assert!(!issue_reference("color: #333"));
 }
+
+/// Every field a JSON-schema path (`a.b.c`) names exists in `schema`.
+fn schema_has_path(schema: &serde_json::Value, path: &str) -> bool {
+    let mut node = schema;
+    for field in path.split('.') {
+        match node.get("properties").and_then(|p| p.get(field)) {
+            Some(next) => node = next,
+            None => return false,
+        }
+    }
+    true
+}
+
+#[test]
+fn the_shipped_foxglove_layout_names_real_topics_fields_and_services() {
+    use momac_recording_schema::{tap, topics};
+    let layout: serde_json::Value =
+        serde_json::from_str(&read(&repo().join("docs/foxglove/momac.json"))).unwrap();
+    let specs = tap::channel_specs();
+    let schema_of = |topic: &str| -> Option<serde_json::Value> {
+        let i = topics::ALL.iter().position(|t| t.name == topic)?;
+        serde_json::from_slice(&specs[i].schema_data).ok()
+    };
+    let mut checked = 0;
+    for (id, panel) in layout["configById"].as_object().unwrap() {
+        if let Some(paths) = panel.get("paths") {
+            for p in paths.as_array().unwrap() {
+                let value = p["value"].as_str().unwrap();
+                let (topic, field) = value.split_once('.').unwrap();
+                let schema = schema_of(topic)
+                    .unwrap_or_else(|| panic!("{id}: {topic} is no JSON topic of a recording"));
+                assert!(
+                    schema_has_path(&schema, field),
+                    "{id}: {value} names no field"
+                );
+                checked += 1;
+            }
+        }
+        if let Some(image) = panel.get("imageMode") {
+            let topic = image["imageTopic"].as_str().unwrap();
+            assert!(topics::by_name(topic).is_some(), "{id}: {topic}");
+            for a in image["annotations"].as_object().unwrap().keys() {
+                assert_eq!(
+                    topics::by_name(a).map(|t| t.schema_name),
+                    Some("foxglove.ImageAnnotations"),
+                    "{id}: {a}"
+                );
+                checked += 1;
+            }
+        }
+        if id.starts_with("3D!") {
+            for t in panel["topics"].as_object().unwrap().keys() {
+                assert!(topics::by_name(t).is_some(), "{id}: {t}");
+                checked += 1;
+            }
+        }
+        if let Some(service) = panel.get("serviceName") {
+            let s = service.as_str().unwrap();
+            assert!(
+                [
+                    momac_live::server::STOP_SERVICE,
+                    momac_live::server::RESUME_SERVICE
+                ]
+                .contains(&s),
+                "{id}: {s} is not a service of live"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 15, "only {checked} references checked");
+    // Every panel of the mosaic is configured.
+    fn leaves(node: &serde_json::Value, out: &mut Vec<String>) {
+        match node {
+            serde_json::Value::String(s) => out.push(s.clone()),
+            serde_json::Value::Object(o) => {
+                leaves(&o["first"], out);
+                leaves(&o["second"], out);
+            }
+            other => panic!("not a mosaic node: {other}"),
+        }
+    }
+    let mut ids = Vec::new();
+    leaves(&layout["layout"], &mut ids);
+    for id in &ids {
+        assert!(layout["configById"].get(id).is_some(), "{id} has no config");
+    }
+}

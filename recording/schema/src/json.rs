@@ -44,6 +44,10 @@ pub struct TraceJson {
     pub publish_seq: u32,
     /// The publisher's OS process id.
     pub publisher_pid: u32,
+    /// Capture to command on the wire (the end-to-end figure), µs; 0 unless both are stamped
+    /// (a command bridge relays in its telemetry). For plotting: derived, never read back.
+    #[serde(default)]
+    pub end_to_end_us: u64,
 }
 
 impl From<&Trace> for TraceJson {
@@ -60,6 +64,7 @@ impl From<&Trace> for TraceJson {
             },
             publish_seq: t.publish_seq,
             publisher_pid: t.publisher_pid,
+            end_to_end_us: t.end_to_end_ns().map_or(0, |ns| ns / 1_000),
         }
     }
 }
