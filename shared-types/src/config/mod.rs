@@ -24,6 +24,7 @@ mod serial_file;
 mod set;
 mod source;
 mod timing_file;
+pub mod tunable;
 mod typed;
 
 pub use camera_profile_file::{

@@ -90,7 +90,7 @@ impl Config {
 
     /// Consistency between files; problems are reported against `controller.toml`, the file
     /// whose values depend on the others.
-    fn cross_check(&self, controller_src: &Source) -> Result<(), ConfigError> {
+    pub(super) fn cross_check(&self, controller_src: &Source) -> Result<(), ConfigError> {
         let mut c = Checker::default();
         let reach = self.robot.arm().reach_mm();
         let p = &self.controller.platform;
