@@ -171,6 +171,20 @@ impl Controller {
         }
     }
 
+    /// Runs on with `cfg` (a change made while running), from the next step: the platform
+    /// laws' gains and widths (the tracking integrals kept), the sequencer's tolerances and
+    /// timeouts (its phase kept), and the cooperative share's speed limit — the keys
+    /// [`tunable`](momac_types::config::tunable) gives control. The robot, the rig, the mode,
+    /// the reference column, the search and the joint laws stay as built.
+    pub fn retune(&mut self, cfg: &ControllerConfig) {
+        let s = &cfg.sequencer;
+        self.laws = PlatformLaws::new(&cfg.platform);
+        self.sequencer.set_config(s);
+        self.share.set_max_speed_mm_s(cfg.platform.max_speed_mm_s());
+        self.feedback_timeout = s.lost_timeout();
+        self.unreachable_after = s.unreachable_after();
+    }
+
     /// What control has concluded about the run: `Some` once it is certain the target can
     /// never be gripped — seen steadily for `sequencer.unreachable_after_ms` at a height no
     /// platform position brings into reach and view ([`reachable_height_band_mm`]). Pure: it
@@ -558,6 +572,41 @@ mod tests {
             assert_eq!(out.joint_law(), Some(JointLaw::PBias));
             assert_eq!(out.servo_pulse_us[2], 1000, "fingers open");
         }
+    }
+
+    /// The shipped controller.toml with `key = value` applied as a running control would.
+    fn tuned(key: &str, value: &str) -> ControllerConfig {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let paths = momac_types::config::ConfigPaths::in_dir(&dir);
+        let config = momac_types::config::Config::load(&paths).unwrap();
+        let text = std::fs::read_to_string(&paths.controller).unwrap();
+        momac_types::config::tunable::apply_update(&config, &text, key, value)
+            .unwrap()
+            .1
+    }
+
+    #[test]
+    fn retuning_changes_the_laws_from_the_next_step_and_keeps_the_phase() {
+        let mut c = Controller::new(
+            &RobotConfig::default(),
+            &StereoRig::thesis(),
+            &ControllerConfig::default(),
+        );
+        let far = [1300.0, -100.0, 250.0];
+        let speed = |out: &ActuatorCommand| 0.5 * (out.wheel_rim_mm_s[0] + out.wheel_rim_mm_s[1]);
+        let out = c.step(10 * MS, Some(&estimate(1, 0, far)));
+        assert_eq!(out.phase(), Some(Phase::Approach));
+        assert!((speed(&out) - 100.0).abs() < 1e-9, "w_max of the file");
+
+        c.retune(&tuned("platform.max_speed_mm_s", "150"));
+        let out = c.step(60 * MS, Some(&estimate(2, 50, far)));
+        assert_eq!(out.phase(), Some(Phase::Approach), "the phase is kept");
+        assert!((speed(&out) - 150.0).abs() < 1e-9, "{}", speed(&out));
+        // A sequencer timeout: the same silence is "lost" under a shorter one.
+        let mut short = c.clone();
+        short.retune(&tuned("sequencer.lost_timeout_ms", "100.0"));
+        assert_eq!(c.step(260 * MS, None).phase(), Some(Phase::Approach));
+        assert_eq!(short.step(260 * MS, None).phase(), Some(Phase::Lost));
     }
 
     #[test]

@@ -159,6 +159,13 @@ impl Sequencer {
         &self.cfg
     }
 
+    /// Runs on with `cfg` from the next step (a change made while running): the phase, the
+    /// dwell and closing clocks and the last sighting are kept, and judged by the new
+    /// tolerances and timeouts.
+    pub fn set_config(&mut self, cfg: &SequencerConfig) {
+        self.cfg = *cfg;
+    }
+
     /// Whether an observation is fresh enough to act on at `now_ns`.
     fn fresh(&self, now_ns: u64, obs: &Observation) -> bool {
         !elapsed(now_ns, obs.measured_ns, self.cfg.lost_timeout())

@@ -162,6 +162,12 @@ impl CooperativeShare {
         }
     }
 
+    /// Clamps the platform speed it asks for to `±max_speed_mm_s` from now on (a change made
+    /// while running); what it measured so far is kept.
+    pub fn set_max_speed_mm_s(&mut self, max_speed_mm_s: f64) {
+        self.max_speed_mm_s = max_speed_mm_s;
+    }
+
     /// Records the forward speed this tick's command gives the platform (whatever law chose
     /// it), so that later distance changes can be corrected for the platform's own travel.
     pub fn record_command(&mut self, now_ns: u64, forward_mm_s: f64) {

@@ -1,6 +1,6 @@
 //! The stage: [`Segmenter`] for one camera, [`StereoSegmenter`] for a stereo frame.
 
-use momac_types::config::SegmentConfig;
+use momac_types::config::{BlobSelection, SegmentConfig};
 use momac_types::msg::{BlobPair, CameraBlob, Encoding, StereoFrameHeader};
 
 use crate::components::{DEFAULT_RUN_CAPACITY, Labelled, Labeller, Near, Selection};
@@ -148,6 +148,20 @@ impl Segmenter {
     /// The configuration.
     pub fn config(&self) -> &SegmentConfig {
         &self.config
+    }
+
+    /// Segments the next images with `config` (a change made while running): its threshold
+    /// and area bounds, its selection and tracking gate. The tracked blob is kept unless the
+    /// selection changes ([`Segmenter::set_selection`]); the image geometry, the window and the
+    /// region table stay. The `segment` process and the offline replay check both retune
+    /// here, so a recording tuned while running is re-segmented as it was live.
+    pub fn retune(&mut self, config: &SegmentConfig) {
+        self.config = *config;
+        let selection = selection_of(config.selection());
+        if selection != self.selection {
+            self.set_selection(selection);
+        }
+        self.set_tracking_gate(config.tracking_gate_px());
     }
 
     /// Restricts the moments to a tracking window (clipped to the image), or with `None`
@@ -418,6 +432,16 @@ impl Segmenter {
     }
 }
 
+/// The selection a configuration names.
+fn selection_of(selection: BlobSelection) -> Selection {
+    match selection {
+        BlobSelection::Global => Selection::Global,
+        BlobSelection::Largest => Selection::Largest,
+        BlobSelection::Tracking => Selection::Tracking,
+        BlobSelection::Scored => Selection::Scored,
+    }
+}
+
 /// Most runs a `width × height` image can have: every other pixel of every row bright.
 fn max_runs(width_px: u32, height_px: u32) -> usize {
     (width_px as usize).div_ceil(2) * height_px as usize
@@ -527,15 +551,16 @@ impl StereoSegmenter {
         header: &StereoFrameHeader,
     ) -> Result<Self, CreateError> {
         let mut s = Self::for_header(config, header)?;
-        s.set_selection(match config.selection() {
-            momac_types::config::BlobSelection::Global => Selection::Global,
-            momac_types::config::BlobSelection::Largest => Selection::Largest,
-            momac_types::config::BlobSelection::Tracking => Selection::Tracking,
-            momac_types::config::BlobSelection::Scored => Selection::Scored,
-        });
+        s.set_selection(selection_of(config.selection()));
         s.left_mut().set_tracking_gate(config.tracking_gate_px());
         s.right_mut().set_tracking_gate(config.tracking_gate_px());
         Ok(s)
+    }
+
+    /// [`Segmenter::retune`] of both cameras: the next frame is segmented with `config`.
+    pub fn retune(&mut self, config: &SegmentConfig) {
+        self.left.retune(config);
+        self.right.retune(config);
     }
 
     /// Sets the selection of both cameras (see [`Segmenter::set_selection`]).

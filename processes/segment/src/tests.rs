@@ -1607,3 +1607,75 @@ fn tracking_reacquires_a_target_that_jumped_past_the_gate() {
     seg.set_selection(Selection::Tracking);
     assert_eq!(seg.tracking_window(), None);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Retuning while running
+
+/// A 640×480 dark image with a disc of radius 6 px at (`u`, 200): grey 250 within 3 px of
+/// the centre, 220 beyond (a bloomed LED).
+fn two_level_disc(u: f64) -> Vec<u8> {
+    let mut img = vec![20u8; 640 * 480];
+    for v in 190..210 {
+        for col in (u as usize - 10)..(u as usize + 10) {
+            let r2 = (col as f64 - u).powi(2) + (v as f64 - 200.0).powi(2);
+            if r2 <= 36.0 {
+                img[v * 640 + col] = if r2 <= 9.0 { 250 } else { 220 };
+            }
+        }
+    }
+    img
+}
+
+#[test]
+fn retuning_applies_from_the_next_image_and_keeps_the_track() {
+    let tracking = SegmentConfig::default()
+        .with_selection(momac_types::config::BlobSelection::Tracking)
+        .with_threshold(200)
+        .unwrap();
+    let mut seg = Segmenter::new(&tracking, 640, 480, 640).unwrap();
+    seg.retune(&tracking); // the selection and gate a configured segmenter has
+    assert_eq!(seg.selection(), Selection::Tracking);
+    let wide = seg.step(&two_level_disc(300.0)).unwrap();
+    let window = seg.tracking_window();
+    assert!(window.is_some());
+
+    // Above the ring's grey: only the core is the LED from the next image on.
+    let raised = tracking.with_threshold(240).unwrap();
+    seg.retune(&raised);
+    assert_eq!(seg.tracking_window(), window, "the track is kept");
+    let core = seg.step(&two_level_disc(300.0)).unwrap();
+    assert!(
+        core.is_seen() && core.m00 < wide.m00 / 2.0,
+        "{core:?} vs {wide:?}"
+    );
+    assert_eq!(seg.track_losses(), 0);
+    // The same as a segmenter built with the new configuration.
+    let mut fresh = Segmenter::new(&raised, 640, 480, 640).unwrap();
+    fresh.set_selection(Selection::Tracking);
+    assert_eq!(fresh.step(&two_level_disc(300.0)).unwrap(), core);
+
+    // A new selection forgets the track; the minimum area decides "seen" at once.
+    seg.retune(&raised.with_selection(momac_types::config::BlobSelection::Scored));
+    assert_eq!(
+        (seg.selection(), seg.tracking_window()),
+        (Selection::Scored, None)
+    );
+    seg.retune(&raised.with_min_area_px(core.m00 as u32 + 1).unwrap());
+    assert!(!seg.step(&two_level_disc(300.0)).unwrap().is_seen());
+}
+
+#[test]
+fn a_stereo_segmenter_retunes_both_cameras() {
+    let header = StereoFrameHeader::mono8(1, 0, 640, 480);
+    let payload = [two_level_disc(300.0), two_level_disc(280.0)].concat();
+    let cfg = SegmentConfig::default().with_threshold(200).unwrap();
+    let mut seg = StereoSegmenter::configured(&cfg, &header).unwrap();
+    let before = seg.step(&header, &payload).unwrap();
+    seg.retune(&cfg.with_threshold(240).unwrap());
+    let after = seg.step(&header, &payload).unwrap();
+    assert!(after.left.m00 < before.left.m00 && after.right.m00 < before.right.m00);
+    assert_eq!(
+        after.left.m00, after.right.m00,
+        "the same disc in both images"
+    );
+}

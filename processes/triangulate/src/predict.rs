@@ -135,6 +135,18 @@ impl MotionPredictor {
         }
     }
 
+    /// Runs on with `config` (a change made while running): a new method starts a new track
+    /// (the old one's state means nothing to it); the same method keeps its track and takes
+    /// the new gains, noises and extrapolation limit from the next measurement on.
+    pub fn retune(&mut self, config: &PredictionConfig) {
+        let track = self.track.take();
+        let method = self.method;
+        *self = Self::new(config);
+        if self.method == method {
+            self.track = track;
+        }
+    }
+
     /// Which predictor this is.
     pub fn method(&self) -> Predictor {
         self.method
@@ -564,6 +576,37 @@ mod tests {
             assert!(!p.velocity_valid, "{method:?}");
             assert_eq!(p.point_mm, Point3::new(0.0, 0.0, 900.0));
         }
+    }
+
+    #[test]
+    fn retuning_keeps_the_track_of_the_same_method_and_starts_anew_for_another() {
+        let feed = |f: &mut MotionPredictor, from: u64| {
+            for k in from..from + 3 {
+                // Accelerating, so that the gains matter.
+                f.update(k * 100 * MS, Point3::new(10.0 * (k * k) as f64, 0.0, 500.0));
+            }
+        };
+        let ab = config(Predictor::AlphaBeta);
+        let mut f = MotionPredictor::new(&ab);
+        feed(&mut f, 0);
+        // New gains: the track goes on (its last measurement is still there) ...
+        let stiffer = ab.with_alpha_beta(0.9, 0.6).unwrap();
+        f.retune(&stiffer);
+        assert_eq!(f.last_update_ns(), Some(200 * MS));
+        assert!(f.predict(250 * MS).unwrap().velocity_valid);
+        // ... and the next measurement is filed with them.
+        let mut same_track = f.clone();
+        let mut old_gains = MotionPredictor::new(&ab);
+        feed(&mut old_gains, 0);
+        feed(&mut same_track, 3);
+        feed(&mut old_gains, 3);
+        assert_ne!(
+            same_track.predict(500 * MS).unwrap().point_mm,
+            old_gains.predict(500 * MS).unwrap().point_mm
+        );
+        // Another method: a new track.
+        f.retune(&config(Predictor::Kalman));
+        assert_eq!((f.method(), f.last_update_ns()), (Predictor::Kalman, None));
     }
 
     #[test]

@@ -61,6 +61,17 @@ impl SkewCompensator {
         }
     }
 
+    /// Turns the correction on or off; the velocity keeps being tracked either way, so a
+    /// compensation turned on corrects the next frame at once.
+    pub fn set_enabled(&mut self, enabled: bool) {
+        self.enabled = enabled;
+    }
+
+    /// Whether the correction is on.
+    pub fn is_enabled(&self) -> bool {
+        self.enabled
+    }
+
     /// The right blob's image velocity after the last frame, px/s, if known.
     pub fn velocity_px_s(&self) -> Option<Vector2<f64>> {
         self.velocity_px_s

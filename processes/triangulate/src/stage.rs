@@ -112,6 +112,19 @@ impl Triangulate {
         &self.predictor
     }
 
+    /// Runs on with `config` (a change made while running), from the next blob pair: the
+    /// velocity filter ([`MotionPredictor::retune`]: a new method starts a new track), the
+    /// elongation rule and whether the skew is compensated — the keys
+    /// [`tunable`](momac_types::config::tunable) gives triangulate. The rig, the method and
+    /// the plausibility bounds stay as built. The `triangulate` process and the offline
+    /// replay check both retune here.
+    pub fn retune(&mut self, config: &ControllerConfig) {
+        self.predictor.retune(&config.prediction);
+        self.segment = config.segment;
+        self.skew
+            .set_enabled(config.triangulation.skew_compensation());
+    }
+
     /// Switches the triangulation method at run time; the velocity track carries on (both
     /// methods measure the same point).
     pub fn set_method(&mut self, method: Triangulation) {
@@ -401,6 +414,44 @@ mod tests {
         pair.left.major_axis_px = 0.0;
         let e = s.step(&pair);
         assert!(!e.has(flags::ELONGATED) && e.elongation == 1.0);
+    }
+
+    #[test]
+    fn retuning_applies_from_the_next_pair() {
+        let rig = StereoRig::thesis();
+        let mut s = stage(Triangulation::Midpoint, Predictor::Linear);
+        let mut pair = pair_of(&rig, &Point3::new(0.0, 0.0, 1000.0), 1, 100 * MS);
+        pair.left.major_axis_px = 5.0; // 1.67: compact at the default ratio of 2
+        s.step(&pair);
+        let mut cfg = ControllerConfig {
+            segment: SegmentConfig::default().with_elongation_ratio(1.5).unwrap(),
+            prediction: PredictionConfig::default().with_method(Predictor::Linear),
+            ..ControllerConfig::default()
+        };
+        cfg.triangulation = cfg.triangulation.with_skew_compensation(false);
+        s.retune(&cfg);
+        pair.trace = Trace::for_frame(2, 200 * MS);
+        let e = s.step(&pair);
+        assert!(e.has(flags::ELONGATED), "the new ratio");
+        assert!(
+            e.has(flags::VELOCITY_VALID),
+            "the same filter kept its track"
+        );
+        assert!(!s.skew().is_enabled());
+        cfg.prediction = cfg.prediction.with_method(Predictor::Kalman);
+        s.retune(&cfg);
+        pair.trace = Trace::for_frame(3, 300 * MS);
+        let e = s.step(&pair);
+        assert_eq!(e.predictor, Predictor::Kalman.code());
+        assert!(
+            !e.has(flags::VELOCITY_VALID),
+            "another filter starts a new track"
+        );
+        assert_eq!(
+            s.triangulator().method(),
+            Triangulation::Midpoint,
+            "the method stays"
+        );
     }
 
     #[test]
