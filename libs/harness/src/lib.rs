@@ -13,6 +13,9 @@
 //! `Heartbeat` and a `ProcessStats` (HDR percentiles of the stage latency and loop period,
 //! counters, CPU); with a session folder (`--session`, set by launch) it also appends the
 //! interval histograms to an HDR interval log, `SESSION/hlog/<name>.<pid>.hlog` ([`HlogWriter`]).
+//! A process that owns keys of `controller.toml` tunable while running watches a [`Tuner`]:
+//! it answers `config/update` on `config/status` and hands the new configuration over
+//! between two steps.
 //!
 //! ```no_run
 //! use std::time::Duration;
@@ -66,6 +69,7 @@ mod sched;
 mod signals;
 mod stage;
 mod stats;
+mod tuner;
 
 pub use deadline::Deadline;
 pub use event_loop::{EventLoop, ExitReason, Interest, Token, Wake};
@@ -92,3 +96,4 @@ pub use stage::{StageOutput, StagePub};
 pub use stats::{
     Counters, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG, HistogramPair, NamedHistogram, Stats, summarize,
 };
+pub use tuner::{Decision, Tuner, Tuning, applies_from};

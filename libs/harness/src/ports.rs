@@ -126,7 +126,7 @@ fn wake_notifier(
 /// The subscriber side of a channel's wake-up: the listener its event loop waits on, and the
 /// subscription's counters. Shared by [`Sub`] and [`FrameSub`], which implement [`Watchable`]
 /// through it.
-struct SubWake {
+pub(crate) struct SubWake {
     listener: Listener<ipc::Service>,
     service: &'static str,
     stats: Stats,
@@ -161,8 +161,9 @@ impl SubWake {
     }
 }
 
-/// Implemented by the two subscription types, which hold a [`SubWake`].
-trait HasWake {
+/// Implemented by the two subscription types, which hold a [`SubWake`], and by what wraps one
+/// (the [`Tuner`](crate::Tuner)).
+pub(crate) trait HasWake {
     fn wake(&self) -> &SubWake;
 }
 

@@ -11,6 +11,10 @@
 //! bridge's watchdog (`command_timeout`) would otherwise stop the robot. `--trigger period`
 //! computes one every control period, as the thesis (`launch/thesis.toml`).
 //!
+//! Tuning while running: control owns the platform laws' gains and widths and the
+//! sequencer's tolerances and timeouts (`momac_types::config::tunable`); an accepted
+//! `config/update` applies from the next command. A restart starts from controller.toml again.
+//!
 //! When the controller is certain the target can never be gripped it says so once in the
 //! log (`control: verdict: …`) and announces the run done as a failure with that reason.
 //!
@@ -18,12 +22,14 @@
 
 mod tick;
 
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
-use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake};
+use momac_harness::{ConfigArgs, Process, ProcessOptions, Tuner, Wake};
+use momac_types::config::tunable::Owner;
 use momac_types::config::{Config, ConfigError};
 use momac_types::msg::{ActuatorCommand, Phase, RobotTelemetry, RunOutcome, TargetEstimate};
 use tick::ControlTick;
@@ -59,7 +65,8 @@ fn main() -> ExitCode {
     let opts = args.process.clone().named("control");
     let trigger = args.trigger;
     let load = || -> Result<Config, ConfigError> { Config::load(&args.config.paths()) };
-    momac_harness::exit_code_for(opts, load(), |opts, c| run(opts, c, trigger))
+    let controller = args.config.paths().controller;
+    momac_harness::exit_code_for(opts, load(), |opts, c| run(opts, c, trigger, &controller))
 }
 
 /// How long a silence `--trigger estimate` waits before filling it: a frame period and half a
@@ -72,13 +79,14 @@ fn fill_in_after(frame: Duration, control: Duration, command_timeout: Duration) 
         .max(control)
 }
 
-fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
+fn run(opts: ProcessOptions, config: Config, trigger: Trigger, controller: &Path) -> Result<()> {
     let mut control = ControlTick::new(&config);
     let period = config.timing.control_period();
     let process = Process::start(opts)?;
     let estimates = process.subscriber::<TargetEstimate>()?;
     let telemetry = process.subscriber::<RobotTelemetry>()?;
     let commands = process.stage_publisher::<ActuatorCommand>()?;
+    let tuner = Tuner::open(&process, Owner::Control, &config, controller)?;
     let mut lp = process.event_loop();
     // On its period, a periodic timer; on estimates, a one-shot re-armed after every command,
     // so the fill-in only covers a silence and never repeats an estimate just acted on.
@@ -92,6 +100,7 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
         Trigger::Estimate => lp.after(fill_in),
     };
     let estimate_token = (trigger == Trigger::Estimate).then(|| lp.watch(&estimates, None));
+    let tuner_token = lp.watch(&tuner, None);
     info!(
         "control: every {period:?} (trigger {trigger:?}), sequencer {:?}, joints {:?}, prediction {:?}, triangulation {:?}",
         config.controller.sequencer.mode(),
@@ -105,6 +114,13 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
         match wake {
             Wake::Timer(t) if t == tick => {}
             Wake::Message(t) if Some(t) == estimate_token => {}
+            Wake::Message(t) if t == tuner_token => {
+                // Between two commands: the next one is computed with the change.
+                if let Some(c) = tuner.poll(0, lp.now_ns())? {
+                    control.retune(&c);
+                }
+                return Ok(());
+            }
             _ => return Ok(()),
         }
         telemetry.drain(|t| control.observe_telemetry(t));
@@ -129,7 +145,7 @@ fn run(opts: ProcessOptions, config: Config, trigger: Trigger) -> Result<()> {
     }
     info!("control: stopping ({exit:?})");
     drop(lp);
-    drop((estimates, telemetry, commands));
+    drop((estimates, telemetry, commands, tuner));
     process.shutdown();
     Ok(())
 }

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use momac_control::prediction::extrapolate;
 use momac_control::{Controller, Verdict};
-use momac_types::config::Config;
+use momac_types::config::{Config, ControllerConfig};
 use momac_types::geometry::StereoRig;
 use momac_types::msg::telemetry::node;
 use momac_types::msg::{
@@ -40,6 +40,12 @@ impl ControlTick {
             phase: Phase::Search,
             verdict_logged: false,
         }
+    }
+
+    /// Computes the next commands with `controller` (a change made while running;
+    /// [`Controller::retune`]).
+    pub fn retune(&mut self, controller: &ControllerConfig) {
+        self.controller.retune(controller);
     }
 
     /// One telemetry sample: the joints' measured positions and bridge's command latency.

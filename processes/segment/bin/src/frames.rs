@@ -15,6 +15,8 @@ pub struct Frames {
     segmenter: Option<StereoSegmenter>,
     /// The stereo check: whether a pair can be one target (triangulate's rig and bounds).
     check: Triangulate,
+    /// The newest frame handed to [`Frames::segment`].
+    last_seq: Option<u64>,
 }
 
 impl Frames {
@@ -24,6 +26,22 @@ impl Frames {
             cfg,
             segmenter: None,
             check,
+            last_seq: None,
+        }
+    }
+
+    /// The first frame not segmented yet: a change applied now applies from it on (0 before
+    /// the first frame).
+    pub fn next_frame_seq(&self) -> u64 {
+        self.last_seq.map_or(0, |s| s.saturating_add(1))
+    }
+
+    /// Segments the next frames with `cfg` (a change made while running;
+    /// [`momac_segment::StereoSegmenter::retune`]).
+    pub fn retune(&mut self, cfg: &SegmentConfig) {
+        self.cfg = *cfg;
+        if let Some(s) = self.segmenter.as_mut() {
+            s.retune(cfg);
         }
     }
 
@@ -31,6 +49,7 @@ impl Frames {
     /// the frame is skipped (logged): a shape no segmenter can be built for, or a payload the
     /// step refuses; the caller counts it as an error.
     pub fn segment(&mut self, header: &StereoFrameHeader, payload: &[u8]) -> Option<BlobPair> {
+        self.last_seq = Some(header.sequence());
         if !self.segmenter.as_ref().is_some_and(|s| fits(s, header)) {
             match segmenter_for(&self.cfg, header) {
                 Ok(s) => self.segmenter = Some(s),
