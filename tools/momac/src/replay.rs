@@ -4,7 +4,8 @@
 //!
 //! The configuration defaults to the one the run recorded in the file's `momac.config`
 //! metadata, so "the same configuration" is the default; `--config DIR` checks what another
-//! configuration would have computed.
+//! configuration would have computed. A run tuned while running (`momac set`, the live view)
+//! is checked with the recorded updates applied where the stages applied them live.
 //!
 //! Live replay into the running pipeline is capture's `--source replay:FILE` in a launch file
 //! (README, "Recordings"); this command is the offline half.
@@ -14,7 +15,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, anyhow};
 use momac_offline::replay_check::{CheckOptions, check};
 use momac_recording_file::Session;
-use momac_types::config::{Config, ConfigPaths};
+use momac_types::config::ConfigPaths;
 
 use momac_harness::Failure;
 
@@ -78,11 +79,13 @@ pub(crate) fn run(args: &Args) -> Result<(), Failure> {
             true,
         ),
     };
-    let config = Config::load(&ConfigPaths::in_dir(&dir)).map_err(|e| Failure::Usage(anyhow!(e)));
+    // With controller.toml's text: the updates accepted while running are applied to it.
+    let opts =
+        CheckOptions::load(&ConfigPaths::in_dir(&dir)).map_err(|e| Failure::Usage(anyhow!(e)));
     if temporary {
         let _ = std::fs::remove_dir_all(&dir);
     }
-    let opts = CheckOptions { config: config? };
+    let opts = opts?;
     let report = check(&args.recording, &opts).map_err(|e| Failure::Usage(anyhow!(e)))?;
     println!("{report}");
     if report.is_identical() {

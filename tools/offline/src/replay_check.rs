@@ -21,18 +21,26 @@
 //! estimate identical; any difference is a change in the vision code, its configuration, or
 //! its determinism.
 //!
+//! A run tuned while running is checked as it ran: every `/config/status` an owner accepted
+//! for a key of segment or triangulate ([`momac_types::config::tunable`]) is applied to that
+//! stage's own copy of the controller file's text ([`CheckOptions::controller_text`]) with the
+//! same check, and the stage is retuned as live ([`StereoSegmenter::retune`],
+//! [`Triangulate::retune`]) before the first frame at or after its `applied_from_frame_seq`
+//! (live, the owner applied it from the first frame it had not processed yet).
+//!
 //! ```no_run
 //! use momac_offline::replay_check::{CheckOptions, check};
 //! use momac_types::config::{Config, ConfigPaths};
 //!
-//! let config = Config::load(&ConfigPaths::in_dir("config"))?; // the run's configuration
-//! let report = check(std::path::Path::new("runs/latest"), &CheckOptions { config })?;
+//! // The run's configuration, with controller.toml's text for the updates made while running.
+//! let opts = CheckOptions::load(&ConfigPaths::in_dir("config"))?;
+//! let report = check(std::path::Path::new("runs/latest"), &opts)?;
 //! println!("{report}");
 //! std::process::exit(if report.is_identical() { 0 } else { 1 });
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -40,12 +48,13 @@ use momac_recording_file::frames::{FrameRead, ImageSide, MessageRef, RecordedFra
 use momac_recording_file::{RecordingError, Session};
 use momac_recording_schema::foxglove_msgs::decode_raw_image;
 use momac_recording_schema::json::{
-    BlobPairJson, CameraBlobJson, StereoFrameJson, TargetEstimateJson, Xyz,
+    BlobPairJson, CameraBlobJson, ConfigStatusJson, StereoFrameJson, TargetEstimateJson, Xyz,
 };
 use momac_recording_schema::topics;
 use momac_segment::StereoSegmenter;
 use momac_triangulate::Triangulate;
-use momac_types::config::{Config, SegmentConfig};
+use momac_types::config::tunable::{Owner, apply_update, tunable};
+use momac_types::config::{Config, ConfigError, ConfigPaths, ControllerConfig, SegmentConfig};
 use momac_types::msg::{BlobPair, Encoding, StereoFrameHeader, Trace};
 
 #[cfg(test)]
@@ -60,6 +69,27 @@ pub struct CheckOptions {
     /// The configuration of the run (rig, `controller.toml`'s segment, triangulation and
     /// prediction settings): the same as live, or the check reports the differences it makes.
     pub config: Config,
+    /// The text of the run's `controller.toml` (the file `config.controller` was loaded
+    /// from): the updates accepted while running are applied to it. `None`: a recording with
+    /// such updates cannot be checked ([`CheckError::Tuning`]).
+    pub controller_text: Option<String>,
+}
+
+impl CheckOptions {
+    /// The configuration in `paths`, with the controller file's text.
+    ///
+    /// # Errors
+    ///
+    /// The files do not load ([`Config::load`]).
+    pub fn load(paths: &ConfigPaths) -> Result<Self, ConfigError> {
+        let config = Config::load(paths)?;
+        let text = std::fs::read_to_string(&paths.controller)
+            .map_err(|e| ConfigError::whole_file(&paths.controller, format!("cannot read: {e}")))?;
+        Ok(Self {
+            config,
+            controller_text: Some(text),
+        })
+    }
 }
 
 /// One field that differs.
@@ -112,6 +142,8 @@ pub struct CheckReport {
     pub missing: u64,
     /// The largest difference of a position coordinate (`point_left_mm`, `point_arm_mm`), mm.
     pub max_abs_diff_mm: f64,
+    /// The updates accepted while running that were applied, in the order applied.
+    pub applied_updates: Vec<ConfigStatusJson>,
 }
 
 impl CheckReport {
@@ -169,6 +201,23 @@ impl fmt::Display for CheckReport {
             "  estimates:      {} compared, {} identical, {} missing",
             self.compared, self.identical, self.missing
         )?;
+        if !self.applied_updates.is_empty() {
+            let list: Vec<String> = self
+                .applied_updates
+                .iter()
+                .map(|u| {
+                    format!(
+                        "{} = {} from frame {}",
+                        u.key, u.value, u.applied_from_frame_seq
+                    )
+                })
+                .collect();
+            writeln!(
+                f,
+                "  tuned while running, applied as live: {}",
+                list.join(", ")
+            )?;
+        }
         if self.max_abs_diff_mm == 0.0 {
             writeln!(f, "  largest position difference: 0 mm")?;
         } else {
@@ -239,6 +288,10 @@ pub enum CheckError {
         /// Why.
         message: String,
     },
+    /// An update accepted while running cannot be applied: no controller text to apply it
+    /// to, a key this build cannot tune, or a value the configuration refuses.
+    #[error("replay check: {0}")]
+    Tuning(String),
     /// The recording holds nothing to check.
     #[error("replay check: {}: {why}", path.display())]
     Nothing {
@@ -275,7 +328,27 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
         &opts.config.controller,
         opts.config.robot.mount(),
     )?;
+    let tuned = |owner: Owner| -> Result<Retuning, CheckError> {
+        let pending: VecDeque<_> = recorded.updates[&owner].iter().cloned().collect();
+        let text = match (&opts.controller_text, pending.front()) {
+            (Some(text), _) => text.clone(),
+            (None, None) => String::new(),
+            (None, Some(u)) => {
+                return Err(CheckError::Tuning(format!(
+                    "{}: {owner} accepted `{} = {}` while running: the check needs the run's controller.toml text to apply it",
+                    recording.display(),
+                    u.key,
+                    u.value
+                )));
+            }
+        };
+        Ok(Retuning { text, pending })
+    };
+    let (segment_tuning, triangulate_tuning) = (tuned(Owner::Segment)?, tuned(Owner::Triangulate)?);
     let mut rerun = Rerun {
+        config: opts.config.clone(),
+        segment_tuning,
+        triangulate_tuning,
         segment_config: opts.config.controller.segment,
         segmenter: None,
         triangulate,
@@ -295,6 +368,7 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
             differing_total: 0,
             missing: 0,
             max_abs_diff_mm: 0.0,
+            applied_updates: Vec::new(),
         },
         recorded,
     };
@@ -317,7 +391,7 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
             why: format!("no `{}` messages", topics::STEREO_FRAME.name),
         });
     }
-    rerun.catch_up(rerun.recorded.blobs.len());
+    rerun.catch_up(rerun.recorded.blobs.len())?;
     let mut report = rerun.report;
     report.missing += rerun
         .recorded
@@ -329,7 +403,7 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
 }
 
 /// The recorded results of the vision stages.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Recorded {
     /// Every recorded blob pair, in recorded order (the order triangulate received them).
     blobs: Vec<BlobPairJson>,
@@ -337,6 +411,58 @@ struct Recorded {
     blob_of: HashMap<u64, usize>,
     /// Every recorded estimate by frame (the first, if repeated).
     estimates: HashMap<u64, TargetEstimateJson>,
+    /// The updates segment and triangulate accepted while running, each in recorded order.
+    updates: HashMap<Owner, Vec<ConfigStatusJson>>,
+}
+
+impl Default for Recorded {
+    fn default() -> Self {
+        Self {
+            blobs: Vec::new(),
+            blob_of: HashMap::new(),
+            estimates: HashMap::new(),
+            updates: [Owner::Segment, Owner::Triangulate]
+                .into_iter()
+                .map(|o| (o, Vec::new()))
+                .collect(),
+        }
+    }
+}
+
+/// A stage's own copy of the controller file's text and the updates still to apply to it.
+struct Retuning {
+    text: String,
+    pending: VecDeque<ConfigStatusJson>,
+}
+
+impl Retuning {
+    /// Applies every update due by frame `seq` (accepted live from that frame or an earlier
+    /// one) with the owners' check; the configuration they lead to, if any was due.
+    fn due(
+        &mut self,
+        config: &Config,
+        seq: u64,
+        applied: &mut Vec<ConfigStatusJson>,
+    ) -> Result<Option<ControllerConfig>, CheckError> {
+        let mut tuned = None;
+        while let Some(u) = self
+            .pending
+            .front()
+            .filter(|u| u.applied_from_frame_seq <= seq)
+        {
+            let (text, controller) =
+                apply_update(config, &self.text, &u.key, &u.value).map_err(|reason| {
+                    CheckError::Tuning(format!(
+                        "`{} = {}`, accepted by {} from frame {}, is refused with this configuration: {reason}",
+                        u.key, u.value, u.owner, u.applied_from_frame_seq
+                    ))
+                })?;
+            self.text = text;
+            tuned = Some(controller);
+            applied.extend(self.pending.pop_front());
+        }
+        Ok(tuned)
+    }
 }
 
 /// First pass: the recorded blob pairs and estimates.
@@ -364,6 +490,27 @@ fn read_results(session: &Session) -> Result<Recorded, CheckError> {
                         out.blobs.push(b);
                     })
                     .map_err(|e| bad(topics::BLOBS.name, e))
+            } else if m.topic == topics::CONFIG_STATUS.name {
+                serde_json::from_slice::<ConfigStatusJson>(m.data)
+                    .map_err(|e| bad(topics::CONFIG_STATUS.name, e))
+                    .and_then(|s| {
+                        if !s.accepted {
+                            return Ok(());
+                        }
+                        let Some(t) = tunable(&s.key) else {
+                            return Err(CheckError::Tuning(format!(
+                                "{}: {} accepted `{} = {}` while running, a key this build cannot tune",
+                                path.display(),
+                                s.owner,
+                                s.key,
+                                s.value
+                            )));
+                        };
+                        if let Some(list) = out.updates.get_mut(&t.owner) {
+                            list.push(s);
+                        }
+                        Ok(())
+                    })
             } else if m.topic == topics::ESTIMATE.name {
                 serde_json::from_slice::<TargetEstimateJson>(m.data)
                     .map(|e| {
@@ -447,6 +594,12 @@ impl FrameRead for FrameReader {
 
 /// The stages, re-run, and what they found so far.
 struct Rerun {
+    /// The run's configuration (the other files, for the updates' cross-file checks).
+    config: Config,
+    /// segment's updates made while running.
+    segment_tuning: Retuning,
+    /// triangulate's.
+    triangulate_tuning: Retuning,
     segment_config: SegmentConfig,
     segmenter: Option<StereoSegmenter>,
     triangulate: Triangulate,
@@ -480,9 +633,19 @@ impl Rerun {
         if k < self.next_blob {
             return Ok(()); // a repeated frame: triangulate has had its blobs
         }
-        self.catch_up(k);
+        self.catch_up(k)?;
         self.next_blob = k + 1;
         self.report.frames += 1;
+        // As live: segment applied an update between two frames, from the next it segmented.
+        if let Some(c) =
+            self.segment_tuning
+                .due(&self.config, seq, &mut self.report.applied_updates)?
+        {
+            self.segment_config = c.segment;
+            if let Some(s) = self.segmenter.as_mut() {
+                s.retune(&c.segment);
+            }
+        }
 
         for (topic, img) in [
             (topics::LEFT_IMAGE.name, left),
@@ -564,30 +727,38 @@ impl Rerun {
                 BlobPair::from(&recorded)
             }
         };
-        self.triangulate_pair(&pair);
-        Ok(())
+        self.triangulate_pair(&pair)
     }
 
     /// Steps triangulate on the recorded blob pairs before `k` it has not had (frames
     /// processed live whose images are not in the recording).
-    fn catch_up(&mut self, k: usize) {
+    fn catch_up(&mut self, k: usize) -> Result<(), CheckError> {
         while self.next_blob < k {
             let pair = BlobPair::from(&self.recorded.blobs[self.next_blob]);
             self.next_blob += 1;
             self.report.frames_without_images += 1;
-            self.triangulate_pair(&pair);
+            self.triangulate_pair(&pair)?;
         }
+        Ok(())
     }
 
-    fn triangulate_pair(&mut self, pair: &BlobPair) {
+    fn triangulate_pair(&mut self, pair: &BlobPair) -> Result<(), CheckError> {
+        // As live: triangulate applied an update between two pairs, from the next one.
+        if let Some(c) = self.triangulate_tuning.due(
+            &self.config,
+            pair.trace.frame_seq,
+            &mut self.report.applied_updates,
+        )? {
+            self.triangulate.retune(&c);
+        }
         let estimate = TargetEstimateJson::from(&self.triangulate.step(pair));
         let seq = estimate.trace.frame_seq;
         if !self.compared_estimates.insert(seq) {
-            return; // the recorded estimate of this frame was compared already
+            return Ok(()); // the recorded estimate of this frame was compared already
         }
         let Some(recorded) = self.recorded.estimates.get(&seq) else {
             self.report.missing += 1;
-            return;
+            return Ok(());
         };
         self.report.compared += 1;
         let mut d = Differ::default();
@@ -598,6 +769,7 @@ impl Rerun {
         } else {
             self.report.push(seq, topics::ESTIMATE.name, d.fields);
         }
+        Ok(())
     }
 
     fn compare_blobs(&mut self, recorded: &BlobPairJson, recomputed: &BlobPair) {

@@ -2,7 +2,7 @@
 //! blobs and estimates recorded by running the real stages on the frames the way the live
 //! processes do (segment skipping some frames), written in the recorder's layout.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
@@ -13,7 +13,7 @@ use momac_recording_schema::foxglove_msgs::{self, Side};
 use momac_recording_schema::json::{self, BlobPairJson, StereoFrameJson, TargetEstimateJson};
 use momac_recording_schema::topics::{self, Topic};
 use momac_types::config::{
-    BlobSelection, Config, ControllerConfig, RobotConfig, SegmentConfig, TimingConfig,
+    BlobSelection, Config, ConfigPaths, ControllerConfig, RobotConfig, SegmentConfig, TimingConfig,
 };
 use momac_types::geometry::StereoRig;
 use momac_types::msg::{Predictor, Stage, StereoFrameHeader};
@@ -41,14 +41,16 @@ fn config() -> Config {
     }
 }
 
-/// A dark image with a bright disc of radius 5 px centred at (`u`, `v`).
+/// A dark image with a bright disc of radius 5 px centred at (`u`, `v`): grey 250 within
+/// 3 px of the centre, 220 beyond (a bloomed LED: a threshold between the two shrinks it).
 fn disc(u: f64, v: f64) -> Vec<u8> {
     let mut img = vec![20u8; (W * H) as usize];
     for row in 0..H as usize {
         for col in 0..W as usize {
             let (du, dv) = (col as f64 - u, row as f64 - v);
-            if du * du + dv * dv <= 25.0 {
-                img[row * W as usize + col] = 250;
+            let r2 = du * du + dv * dv;
+            if r2 <= 25.0 {
+                img[row * W as usize + col] = if r2 <= 9.0 { 250 } else { 220 };
             }
         }
     }
@@ -68,8 +70,25 @@ enum Item {
 /// The live run: frames 1..=FRAMES, each segmented and triangulated unless skipped; a frame's
 /// blobs and estimate are written after the next frame's images, as the recorder receives them.
 fn live_run(config: &Config) -> Vec<Item> {
+    live_run_tuned(config, "", &[])
+}
+
+/// An update made while running: accepted by its owner from this frame on (the first it had
+/// not processed yet), `key = value`.
+type Update = (u64, &'static str, &'static str);
+
+/// [`live_run`] with `updates` applied as the owning processes apply them: each to its
+/// owner's own copy of `controller_text`, between two steps, before the first frame (or blob
+/// pair) at or after its frame; their accepted statuses are recorded.
+fn live_run_tuned(config: &Config, controller_text: &str, updates: &[Update]) -> Vec<Item> {
     let rig = &config.rig;
-    let mut segmenter = None;
+    let mut segmenter: Option<StereoSegmenter> = None;
+    let mut segment_config = config.controller.segment;
+    let mut texts: HashMap<Owner, String> = [Owner::Segment, Owner::Triangulate]
+        .into_iter()
+        .map(|o| (o, controller_text.to_string()))
+        .collect();
+    let mut pending: Vec<Update> = updates.to_vec();
     let mut triangulate =
         Triangulate::new(rig.clone(), &config.controller, config.robot.mount()).unwrap();
     let mut items = Vec::new();
@@ -93,9 +112,35 @@ fn live_run(config: &Config) -> Vec<Item> {
         if SKIPPED.contains(&seq) {
             continue;
         }
-        let s = segmenter.get_or_insert_with(|| {
-            StereoSegmenter::configured(&config.controller.segment, &header).unwrap()
-        });
+        // Segment and triangulate are stepped one after the other here, so both apply what
+        // is due before this frame's step.
+        for (from, key, value) in pending.iter().filter(|u| u.0 <= seq) {
+            let owner = tunable(key).unwrap().owner;
+            let text = texts.get_mut(&owner).unwrap();
+            let (edited, c) = apply_update(config, text, key, value).unwrap();
+            *text = edited;
+            match owner {
+                Owner::Segment => {
+                    segment_config = c.segment;
+                    if let Some(s) = segmenter.as_mut() {
+                        s.retune(&c.segment);
+                    }
+                }
+                _ => triangulate.retune(&c),
+            }
+            let status = ConfigStatusJson {
+                owner: owner.process_name().into(),
+                key: (*key).into(),
+                value: (*value).into(),
+                accepted: true,
+                applied_from_frame_seq: *from,
+                ..ConfigStatusJson::default()
+            };
+            items.push(Item::Raw(topics::CONFIG_STATUS, json::to_bytes(&status)));
+        }
+        pending.retain(|u| u.0 > seq);
+        let s = segmenter
+            .get_or_insert_with(|| StereoSegmenter::configured(&segment_config, &header).unwrap());
         let payload = [left, right].concat();
         let mut pair = s.step(&header, &payload).unwrap();
         assert!(pair.left.is_seen() && pair.right.is_seen(), "frame {seq}");
@@ -166,16 +211,21 @@ fn write(path: &Path, items: &[Item]) {
 }
 
 fn check_items(items: &[Item], config: &Config) -> CheckReport {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    write(&path, items);
-    check(
-        &path,
+    check_with(
+        items,
         &CheckOptions {
             config: config.clone(),
+            controller_text: None,
         },
     )
     .unwrap()
+}
+
+fn check_with(items: &[Item], opts: &CheckOptions) -> Result<CheckReport, CheckError> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    write(&path, items);
+    check(&path, opts)
 }
 
 fn processed() -> u64 {
@@ -323,6 +373,7 @@ fn unusable_recordings_are_errors_naming_the_message() {
     let dir = tempfile::tempdir().unwrap();
     let opts = CheckOptions {
         config: config.clone(),
+        controller_text: None,
     };
 
     let mut items = live_run(&config);
@@ -351,4 +402,157 @@ fn unusable_recordings_are_errors_naming_the_message() {
 
     let err = check(&dir.path().join("nope"), &opts).unwrap_err();
     assert!(matches!(err, CheckError::Recording(_)), "{err}");
+}
+
+/// [`config`] as the run's files give it: the shipped files, controller.toml with the
+/// tracking selection and the Kalman filter; and that controller.toml's text.
+fn shipped_config() -> CheckOptions {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+    let mut opts = CheckOptions::load(&ConfigPaths::in_dir(dir)).unwrap();
+    let mut text = opts.controller_text.take().unwrap();
+    for (key, value) in [
+        ("segment.selection", "\"tracking\""),
+        ("prediction.method", "\"kalman\""),
+    ] {
+        let (edited, controller) = apply_update(&opts.config, &text, key, value).unwrap();
+        text = edited;
+        opts.config.controller = controller;
+    }
+    assert_eq!(opts.config.controller, config().controller);
+    opts.controller_text = Some(text);
+    opts
+}
+
+/// segment raised its threshold above the disc's ring after frame 6; triangulate switched
+/// to alpha-beta after the pair of frame 8 (its next pair is frame 10: segment skipped 9).
+const TUNED: [Update; 2] = [
+    (7, "segment.threshold", "240"),
+    (9, "prediction.method", "\"alpha_beta\""),
+];
+
+fn without(items: &[Item], key: &str) -> Vec<Item> {
+    items
+        .iter()
+        .filter(|i| match i {
+            Item::Raw(t, bytes) if t.name == topics::CONFIG_STATUS.name => {
+                serde_json::from_slice::<ConfigStatusJson>(bytes)
+                    .unwrap()
+                    .key
+                    != key
+            }
+            _ => true,
+        })
+        .cloned()
+        .collect()
+}
+
+#[test]
+fn a_run_tuned_while_running_is_checked_with_its_updates_where_they_were_applied() {
+    let opts = shipped_config();
+    let text = opts.controller_text.clone().unwrap();
+    let items = live_run_tuned(&opts.config, &text, &TUNED);
+    // The updates changed what was recorded: a smaller blob from frame 7, another filter
+    // from frame 10.
+    let area = |seq: u64| {
+        items.iter().find_map(|i| match i {
+            Item::Blobs(b) if b.trace.frame_seq == seq => Some(b.left.m00),
+            _ => None,
+        })
+    };
+    assert!(
+        area(7).unwrap() < area(6).unwrap() / 2.0,
+        "{:?} {:?}",
+        area(6),
+        area(7)
+    );
+    let predictors: Vec<(u64, String)> = items
+        .iter()
+        .filter_map(|i| match i {
+            Item::Estimate(e) => Some((e.trace.frame_seq, format!("{:?}", e.predictor))),
+            _ => None,
+        })
+        .collect();
+    assert_ne!(predictors[6].1, predictors[7].1, "{predictors:?}");
+    assert_eq!(predictors[7].0, 10);
+
+    let report = check_with(&items, &opts).unwrap();
+    assert!(report.is_identical(), "{report}");
+    assert_eq!(report.compared, processed());
+    let applied: Vec<_> = report
+        .applied_updates
+        .iter()
+        .map(|u| (u.applied_from_frame_seq, u.key.as_str()))
+        .collect();
+    assert_eq!(
+        applied,
+        [(7, "segment.threshold"), (9, "prediction.method")]
+    );
+    assert!(
+        report
+            .to_string()
+            .contains("tuned while running, applied as live: segment.threshold = 240 from frame 7"),
+        "{report}"
+    );
+
+    // Without segment's status the check segments frame 7 on with the file's threshold.
+    let report = check_with(&without(&items, "segment.threshold"), &opts).unwrap();
+    assert!(!report.is_identical());
+    let first = &report.differing[0];
+    assert_eq!(
+        (first.frame_seq, first.topic),
+        (7, topics::BLOBS.name),
+        "{report}"
+    );
+    assert!(
+        first.fields.iter().any(|f| f.field == "left.m00"),
+        "{report}"
+    );
+    // Without triangulate's, the estimates from frame 10 on name the other filter.
+    let report = check_with(&without(&items, "prediction.method"), &opts).unwrap();
+    assert_eq!(report.blobs_identical, processed(), "{report}");
+    let first = &report.differing[0];
+    assert_eq!(
+        (first.frame_seq, first.topic),
+        (10, topics::ESTIMATE.name),
+        "{report}"
+    );
+    assert!(
+        first.fields.iter().any(|f| f.field == "predictor"),
+        "{report}"
+    );
+}
+
+#[test]
+fn updates_the_check_cannot_apply_are_errors() {
+    let opts = shipped_config();
+    let text = opts.controller_text.clone().unwrap();
+    let items = live_run_tuned(&opts.config, &text, &TUNED);
+    let no_text = CheckOptions {
+        controller_text: None,
+        ..opts.clone()
+    };
+    let err = check_with(&items, &no_text).unwrap_err();
+    assert!(
+        matches!(&err, CheckError::Tuning(m) if m.contains("accepted `segment.threshold = 240` while running")),
+        "{err}"
+    );
+    // A recorded value this configuration refuses (above its max_area_px): another
+    // controller.toml than the run's.
+    let mut stricter = items.clone();
+    stricter.push(Item::Raw(
+        topics::CONFIG_STATUS,
+        json::to_bytes(&ConfigStatusJson {
+            owner: "segment".into(),
+            key: "segment.min_area_px".into(),
+            value: "90000".into(),
+            accepted: true,
+            applied_from_frame_seq: 12,
+            ..ConfigStatusJson::default()
+        }),
+    ));
+    let err = check_with(&stricter, &opts).unwrap_err();
+    assert!(
+        matches!(&err, CheckError::Tuning(m) if m.contains("`segment.min_area_px = 90000`, accepted by segment from frame 12, is refused")),
+        "{err}"
+    );
 }
