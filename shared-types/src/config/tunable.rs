@@ -76,7 +76,7 @@ impl Owner {
 
 impl std::fmt::Display for Owner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.process_name())
+        f.pad(self.process_name())
     }
 }
 

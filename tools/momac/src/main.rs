@@ -7,7 +7,9 @@
 //! - `momac recover`: makes recordings a crash cut short whole again;
 //! - `momac report`: a recorded session's HTML report;
 //! - `momac replay --check`: re-runs the vision stages on a recording and diffs their
-//!   estimates against the recorded ones.
+//!   estimates against the recorded ones;
+//! - `momac set KEY=VALUE …`: changes keys of controller.toml in a running pipeline (the
+//!   owning process checks and applies each, and says so).
 //!
 //! Exit codes (the harness's policy): 0 done, 2 bad arguments or input that cannot be used (too
 //! few usable calibration pairs, no images, a build without OpenCV), 1 a failure while running.
@@ -21,6 +23,7 @@ mod campaign;
 mod recover;
 mod replay;
 mod report;
+mod set;
 
 /// momac — the supervisory computer of a vision-guided mobile manipulator.
 #[derive(Debug, Parser)]
@@ -47,6 +50,10 @@ enum Command {
     /// Check a recording: re-run segment and triangulate on its frames and diff the
     /// estimates against the recorded ones.
     Replay(replay::Args),
+    /// Change keys of controller.toml in a running pipeline (`--list`: which): the owning
+    /// process checks each as loading the file would, applies it between two steps and
+    /// answers; the file is not written.
+    Set(set::Args),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +64,7 @@ fn main() -> ExitCode {
         Command::Recover(args) => recover::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Set(args) => set::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }
