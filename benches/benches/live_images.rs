@@ -31,9 +31,12 @@ fn lab_image() -> Vec<u8> {
     let renderer = SimRenderer::new(&StereoRig::thesis(), &SimOptions::default())
         .unwrap()
         .reprofiled(profiles.get("lab").expect("the lab profile"));
-    let mut sim =
-        SimSource::from_renderer(renderer, ArmMount::THESIS_ASSUMED, Duration::from_millis(33))
-            .unwrap();
+    let mut sim = SimSource::from_renderer(
+        renderer,
+        ArmMount::THESIS_ASSUMED,
+        Duration::from_millis(33),
+    )
+    .unwrap();
     let truth = |stamp_ns| WorldTruth {
         stamp_ns,
         target_world_mm: [1200.0, 60.0, 150.0],

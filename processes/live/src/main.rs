@@ -27,7 +27,7 @@ use momac_live::sink::{ImageSettings, LiveSink, Observed};
 use momac_recorder::channels::Channels;
 use momac_recording_schema::clock::EpochClock;
 use momac_recording_schema::tap::Tap;
-use momac_types::config::{Config, ConfigError};
+use momac_types::config::{Config, ConfigError, tunable};
 use momac_types::msg::{
     ConfigStatus, ConfigUpdate, OperatorAction, OperatorRequest, RequestSource,
 };
@@ -111,7 +111,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
     let controller_text = std::fs::read_to_string(&controller_path)
         .with_context(|| format!("live: reading {}", controller_path.display()))?;
     let params = Arc::new(Mutex::new(
-        ParamTable::from_controller(&controller_text, MERGE_TUNABLE.iter().copied())
+        ParamTable::from_controller(&controller_text, tunable::TUNABLE)
             .map_err(|e| anyhow::anyhow!("live: {}: {e}", controller_path.display()))?,
     ));
     let ctx = foxglove::Context::new();
@@ -163,8 +163,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
             effective: opts
                 .session
                 .as_deref()
-                .map(|dir| EffectiveConfig::new(&controller_text, dir))
-                .transpose()?,
+                .map(|dir| EffectiveConfig::new(&config, &controller_text, dir)),
             timeout: Duration::from_millis(args.confirm_timeout_ms),
         })
     } else {
@@ -378,11 +377,3 @@ impl Control {
         }
     }
 }
-
-// MERGE: replaced by momac_types::config::tunable::TUNABLE.
-const MERGE_TUNABLE: &[(&str, &str)] = &[
-    ("segment.threshold", "segment"),
-    ("segment.min_area_px", "segment"),
-    ("platform.max_speed_mm_s", "control"),
-    ("prediction.method", "control"),
-];

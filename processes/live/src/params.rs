@@ -3,9 +3,10 @@
 //! literal the owning process checks exactly as it checks the file.
 
 use foxglove::websocket::{Parameter, ParameterType, ParameterValue};
-use toml_edit::{DocumentMut, Item, Value};
+use momac_types::config::tunable::{self, Kind, Tunable};
+use toml_edit::Value;
 
-/// The TOML type of a key's value, from the file.
+/// The type of a key's value, as a Foxglove parameter holds it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ValueKind {
     /// An integer.
@@ -37,50 +38,33 @@ pub struct ParamTable {
     entries: Vec<Entry>,
 }
 
-fn item<'a>(doc: &'a DocumentMut, key: &str) -> Option<&'a Item> {
-    let mut it = doc.as_item();
-    for part in key.split('.') {
-        it = it.get(part)?;
-    }
-    Some(it)
-}
-
 impl ParamTable {
-    /// The keys of `tunable` (key, owner) with their values in `controller_text`.
+    /// The keys of `tunable` with their values in `controller_text`.
     ///
     /// # Errors
     ///
-    /// The text is not TOML, or a key is missing or not a plain value (the file passed the
-    /// loader, so this is a table out of step with the file's layout).
+    /// A key has no plain value in the text (the file passed the loader, so this is a table
+    /// out of step with the file's layout).
     pub fn from_controller(
         controller_text: &str,
-        tunable: impl IntoIterator<Item = (&'static str, &'static str)>,
+        tunable: &'static [Tunable],
     ) -> Result<Self, String> {
-        let doc: DocumentMut = controller_text
-            .parse()
-            .map_err(|e| format!("controller.toml is not TOML: {e}"))?;
         let entries = tunable
-            .into_iter()
-            .map(|(key, owner)| {
-                let value = item(&doc, key)
-                    .and_then(Item::as_value)
-                    .ok_or_else(|| format!("controller.toml has no value at {key}"))?;
-                let kind = match value {
-                    Value::Integer(_) => ValueKind::Integer,
-                    Value::Float(_) => ValueKind::Float,
-                    Value::String(_) => ValueKind::String,
-                    Value::Boolean(_) => ValueKind::Bool,
-                    _ => {
-                        return Err(format!(
-                            "{key} in controller.toml is not a number, string or boolean"
-                        ));
-                    }
+            .iter()
+            .map(|t| {
+                let literal = tunable::literal_in(controller_text, t.key)
+                    .ok_or_else(|| format!("controller.toml has no value at {}", t.key))?;
+                let kind = match t.kind {
+                    Kind::Integer => ValueKind::Integer,
+                    Kind::Float => ValueKind::Float,
+                    Kind::Choice(_) => ValueKind::String,
+                    Kind::Bool => ValueKind::Bool,
                 };
                 Ok(Entry {
-                    key: key.to_owned(),
-                    owner,
+                    key: t.key.to_owned(),
+                    owner: t.owner.process_name(),
                     kind,
-                    literal: value.clone().decorated("", "").to_string(),
+                    literal,
                 })
             })
             .collect::<Result<_, String>>()?;
@@ -206,19 +190,13 @@ fn parameter(e: &Entry) -> Parameter {
 mod tests {
     use super::*;
 
-    const TEXT: &str = "[segment]\nthreshold = 200 # a comment\n[prediction]\nmethod = \"linear\"\nalpha = 0.5\n[triangulation]\nskew_compensation = true\n";
+    fn text() -> String {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/controller.toml");
+        std::fs::read_to_string(path).unwrap()
+    }
 
     fn table() -> ParamTable {
-        ParamTable::from_controller(
-            TEXT,
-            [
-                ("segment.threshold", "segment"),
-                ("prediction.method", "control"),
-                ("prediction.alpha", "control"),
-                ("triangulation.skew_compensation", "triangulate"),
-            ],
-        )
-        .unwrap()
+        ParamTable::from_controller(&text(), tunable::TUNABLE).unwrap()
     }
 
     fn p(name: &str, value: ParameterValue) -> Parameter {
@@ -229,18 +207,34 @@ mod tests {
         }
     }
 
+    fn value_of(t: &ParamTable, key: &str) -> Option<ParameterValue> {
+        t.parameters(&[key.to_owned()]).pop().and_then(|p| p.value)
+    }
+
     #[test]
-    fn values_are_read_from_the_file_and_offered_typed() {
+    fn every_tunable_key_is_offered_typed_with_its_value_in_the_file() {
         let t = table();
-        let all = t.parameters(&[]);
-        assert_eq!(all.len(), 4);
-        assert_eq!(all[0].value, Some(ParameterValue::Integer(200)));
-        assert_eq!(all[1].value, Some(ParameterValue::String("linear".into())));
-        assert_eq!(all[2].value, Some(ParameterValue::Float64(0.5)));
-        assert_eq!(all[2].r#type, Some(ParameterType::Float64));
-        assert_eq!(all[3].value, Some(ParameterValue::Bool(true)));
-        assert_eq!(t.parameters(&["prediction.alpha".into()]).len(), 1);
-        assert!(ParamTable::from_controller(TEXT, [("segment.nope", "segment")]).is_err());
+        assert_eq!(t.parameters(&[]).len(), tunable::TUNABLE.len());
+        assert!(t.parameters(&[]).iter().all(|p| p.value.is_some()));
+        assert_eq!(
+            value_of(&t, "segment.threshold"),
+            Some(ParameterValue::Integer(200))
+        );
+        assert_eq!(
+            value_of(&t, "prediction.method"),
+            Some(ParameterValue::String("linear".into()))
+        );
+        let speed = t
+            .parameters(&["platform.max_speed_mm_s".into()])
+            .pop()
+            .unwrap();
+        assert_eq!(speed.value, Some(ParameterValue::Float64(100.0)));
+        assert_eq!(speed.r#type, Some(ParameterType::Float64));
+        assert_eq!(
+            value_of(&t, "triangulation.skew_compensation"),
+            Some(ParameterValue::Bool(true))
+        );
+        assert!(ParamTable::from_controller("[segment]\n", tunable::TUNABLE).is_err());
     }
 
     #[test]
@@ -261,7 +255,7 @@ mod tests {
                 .contains("takes an integer")
         );
         assert_eq!(
-            lit("prediction.alpha", ParameterValue::Integer(1)),
+            lit("platform.max_speed_mm_s", ParameterValue::Integer(1)),
             Ok(("control", "1.0".into()))
         );
         let (_, quoted) = lit(
@@ -283,7 +277,7 @@ mod tests {
         let mut t = t;
         t.set("segment.threshold", "150");
         assert_eq!(
-            t.parameters(&["segment.threshold".into()])[0].value,
+            value_of(&t, "segment.threshold"),
             Some(ParameterValue::Integer(150))
         );
     }

@@ -157,7 +157,7 @@ mod tests {
     fn messages_stay_small() {
         // The shared-memory budget of docs/ARCHITECTURE.md counts ≤ 256 B a state sample, and
         // 384 B for the world truth (sim's whole scene: the target and up to 4 distractors),
-        // 272 B for a blob pair (the tracking windows), 288 B for a config status (its key, value and a refusal's reason as text; rare).
+        // 272 B for a blob pair (the tracking windows), 384 B for a config status (its key, value and a refusal's reason as text; rare).
         for (name, size, budget) in [
             ("BlobPair", std::mem::size_of::<BlobPair>(), 272),
             ("TargetEstimate", std::mem::size_of::<TargetEstimate>(), 256),
@@ -176,7 +176,7 @@ mod tests {
                 256,
             ),
             ("ConfigUpdate", std::mem::size_of::<ConfigUpdate>(), 256),
-            ("ConfigStatus", std::mem::size_of::<ConfigStatus>(), 288),
+            ("ConfigStatus", std::mem::size_of::<ConfigStatus>(), 384),
         ] {
             assert!(size <= budget, "{name} is {size} B, budget {budget} B");
         }

@@ -18,7 +18,7 @@ pub const KEY_BYTES: usize = 48;
 /// Bytes of a value, as a TOML literal (`180`, `2.5`, `"kalman"`).
 pub const VALUE_BYTES: usize = 48;
 /// Bytes of a refusal's reason.
-pub const REASON_BYTES: usize = 80;
+pub const REASON_BYTES: usize = 160;
 
 /// QoS of updates and statuses: rare, none lost in a queue, no history (an old update must
 /// not be applied again by a process that restarts: it starts from its file).

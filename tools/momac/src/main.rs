@@ -10,6 +10,8 @@
 //!   estimates against the recorded ones;
 //! - `momac stop` / `momac resume`: the operator's stop and resume of a running robot, through
 //!   bridge (acknowledged by its telemetry).
+//! - `momac set KEY=VALUE …`: changes keys of controller.toml in a running pipeline (the
+//!   owning process checks and applies each, and says so).
 //!
 //! Exit codes (the harness's policy): 0 done, 2 bad arguments or input that cannot be used (too
 //! few usable calibration pairs, no images, a build without OpenCV), 1 a failure while running.
@@ -25,6 +27,7 @@ mod operator;
 mod recover;
 mod replay;
 mod report;
+mod set;
 
 /// momac — the supervisory computer of a vision-guided mobile manipulator.
 #[derive(Debug, Parser)]
@@ -56,6 +59,10 @@ enum Command {
     Stop(operator::Args),
     /// Let control drive the robot again after `momac stop` (or the live view's stop).
     Resume(operator::Args),
+    /// Change keys of controller.toml in a running pipeline (`--list`: which): the owning
+    /// process checks each as loading the file would, applies it between two steps and
+    /// answers; the file is not written.
+    Set(set::Args),
 }
 
 fn main() -> ExitCode {
@@ -68,6 +75,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => replay::run(&args),
         Command::Stop(args) => operator::run(OperatorAction::Stop, &args),
         Command::Resume(args) => operator::run(OperatorAction::Resume, &args),
+        Command::Set(args) => set::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }
