@@ -239,6 +239,10 @@ def cmd_call(a):
     if svc is None:
         print(json.dumps({"advertised": False, "services": sorted(s.services)}))
         return
+    if a.on_stdin:
+        # Connected and ready: the caller says when (a warm client adds no start-up delay).
+        print("ready", flush=True)
+        sys.stdin.readline()
     call_id = 7
     enc = b"json"
     s.ws.send_binary(struct.pack("<BIII", 2, svc["id"], call_id, len(enc)) + enc + b"{}")
@@ -358,6 +362,8 @@ def main():
     c.add_argument("--url", required=True)
     c.add_argument("--service", required=True)
     c.add_argument("--timeout", type=float, default=5.0)
+    c.add_argument("--on-stdin", action="store_true",
+                   help="connect, print 'ready', call when a line arrives on stdin")
     sl = sub.add_parser("stall")
     sl.add_argument("--url", required=True)
     sl.add_argument("--seconds", type=float, default=10.0)

@@ -12,7 +12,9 @@ use std::time::Duration;
 use common::stopping::{assert_stopped_in_time, at_rest, platform_speed_mm_s};
 use common::{Launch, Run, workspace};
 use momac_recording_schema::topics;
-use momac_types::msg::{OperatorAction, OperatorRequest, RequestSource, WorldTruth};
+use momac_types::msg::{
+    BlobPair, ConfigStatus, OperatorAction, OperatorRequest, RequestSource, WorldTruth,
+};
 
 /// A free TCP port on loopback (bound, read, released: another test could take it in
 /// between, which would fail this one loudly, not silently).
@@ -249,8 +251,12 @@ fn a_viewer_sees_every_recorded_topic_and_hostile_or_stalled_ones_change_nothing
 struct Truth {
     world: momac_harness::Sub<WorldTruth>,
     operator: momac_harness::Sub<OperatorRequest>,
+    blobs: momac_harness::Sub<BlobPair>,
+    statuses: momac_harness::Sub<ConfigStatus>,
     truths: Vec<WorldTruth>,
     requests: Vec<OperatorRequest>,
+    pairs: Vec<BlobPair>,
+    answers: Vec<ConfigStatus>,
     _process: momac_harness::Process,
 }
 
@@ -260,8 +266,12 @@ impl Truth {
         Self {
             world: process.subscriber().unwrap(),
             operator: process.subscriber().unwrap(),
+            blobs: process.subscriber().unwrap(),
+            statuses: process.subscriber().unwrap(),
             truths: Vec::new(),
             requests: Vec::new(),
+            pairs: Vec::new(),
+            answers: Vec::new(),
             _process: process,
         }
     }
@@ -269,6 +279,33 @@ impl Truth {
     fn poll(&mut self) {
         self.world.drain(|w| self.truths.push(*w));
         self.operator.drain(|r| self.requests.push(*r));
+        self.blobs.drain(|b| self.pairs.push(*b));
+        self.statuses.drain(|a| self.answers.push(*a));
+    }
+
+    /// Reads for `d`.
+    fn watch_for(&mut self, d: Duration) {
+        let until = std::time::Instant::now() + d;
+        self.until(d + Duration::from_secs(5), "time to pass", |_| {
+            std::time::Instant::now() >= until
+        });
+    }
+
+    /// The median left-blob area of the seen pairs of frames `from..to`, px.
+    fn median_left_area(&self, from: u64, to: u64) -> f64 {
+        let mut a: Vec<f64> = self
+            .pairs
+            .iter()
+            .filter(|p| (from..to).contains(&p.trace.frame_seq) && p.left.is_seen())
+            .map(|p| p.left.m00)
+            .collect();
+        assert!(
+            a.len() >= 5,
+            "{} seen pairs in frames {from}..{to}",
+            a.len()
+        );
+        a.sort_by(f64::total_cmp);
+        a[a.len() / 2]
     }
 
     /// Reads until `until` holds (fails after `timeout`).
@@ -323,16 +360,42 @@ fn a_viewer_with_control_stops_the_robot_in_time_and_resumes_it_to_the_grip() {
             .last()
             .is_some_and(|w| platform_speed_mm_s(w) > 40.0)
     });
-    let stop = client_while(
-        &mut truth,
-        vec![
-            "call".into(),
-            "--url".into(),
-            url.clone(),
-            "--service".into(),
-            "/momac/stop".into(),
-        ],
+    // The client connected beforehand, so that the stop goes out the moment it is asked.
+    let mut caller = Command::new("python3")
+        .arg(workspace().join("tests/python/foxglove_live.py"))
+        .args([
+            "call",
+            "--url",
+            &url,
+            "--service",
+            "/momac/stop",
+            "--on-stdin",
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("python3");
+    let mut out = std::io::BufReader::new(caller.stdout.take().unwrap());
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut out, &mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "the client did not connect");
+    truth.until(
+        Duration::from_secs(10),
+        "the platform still approaching",
+        |t| {
+            t.truths
+                .last()
+                .is_some_and(|w| platform_speed_mm_s(w) > 40.0)
+        },
     );
+    std::io::Write::write_all(caller.stdin.as_mut().unwrap(), b"go\n").unwrap();
+    while caller.try_wait().unwrap().is_none() {
+        truth.poll();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    line.clear();
+    std::io::BufRead::read_line(&mut out, &mut line).unwrap();
+    let stop: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
     assert_eq!(stop["advertised"], true, "{stop}");
     assert_eq!(stop["ok"], true, "{stop}");
     eprintln!("/momac/stop answered: {stop}");
@@ -359,12 +422,64 @@ fn a_viewer_with_control_stops_the_robot_in_time_and_resumes_it_to_the_grip() {
         "the robot crept while held"
     );
 
+    // Tuning while held (the target still in view, the platform still): segment's threshold
+    // lowered, seen in the next blob pairs; an out-of-range value refused with the reason; a
+    // sequencer tolerance changed for good (into the effective file).
+    let set = |truth: &mut Truth, assign: &[&str]| {
+        let mut args = vec!["set".to_owned(), "--url".into(), url.clone()];
+        args.extend(assign.iter().map(|a| (*a).to_owned()));
+        client_while(truth, args)
+    };
+    let before_from = truth.pairs.last().map_or(0, |p| p.trace.frame_seq);
+    truth.watch_for(Duration::from_millis(600));
+    let lowered = set(
+        &mut truth,
+        &["segment.threshold=80", "sequencer.grip_dwell_ms=400.0"],
+    );
+    eprintln!("set: {lowered}");
+    assert_eq!(lowered["answered"], true, "{lowered}");
+    let values = lowered["parameters"].as_array().unwrap();
+    assert!(
+        values
+            .iter()
+            .any(|p| p["name"] == "segment.threshold" && p["value"] == 80),
+        "{lowered}"
+    );
+    let applied = truth
+        .answers
+        .iter()
+        .find(|a| a.key() == "segment.threshold" && a.value() == "80" && a.is_accepted())
+        .copied()
+        .expect("segment's answer on config/status");
+    let from = applied.applied_from_frame_seq;
+    assert!(from > before_from, "applied from frame {from}");
+    truth.watch_for(Duration::from_millis(600));
+    let (area_before, area_after) = (
+        truth.median_left_area(before_from + 1, from),
+        truth.median_left_area(from, u64::MAX),
+    );
+    eprintln!("left blob, median area: {area_before} px at threshold 200, {area_after} px at 80");
+    assert!(
+        area_after > area_before * 1.1,
+        "{area_before} → {area_after}"
+    );
+    let refused = set(&mut truth, &["segment.threshold=300"]);
+    assert_eq!(refused["answered"], true, "{refused}");
+    assert_eq!(refused["parameters"], serde_json::json!([]), "{refused}");
+    let statuses = refused["statuses"].to_string();
+    assert!(
+        statuses.contains("refused segment.threshold = 300"),
+        "{statuses}"
+    );
+    let restored = set(&mut truth, &["segment.threshold=200"]);
+    assert_eq!(restored["answered"], true, "{restored}");
+
     let resume = client_while(
         &mut truth,
         vec![
             "call".into(),
             "--url".into(),
-            url,
+            url.clone(),
             "--service".into(),
             "/momac/resume".into(),
         ],
@@ -375,4 +490,34 @@ fn a_viewer_with_control_stops_the_robot_in_time_and_resumes_it_to_the_grip() {
     let report = report(&session);
     assert_eq!(code, Some(0), "{}\n{}", launch.log(), launch.out());
     assert_eq!(report["run"]["reason"], "gripped", "{}", report["run"]);
+    // The changes are in the recording, and the session keeps the effective file.
+    let effective = std::fs::read_to_string(session.join("controller.effective.toml")).unwrap();
+    assert!(effective.contains("grip_dwell_ms = 400.0"), "{effective}");
+    assert!(effective.contains("threshold = 200"), "{effective}");
+    let recording = momac_recording_file::Session::open(&session.join("recording")).unwrap();
+    let mut recorded = Vec::new();
+    recording
+        .for_each_message(|m| {
+            if m.topic == topics::CONFIG_STATUS.name {
+                let j: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                recorded.push((
+                    j["key"].to_string(),
+                    j["value"].to_string(),
+                    j["accepted"].clone(),
+                ));
+            }
+            Ok(())
+        })
+        .unwrap();
+    let has = |key: &str, value: &str, accepted: bool| {
+        recorded
+            .iter()
+            .any(|(k, v, a)| k.contains(key) && v.contains(value) && *a == accepted)
+    };
+    assert!(
+        has("segment.threshold", "80", true)
+            && has("segment.threshold", "300", false)
+            && has("sequencer.grip_dwell_ms", "400", true),
+        "{recorded:?}"
+    );
 }
