@@ -10,6 +10,7 @@ prints one JSON object on stdout; a failed expectation exits 1 with the reason o
   set     --url U NAME=JSON [NAME=JSON ...]          setParameters, wait for the answer
   call    --url U --service NAME                      callService, wait for the response
   stall   --url U --seconds S                         subscribe to everything, stop reading
+  load    --url U --viewers N --seconds S [--jpeg]    N viewers of a typical layout
   hostile --url U                                     garbage, unknown ops, 64 MB, 200 conns
 """
 import argparse
@@ -281,6 +282,34 @@ def cmd_stall(a):
     print(json.dumps({"stalled_s": a.seconds}))
 
 
+def cmd_load(a):
+    """N viewers of a typical layout (both images as JPEG or raw, their annotations, the
+    estimate, telemetry, the frame tree and scene) for S seconds; what each received."""
+    import threading
+    topics = ["/camera/left/annotations", "/camera/right/annotations", "/vision/estimate",
+              "/robot/telemetry", "/control/command", "/tf", "/scene"]
+    suffix = "/compressed" if a.jpeg else ""
+    topics += ["/camera/left/image" + suffix, "/camera/right/image" + suffix]
+    results = [None] * a.viewers
+
+    def viewer(k):
+        s = Session(a.url)
+        s.handshake()
+        s.subscribe(topics)
+        s.pump(lambda: False, time.monotonic() + a.seconds)
+        msgs = s.messages()
+        results[k] = {"messages": len(msgs), "bytes": sum(len(m[2]) for m in msgs)}
+        s.ws.close()
+
+    threads = [threading.Thread(target=viewer, args=(k,)) for k in range(a.viewers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    print(json.dumps({"viewers": a.viewers, "seconds": a.seconds, "jpeg": a.jpeg,
+                      "per_viewer": results}))
+
+
 def cmd_hostile(a):
     done = []
     # Garbage text and binary, unknown ops, a subscribe to a channel that does not exist. The
@@ -367,11 +396,16 @@ def main():
     sl = sub.add_parser("stall")
     sl.add_argument("--url", required=True)
     sl.add_argument("--seconds", type=float, default=10.0)
+    ld = sub.add_parser("load")
+    ld.add_argument("--url", required=True)
+    ld.add_argument("--viewers", type=int, default=1)
+    ld.add_argument("--seconds", type=float, default=10.0)
+    ld.add_argument("--jpeg", action="store_true")
     h = sub.add_parser("hostile")
     h.add_argument("--url", required=True)
     a = p.parse_args()
     {"watch": cmd_watch, "set": cmd_set, "call": cmd_call, "stall": cmd_stall,
-     "hostile": cmd_hostile}[a.cmd](a)
+     "load": cmd_load, "hostile": cmd_hostile}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -1591,11 +1591,25 @@ fn tracking_reacquires_a_target_that_jumped_past_the_gate() {
     let mut seg = Segmenter::new(&cfg, 640, 480, 640).unwrap();
     seg.set_selection(Selection::Tracking);
     let a = discs_frame(&[disc(100.0, 100.0, 5.0)], 1);
-    assert!((seg.step(&a).unwrap().centroid_u_px - 100.0).abs() < 0.2);
-    // 200 px away in one frame: outside the window, found again by the full search.
+    let first = seg.step(&a).unwrap();
+    assert!((first.centroid_u_px - 100.0).abs() < 0.2);
+    assert_eq!(first.window(), None, "nothing tracked yet: the whole image");
+    // The window the next image is searched in first is what its blob carries.
+    let window = seg.tracking_window().unwrap();
+    let again = seg.step(&a).unwrap();
+    assert_eq!(again.window(), Some(window.corners_px()));
+    let [u0, v0, u1, v1] = again.window_px;
+    assert!(
+        u0 < 100 && 100 < u1 && v0 < 100 && 100 < v1,
+        "{:?}",
+        again.window_px
+    );
+    // 200 px away in one frame: outside the window, found again by the full search (the
+    // blob still says which window was searched first).
     let b = discs_frame(&[disc(300.0, 100.0, 5.0)], 2);
     let blob = seg.step(&b).unwrap();
     assert!((blob.centroid_u_px - 300.0).abs() < 0.2, "{blob:?}");
+    assert_eq!(blob.window_px, again.window_px);
     assert_eq!(seg.track_losses(), 1);
     let w = seg.tracking_window().unwrap();
     assert!(w.contains(300, 100) && !w.contains(100, 100), "{w:?}");
