@@ -499,7 +499,7 @@ fn a_viewer_with_control_stops_the_robot_in_time_and_resumes_it_to_the_grip() {
     recording
         .for_each_message(|m| {
             if m.topic == topics::CONFIG_STATUS.name {
-                let j: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                let j: serde_json::Value = serde_json::from_slice(m.data).unwrap();
                 recorded.push((
                     j["key"].to_string(),
                     j["value"].to_string(),
