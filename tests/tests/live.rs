@@ -10,7 +10,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use common::stopping::{assert_stopped_in_time, at_rest, platform_speed_mm_s};
-use common::{Launch, Run, workspace};
+use common::{Launch, Run, launch_files, workspace};
 use momac_recording_schema::topics;
 use momac_types::msg::{
     BlobPair, ConfigStatus, OperatorAction, OperatorRequest, RequestSource, WorldTruth,
@@ -25,81 +25,19 @@ fn free_port() -> u16 {
         .expect("a free port")
 }
 
-/// The closed loop with the recorder and `live` on `port` (with `live_args`), sim on
-/// `scenario`, in the run's prefix, pty and session folder.
-fn launch_file(run: &Run, port: u16, live_args: &[&str], scenario: &str) -> PathBuf {
-    let live_args = live_args
-        .iter()
-        .map(|a| format!("{a:?}"))
-        .collect::<Vec<_>>()
-        .join(", ");
-    let scenario = workspace().join(scenario);
-    let text = format!(
-        r#"[run]
-name = "live"
-session_dir = "{sessions}"
-iox_prefix = "{prefix}"
-heartbeat_period_ms = 200
-stop_grace_ms = 3000
-
-[defaults]
-config = "{config}"
-restart = "on-failure"
-health_timeout_ms = 3000
-
-[[process]]
-name = "recorder"
-binary = "recorder"
-restart = "always"
-
-[[process]]
-name = "live"
-binary = "live"
-args = ["--bind", "127.0.0.1:{port}", {live_args}]
-restart = "always"
-
-[[process]]
-name = "sim"
-binary = "sim"
-required = true
-args = ["--port", "{pty}", "--scenario", "{scenario}"]
-
-[[process]]
-name = "bridge"
-binary = "bridge"
-required = true
-args = ["--port", "{pty}"]
-
-[[process]]
-name = "segment"
-binary = "segment"
-required = true
-
-[[process]]
-name = "triangulate"
-binary = "triangulate"
-required = true
-
-[[process]]
-name = "control"
-binary = "control"
-required = true
-
-[[process]]
-name = "capture"
-binary = "capture"
-required = true
-args = ["--source", "sim", "--scenario", "{scenario}"]
-"#,
-        sessions = run.dir.join("sessions").display(),
-        prefix = run.prefix,
-        config = workspace().join("config").display(),
-        pty = run.port().display(),
-        scenario = scenario.display(),
-    );
-    let path = run.dir.join("live.toml");
-    std::fs::write(&path, text).unwrap();
-    path
+/// The closed loop with the recorder and `live` on `port` (with `live_args`), sim on the
+/// shipped static scenario.
+fn launch_file(run: &Run, port: u16, live_args: &[&str]) -> PathBuf {
+    let bind = format!("127.0.0.1:{port}");
+    let mut args = vec!["--bind", bind.as_str()];
+    args.extend_from_slice(live_args);
+    let processes = [
+        launch_files::process("recorder", &[], "restart = \"always\""),
+        launch_files::process("live", &args, "restart = \"always\""),
+        launch_files::closed_loop(run, &launch_files::static_scenario()),
+    ]
+    .concat();
+    launch_files::launch_file(run, "live", &processes)
 }
 
 /// Whether the client's Python modules are there; in CI they must be.
@@ -158,7 +96,7 @@ fn a_viewer_sees_every_recorded_topic_and_hostile_or_stalled_ones_change_nothing
     }
     let run = Run::new("live-watch");
     let port = free_port();
-    let file = launch_file(&run, port, &[], "config/scenarios/static-1500-ahead.toml");
+    let file = launch_file(&run, port, &[]);
     let mut launch = Launch::start(&run, &file, &["--no-status"]);
     launch.wait_for_log("capture: up", Duration::from_secs(60));
     let url = format!("ws://127.0.0.1:{port}");
@@ -346,12 +284,7 @@ fn a_viewer_with_control_stops_the_robot_in_time_and_resumes_it_to_the_grip() {
     }
     let run = Run::new("live-stop");
     let port = free_port();
-    let file = launch_file(
-        &run,
-        port,
-        &["--allow-control"],
-        "config/scenarios/static-1500-ahead.toml",
-    );
+    let file = launch_file(&run, port, &["--allow-control"]);
     let mut truth = Truth::new(&run);
     let mut launch = Launch::start(&run, &file, &["--no-status"]);
     let url = format!("ws://127.0.0.1:{port}");

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use common::machine::alone;
 use common::stopping::{assert_stopped_in_time, at_rest, braking, platform_speed_mm_s};
-use common::{Launch, Proc, Run, Watcher, alive, kill, session, workspace};
+use common::{Launch, Proc, Run, Watcher, alive, kill, launch_files, session, workspace};
 use momac_bridge::hold::HOLD_FILE;
 use momac_harness::{Pub, Sub, monotonic_ns};
 use momac_types::msg::telemetry::watchdog;
@@ -355,59 +355,11 @@ fn momac_stop_without_a_run_says_so() {
 
 /// The closed loop through launch, its pipeline on the run's pty.
 fn pipeline_launch_file(run: &Run) -> PathBuf {
-    let port = run.port();
-    let scenario = workspace().join("config/scenarios/static-1500-ahead.toml");
-    let text = format!(
-        r#"[run]
-name = "operator"
-session_dir = "{sessions}"
-iox_prefix = "{prefix}"
-heartbeat_period_ms = 100
-status_lines_period_ms = 5000
-stop_grace_ms = 3000
-
-[defaults]
-config = "{config}"
-restart = "on-failure"
-health_timeout_ms = 3000
-required = true
-
-[[process]]
-name = "sim"
-binary = "sim"
-args = ["--port", "{port}", "--scenario", "{scenario}"]
-
-[[process]]
-name = "bridge"
-binary = "bridge"
-args = ["--port", "{port}"]
-
-[[process]]
-name = "capture"
-binary = "capture"
-args = ["--source", "sim", "--scenario", "{scenario}"]
-
-[[process]]
-name = "segment"
-binary = "segment"
-
-[[process]]
-name = "triangulate"
-binary = "triangulate"
-
-[[process]]
-name = "control"
-binary = "control"
-"#,
-        sessions = run.dir.join("sessions").display(),
-        prefix = run.prefix,
-        config = workspace().join("config").display(),
-        port = port.display(),
-        scenario = scenario.display(),
-    );
-    let path = run.dir.join("operator.toml");
-    std::fs::write(&path, text).unwrap();
-    path
+    launch_files::launch_file(
+        run,
+        "operator",
+        &launch_files::closed_loop(run, &launch_files::static_scenario()),
+    )
 }
 
 /// The test as a watcher of world truth and the operator's requests in a launched run.

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use common::{Launch, Run, Watcher, binary, kill, session, workspace};
+use common::{Launch, Run, Watcher, binary, kill, launch_files, session, workspace};
 use momac_recording_file::Session;
 use momac_recording_schema::json::{
     HeartbeatJson, MissedJson, ProcessStatsJson, StereoFrameJson, TargetEstimateJson,
@@ -26,75 +26,13 @@ use momac_recording_schema::topics;
 /// A launch file: the recorder (with `recorder_args`), then `processes` (already TOML), in
 /// the run's prefix, pty and session folder.
 fn launch_file(run: &Run, name: &str, recorder_args: &[&str], processes: &str) -> PathBuf {
-    let args = recorder_args
-        .iter()
-        .map(|a| format!("{a:?}"))
-        .collect::<Vec<_>>()
-        .join(", ");
-    let text = format!(
-        r#"[run]
-name = "{name}"
-session_dir = "{sessions}"
-iox_prefix = "{prefix}"
-heartbeat_period_ms = 200
-stop_grace_ms = 3000
-
-[defaults]
-config = "{config}"
-restart = "on-failure"
-health_timeout_ms = 3000
-
-[[process]]
-name = "recorder"
-binary = "recorder"
-args = [{args}]
-restart = "always"
-
-{processes}
-"#,
-        sessions = run.dir.join("sessions").display(),
-        prefix = run.prefix,
-        config = workspace().join("config").display(),
-    );
-    let path = run.dir.join(format!("{name}.toml"));
-    std::fs::write(&path, text).unwrap();
-    path
+    let recorder = launch_files::process("recorder", recorder_args, "restart = \"always\"");
+    launch_files::launch_file(run, name, &(recorder + processes))
 }
 
 /// The simulated closed loop after the recorder, capture last (as launch/sim.toml).
 fn closed_loop(run: &Run) -> String {
-    format!(
-        r#"[[process]]
-name = "sim"
-binary = "sim"
-args = ["--port", "{port}", "--scenario", "{scenario}"]
-
-[[process]]
-name = "bridge"
-binary = "bridge"
-args = ["--port", "{port}"]
-
-[[process]]
-name = "segment"
-binary = "segment"
-
-[[process]]
-name = "triangulate"
-binary = "triangulate"
-
-[[process]]
-name = "control"
-binary = "control"
-
-[[process]]
-name = "capture"
-binary = "capture"
-"#,
-        port = run.port().display(),
-        scenario = workspace()
-            .join("config/scenarios/static-1500-ahead.toml")
-            .display(),
-    )
+    launch_files::closed_loop(run, &launch_files::static_scenario())
 }
 
 /// Every message of a recording: per topic, the raw JSON/protobuf bytes in file order.

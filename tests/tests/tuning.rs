@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use common::{Launch, Run, Watcher, binary, session, wait_until, workspace};
+use common::{Launch, Run, Watcher, binary, launch_files, session, wait_until, workspace};
 use momac_harness::{Sub, Tuner, monotonic_ns};
 use momac_recording_file::Session;
 use momac_recording_schema::json::{ConfigStatusJson, ConfigUpdateJson};
@@ -93,55 +93,21 @@ fn a_tuner_answers_its_own_keys_over_shared_memory() {
 /// recorder, sim, capture, segment, triangulate and control in the run's prefix: no bridge,
 /// so the robot stays where it starts and the LED's image stays the same.
 fn launch_file(run: &Run) -> PathBuf {
-    let scenario = workspace().join("config/scenarios/static-1500-ahead.toml");
-    let text = format!(
-        r#"[run]
-name = "tuning"
-session_dir = "{sessions}"
-iox_prefix = "{prefix}"
-heartbeat_period_ms = 200
-stop_grace_ms = 3000
-
-[defaults]
-config = "{config}"
-restart = "on-failure"
-health_timeout_ms = 3000
-
-[[process]]
-name = "recorder"
-binary = "recorder"
-
-[[process]]
-name = "sim"
-binary = "sim"
-args = ["--port", "{port}", "--scenario", "{scenario}"]
-
-[[process]]
-name = "segment"
-binary = "segment"
-
-[[process]]
-name = "triangulate"
-binary = "triangulate"
-
-[[process]]
-name = "control"
-binary = "control"
-
-[[process]]
-name = "capture"
-binary = "capture"
-args = ["--source", "sim", "--scenario", "{scenario}"]
-"#,
-        sessions = run.dir.join("sessions").display(),
-        prefix = run.prefix,
-        config = workspace().join("config").display(),
-        port = run.port().display(),
-        scenario = scenario.display(),
+    let scenario = launch_files::static_scenario();
+    let (port, scenario) = (
+        run.port().display().to_string(),
+        scenario.display().to_string(),
     );
-    let path = run.dir.join("tuning.toml");
-    std::fs::write(&path, text).unwrap();
-    path
+    let processes = [
+        launch_files::process("recorder", &[], ""),
+        launch_files::process("sim", &["--port", &port, "--scenario", &scenario], ""),
+        launch_files::process("segment", &[], ""),
+        launch_files::process("triangulate", &[], ""),
+        launch_files::process("control", &[], ""),
+        launch_files::process("capture", &["--source", "sim", "--scenario", &scenario], ""),
+    ]
+    .concat();
+    launch_files::launch_file(run, "tuning", &processes)
 }
 
 /// The frame in an answer line: `segment: segment.threshold = 250 (from frame 1234)`.

@@ -1663,10 +1663,20 @@ fn retuning_applies_from_the_next_image_and_keeps_the_track() {
         "{core:?} vs {wide:?}"
     );
     assert_eq!(seg.track_losses(), 0);
-    // The same as a segmenter built with the new configuration.
+    // The same as a segmenter built with the new configuration (which has no track yet, so
+    // searched the whole image rather than the kept window).
     let mut fresh = Segmenter::new(&raised, 640, 480, 640).unwrap();
     fresh.set_selection(Selection::Tracking);
-    assert_eq!(fresh.step(&two_level_disc(300.0)).unwrap(), core);
+    let fresh_blob = fresh.step(&two_level_disc(300.0)).unwrap();
+    assert_eq!(fresh_blob.window(), None);
+    assert_eq!(core.window(), window.map(|w| w.corners_px()));
+    assert_eq!(
+        CameraBlob {
+            window_px: core.window_px,
+            ..fresh_blob
+        },
+        core
+    );
 
     // A new selection forgets the track; the minimum area decides "seen" at once.
     seg.retune(&raised.with_selection(momac_types::config::BlobSelection::Scored));

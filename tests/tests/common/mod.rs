@@ -4,6 +4,7 @@
 
 #![allow(dead_code)] // each test binary uses a different part
 
+pub mod launch_files;
 pub mod machine;
 pub mod stopping;
 
