@@ -319,7 +319,9 @@ impl Tap {
     /// The `/recorder/missed` record at monotonic `now_ns`.
     pub fn missed_report(&self, now_ns: u64) -> Encoded {
         let log = self.clock.epoch_ns(now_ns);
-        let report: MissedJson = self.missed.report(log);
+        // Its own stamp is monotonic, as every state message's: a reader maps them all with
+        // one offset (the log time is the epoch one).
+        let report: MissedJson = self.missed.report(now_ns);
         Encoded {
             topic: topics::MISSED,
             sequence: 0,

@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 
 use momac_offline::report::{ReportSummary, default_output, write_report};
 use momac_recording_schema::json::{
-    self, ActuatorCommandJson, HeartbeatJson, MissedChannelJson, MissedJson, ProcessStatsJson,
-    RobotTelemetryJson, TargetEstimateJson, WorldTruthJson,
+    self, ActuatorCommandJson, HeartbeatJson, MissedJson, ProcessStatsJson, RobotTelemetryJson,
+    TargetEstimateJson, WorldTruthJson,
 };
 use momac_recording_schema::topics::{self, Topic};
 use momac_types::geometry::{ArmGeometry, PotCalibration};
@@ -295,15 +295,37 @@ fn simulate(opt: Options) -> Out {
         pose[2] += w_rad_s * dt;
         t += dt_ns;
     }
-    let missed = MissedJson {
-        stamp_ns: t,
-        missed: vec![MissedChannelJson {
-            topic: topics::TELEMETRY.name.to_owned(),
-            recorded: 500,
-            missed: 2,
-        }],
-    };
-    out.push(topics::MISSED, t, &missed);
+    // What the recorder itself writes at the end (its tap's report, its clock's stamps), so the
+    // page reads the record as recorded: the session's one monotonic → epoch offset.
+    let mut tap = momac_recording_schema::tap::Tap::new(
+        momac_recording_schema::clock::EpochClock::from_pair(M0, i128::from(E0 + DELAY_NS)),
+        &momac_types::config::Config::load(&momac_types::config::ConfigPaths::in_dir(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config"
+        )))
+        .unwrap(),
+        50 * MS,
+    );
+    for seq in [1u32, 2, 5] {
+        let r = RobotTelemetry {
+            trace: Trace {
+                publish_seq: seq,
+                publisher_pid: 1,
+                ..Trace::default()
+            },
+            ..RobotTelemetry::default()
+        };
+        tap.message(&r, t, &mut Vec::new());
+    }
+    let missed = tap.missed_report(t);
+    let report: MissedJson = serde_json::from_slice(&missed.data).unwrap();
+    assert_eq!(report.missed[0].missed, 2);
+    out.msgs.push(Rec {
+        log_ns: missed.log_time_ns,
+        topic: topics::MISSED,
+        seq: out.msgs.len() as u32,
+        data: missed.data,
+    });
     out
 }
 

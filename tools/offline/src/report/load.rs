@@ -215,9 +215,12 @@ impl Recording {
                 data,
                 |h: &HeartbeatJson| (h.stamp_ns, h.stamp_ns),
             ),
+            // At its log time: the recorder writes it the moment it stamps it, and recordings
+            // made before its stamp was monotonic carry an epoch one there (which, taken for a
+            // monotonic stamp, would shift the page's clock by the epoch).
             t if t == topics::MISSED.name => {
-                push(&mut self.missed, bad, t, log_ns, data, |m: &MissedJson| {
-                    (m.stamp_ns, m.stamp_ns)
+                push(&mut self.missed, bad, t, log_ns, data, |_: &MissedJson| {
+                    (0, 0)
                 })
             }
             _ => 0,
