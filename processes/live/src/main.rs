@@ -109,10 +109,10 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
     }
     let controller_path = args.config.paths().controller;
     let controller_text = std::fs::read_to_string(&controller_path)
-        .with_context(|| format!("live: reading {}", controller_path.display()))?;
+        .with_context(|| format!("reading {}", controller_path.display()))?;
     let params = Arc::new(Mutex::new(
         ParamTable::from_controller(&controller_text, tunable::TUNABLE)
-            .map_err(|e| anyhow::anyhow!("live: {}: {e}", controller_path.display()))?,
+            .map_err(|e| anyhow::anyhow!("{}: {e}", controller_path.display()))?,
     ));
     let ctx = foxglove::Context::new();
     let clock = EpochClock::read(monotonic_ns());
@@ -126,8 +126,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
             jpeg_quality: args.jpeg_quality,
         },
     )?;
-    let (outbox, inbox) =
-        requests::queue::<Request>().context("live: creating the request queue")?;
+    let (outbox, inbox) = requests::queue::<Request>().context("creating the request queue")?;
     let settings = ServerSettings {
         bind: args.bind.clone(),
         backlog: args.backlog as usize,

@@ -159,7 +159,10 @@ pub fn start(
             ])
             .parameter_handler(Arc::new(Params(control)));
     }
-    server
-        .start_blocking()
-        .with_context(|| format!("live: cannot listen on {}", settings.bind))
+    server.start_blocking().with_context(|| {
+        format!(
+            "cannot listen on {} (another server on that port? --bind HOST:PORT picks another)",
+            settings.bind
+        )
+    })
 }

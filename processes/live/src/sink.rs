@@ -103,7 +103,7 @@ impl LiveSink {
                     spec.schema_data,
                 ))
                 .build_raw()
-                .with_context(|| format!("live: advertising {}", topic.name))?;
+                .with_context(|| format!("advertising {}", topic.name))?;
             by_topic.insert(topic.name, channel);
         }
         let jpeg_schema = foxglove_msgs::schema_of::<foxglove::messages::CompressedImage>();
@@ -117,7 +117,7 @@ impl LiveSink {
                     jpeg_schema.data.clone(),
                 ))
                 .build_raw()
-                .with_context(|| format!("live: advertising {name}"))
+                .with_context(|| format!("advertising {name}"))
         };
         let raw = |t: Topic| Arc::clone(&by_topic[t.name]);
         let sides = [
