@@ -165,6 +165,14 @@ impl Stats {
         self.inner.stage_latency.borrow_mut().record(ns);
     }
 
+    /// A tap's wake-up handled (a process with no trace to measure from: the recorder, the
+    /// live view): its work since `started_ns` is the stage latency, and the loop ticks now.
+    pub fn wake_handled(&self, started_ns: u64) {
+        let now = crate::sched::monotonic_ns();
+        self.record_stage_latency_ns(now.saturating_sub(started_ns));
+        self.loop_tick(now);
+    }
+
     /// Marks one iteration of the process's main activity at `now_ns` (monotonic): the interval
     /// since the previous tick goes into the loop-period histogram. The first tick only sets the
     /// reference.

@@ -197,9 +197,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
             }
             _ => return Ok(()),
         }
-        let now = monotonic_ns();
-        stats.record_stage_latency_ns(now.saturating_sub(before));
-        stats.loop_tick(now);
+        stats.wake_handled(before);
         Ok(())
     })?;
     let counts = sink.image_counts();
