@@ -16,6 +16,7 @@ pub mod command;
 pub mod estimate;
 pub mod frame;
 pub mod operator;
+pub mod recorder;
 pub mod stats;
 pub mod telemetry;
 pub mod text;
@@ -29,6 +30,7 @@ pub use command::{ActuatorCommand, JointLaw, Phase};
 pub use estimate::{Predictor, TargetEstimate, Triangulation};
 pub use frame::{Encoding, FrameSource, StereoFrameHeader};
 pub use operator::{OperatorAction, OperatorRequest, RequestSource};
+pub use recorder::{RecorderProgress, SnapshotRequest, SnapshotTrigger};
 pub use stats::{
     Heartbeat, LatencySummary, OutcomeReason, ProcessName, ProcessStats, REASON_DETAIL_BYTES,
     RunOutcome, RunReason,
@@ -92,6 +94,8 @@ impl_message! {
     OperatorRequest => operator::CHANNEL,
     ConfigUpdate => tuning::UPDATE_CHANNEL,
     ConfigStatus => tuning::STATUS_CHANNEL,
+    SnapshotRequest => recorder::SNAPSHOT_CHANNEL,
+    RecorderProgress => recorder::PROGRESS_CHANNEL,
 }
 
 /// Reads a `u8` code back into an enum; unknown codes give `None`.
@@ -177,6 +181,16 @@ mod tests {
             ),
             ("ConfigUpdate", std::mem::size_of::<ConfigUpdate>(), 256),
             ("ConfigStatus", std::mem::size_of::<ConfigStatus>(), 384),
+            (
+                "SnapshotRequest",
+                std::mem::size_of::<SnapshotRequest>(),
+                256,
+            ),
+            (
+                "RecorderProgress",
+                std::mem::size_of::<RecorderProgress>(),
+                256,
+            ),
         ] {
             assert!(size <= budget, "{name} is {size} B, budget {budget} B");
         }
