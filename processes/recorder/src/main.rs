@@ -23,7 +23,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use momac_harness::{ConfigArgs, Process, ProcessOptions, Wake, monotonic_ns};
 use momac_recording_file::sink::Sink;
-use momac_recording_file::writer::{Compression, Recording};
+use momac_recording_file::writer::{Compression, Recording, WriterOptions};
 use momac_recording_schema::clock::EpochClock;
 use momac_recording_schema::tap::{self, Tap};
 use momac_types::config::{Config, ConfigError};
@@ -52,9 +52,23 @@ struct Args {
     /// with `--session`, else `./recording`.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Chunk compression: lz4 (fast, the default), zstd (smaller, slower) or none.
-    #[arg(long, default_value_t = Compression::Lz4)]
+    /// Chunk compression: zstd (the default), lz4 or none. Measured on camera images in
+    /// BENCHMARKS.md ("recorder compression").
+    #[arg(long, default_value_t = Compression::Zstd)]
     compression: Compression,
+    /// The codec's level: zstd 1–22 (1: the fastest, the default), lz4 0–12; 0: the codec's
+    /// own default.
+    #[arg(long, default_value_t = WriterOptions::DEFAULT_COMPRESSION_LEVEL,
+          value_parser = clap::value_parser!(u32).range(0..=22))]
+    compression_level: u32,
+    /// Threads that compress chunks beside the writer thread (zstd; 0: the writer compresses).
+    /// They move the work to another core; they do not make it less.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=8))]
+    compression_threads: u32,
+    /// A chunk ends once it holds this many MB of messages (what a reader decompresses to
+    /// reach one message; what a crash can cut short is bounded by --flush-ms instead).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=256))]
+    chunk_mb: u64,
     /// Flush to the OS at least this often: what a crash can lose, ms.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(10..=10_000))]
     flush_ms: u64,
@@ -88,7 +102,7 @@ fn main() -> ExitCode {
 fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
     let out = settings::out_dir(args.out.as_deref(), opts.session.as_deref());
     let clock = EpochClock::read(monotonic_ns());
-    let writer = settings::writer_options(
+    let mut writer = settings::writer_options(
         &out,
         args.compression,
         Duration::from_millis(args.flush_ms),
@@ -97,6 +111,9 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
             after_s: args.rotate_s,
         },
     );
+    writer.compression_level = args.compression_level;
+    writer.compression_threads = args.compression_threads;
+    writer.chunk_bytes = args.chunk_mb << 20;
     let metadata = metadata::metadata(&MetadataSources {
         config_dir: &args.config.dir,
         timing_file: args.config.timing.as_deref(),
@@ -107,9 +124,11 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
     let recording = Recording::create(writer, tap::channel_specs(), metadata)
         .with_context(|| format!("recorder: creating a recording in {}", out.display()))?;
     info!(
-        "recorder: writing {} ({}, flush every {} ms)",
+        "recorder: writing {} ({} level {}, {} MB chunks, flush every {} ms)",
         recording.current_path().display(),
         args.compression,
+        args.compression_level,
+        args.chunk_mb,
         args.flush_ms
     );
     let recovery = spawn_recovery(&out, recording.current_path())?;

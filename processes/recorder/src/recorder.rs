@@ -84,6 +84,7 @@ impl Recorder {
         let mut batch = std::mem::take(&mut self.batch);
         let result = batch.drain(..).try_for_each(|e| self.write(e));
         self.batch = batch;
+        self.sink.send();
         result
     }
 
@@ -99,14 +100,16 @@ impl Recorder {
         right: &[u8],
         now_ns: u64,
     ) -> Result<()> {
-        for e in self.tap.frame(header, left, right, now_ns) {
+        let buffers = [self.sink.buffer(), self.sink.buffer()];
+        for e in self.tap.frame_into(header, left, right, now_ns, buffers) {
             self.write(e)?;
         }
+        self.sink.send();
         Ok(())
     }
 
     /// Asks the writer thread to flush.
-    pub fn flush(&self) {
+    pub fn flush(&mut self) {
         self.sink.flush();
     }
 
@@ -127,6 +130,7 @@ impl Recorder {
         self.reported_missed = missed;
         let e = self.tap.missed_report(now_ns);
         self.write(e)?;
+        self.sink.send();
         Ok(Some(new))
     }
 

@@ -6,7 +6,7 @@
 //! - [`read`]: a session folder's files in order, memory-mapped, their messages and metadata;
 //! - [`frames`]: the recorded stereo frames, each header paired with the two images just
 //!   before it, read through a zero-copy message cursor;
-//! - [`writer`]: chunked, compressed (lz4 by default, zstd or none) files flushed at least every
+//! - [`writer`]: chunked, compressed (zstd level 1 by default, lz4 or none) files flushed at least every
 //!   second, rotated by size or duration, locked while written;
 //! - [`mod@recover`]: a file a crash cut short (no summary, half a chunk) rewritten whole, with
 //!   every message that reached the disk.

@@ -83,7 +83,7 @@ pub fn recovering_path(path: &Path) -> PathBuf {
 
 /// Makes `path` a whole MCAP file again with every intact record: same schemas, channels,
 /// metadata and messages (log and publish times, sequences), compressed as the file's first
-/// chunk was (lz4 if it has none). Written to [`recovering_path`], synced and renamed over
+/// chunk was (the default, zstd, if it has none). Written to [`recovering_path`], synced and renamed over
 /// `path`. A complete file is left untouched; a file a live writer holds is refused
 /// ([`RecordingError::Locked`]).
 pub fn recover(path: &Path) -> Result<RecoverReport, RecordingError> {
@@ -139,6 +139,7 @@ pub fn recover(path: &Path) -> Result<RecoverReport, RecordingError> {
         source,
     };
     let mut writer = write_options(compression, &profile)
+        .compression_level(crate::writer::WriterOptions::DEFAULT_COMPRESSION_LEVEL)
         .chunk_size(Some(crate::writer::WriterOptions::DEFAULT_CHUNK_BYTES))
         .create(BufWriter::new(out))
         .map_err(wrap)?;

@@ -8,23 +8,121 @@
 //! pipeline never waits for it.
 
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::Condvar;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use crate::RecordingError;
 use crate::writer::{ChannelId, Recording};
 
+/// One message for the writer.
+#[derive(Debug)]
+struct Record {
+    channel: ChannelId,
+    sequence: u32,
+    log_time_ns: u64,
+    publish_time_ns: u64,
+    data: Vec<u8>,
+}
+
+#[derive(Debug)]
 enum Job {
-    Write {
-        channel: ChannelId,
-        sequence: u32,
-        log_time_ns: u64,
-        publish_time_ns: u64,
-        data: Vec<u8>,
-    },
+    /// The messages of one wake of the reading loop: one hand-over (one wake of the writer)
+    /// however many there are.
+    Write(Vec<Record>),
     Flush,
+}
+
+/// The writer's inbox. The writer is woken only for what is worth a wake — a batch with an
+/// image, [`WAKE_AFTER_RECORDS`] small messages, a flush, the end — not for each of the
+/// hundreds of small state messages a second: each wake of a thread costs more than writing
+/// a small message.
+#[derive(Debug, Default)]
+struct Mailbox {
+    state: Mutex<Inbox>,
+    ready: Condvar,
+}
+
+#[derive(Debug, Default)]
+struct Inbox {
+    jobs: Vec<Job>,
+    closed: bool,
+}
+
+/// Small messages that may wait for the writer's next wake before they wake it themselves.
+const WAKE_AFTER_RECORDS: usize = 64;
+
+impl Mailbox {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inbox> {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    fn post(&self, job: Job, wake: bool) {
+        self.lock().jobs.push(job);
+        if wake {
+            self.ready.notify_one();
+        }
+    }
+
+    /// Whether jobs wait for the writer (tests).
+    #[cfg(test)]
+    fn waiting(&self) -> usize {
+        self.lock().jobs.len()
+    }
+
+    fn close(&self) {
+        self.lock().closed = true;
+        self.ready.notify_one();
+    }
+
+    /// Everything posted, once there is something (or the box is closed: then empty).
+    fn take(&self) -> Vec<Job> {
+        let mut inbox = self.lock();
+        while inbox.jobs.is_empty() && !inbox.closed {
+            inbox = self
+                .ready
+                .wait(inbox)
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+        }
+        std::mem::take(&mut inbox.jobs)
+    }
+}
+
+/// Buffers at least this large go back to the reading side once written (images), so a
+/// recorder does not allocate and fault in 2 × 300 KiB a frame.
+const RECYCLED_MIN_BYTES: usize = 64 * 1024;
+/// Buffers kept for reuse: a few frames' images.
+const RECYCLED_MAX: usize = 8;
+
+/// Written buffers waiting to be filled again.
+#[derive(Debug, Default)]
+struct Pool(Mutex<Vec<Vec<u8>>>);
+
+impl Pool {
+    fn give(&self, mut buf: Vec<u8>) {
+        if buf.capacity() < RECYCLED_MIN_BYTES {
+            return;
+        }
+        buf.clear();
+        let mut pool = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if pool.len() < RECYCLED_MAX {
+            pool.push(buf);
+        }
+    }
+
+    fn take(&self) -> Vec<u8> {
+        self.0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .pop()
+            .unwrap_or_default()
+    }
 }
 
 /// Why [`Sink::try_write`] did not take a message.
@@ -52,7 +150,12 @@ pub struct SinkSummary {
 /// A [`Recording`] on its own thread behind a byte-bounded queue.
 #[derive(Debug)]
 pub struct Sink {
-    tx: Option<Sender<Job>>,
+    mailbox: Arc<Mailbox>,
+    /// Taken since the last [`Sink::send`].
+    pending: Vec<Record>,
+    /// Small messages posted since the writer was last woken.
+    unwoken_records: usize,
+    pool: Arc<Pool>,
     queued_bytes: Arc<AtomicU64>,
     max_queue_bytes: u64,
     failed: Arc<AtomicBool>,
@@ -63,16 +166,19 @@ impl Sink {
     /// Starts the thread writing into `recording`, with at most `max_queue_bytes` of messages
     /// waiting.
     pub fn start(recording: Recording, max_queue_bytes: u64) -> Self {
-        let (tx, rx) = channel();
+        let mailbox = Arc::new(Mailbox::default());
         let queued_bytes = Arc::new(AtomicU64::new(0));
         let failed = Arc::new(AtomicBool::new(false));
+        let pool = Arc::new(Pool::default());
         let thread = {
             let queued = queued_bytes.clone();
             let failed = failed.clone();
+            let pool = pool.clone();
+            let mailbox = mailbox.clone();
             std::thread::Builder::new()
                 .name("recorder-writer".into())
                 .spawn(move || {
-                    let r = write_loop(recording, rx, &queued);
+                    let r = write_loop(recording, &mailbox, &queued, &pool);
                     if r.is_err() {
                         failed.store(true, Ordering::Release);
                     }
@@ -81,7 +187,10 @@ impl Sink {
                 .expect("spawning the writer thread")
         };
         Self {
-            tx: Some(tx),
+            mailbox,
+            pending: Vec::new(),
+            unwoken_records: 0,
+            pool,
             queued_bytes,
             max_queue_bytes,
             failed,
@@ -89,9 +198,10 @@ impl Sink {
         }
     }
 
-    /// Queues one message, or refuses at once (never blocks).
+    /// Takes one message for the writer, or refuses at once (never blocks). It is handed
+    /// over with the others taken since at the next [`Sink::send`].
     pub fn try_write(
-        &self,
+        &mut self,
         channel: ChannelId,
         sequence: u32,
         log_time_ns: u64,
@@ -103,27 +213,54 @@ impl Sink {
         }
         let len = data.len() as u64;
         if self.queued_bytes.load(Ordering::Acquire) + len > self.max_queue_bytes {
+            self.pool.give(data);
+            // Whatever waits for a wake is what fills the queue: the writer must take it.
+            self.hand_over(true);
             return Err(SinkRefused::Full);
         }
         self.queued_bytes.fetch_add(len, Ordering::AcqRel);
-        let job = Job::Write {
+        self.pending.push(Record {
             channel,
             sequence,
             log_time_ns,
             publish_time_ns,
             data,
-        };
-        match self.tx.as_ref().map(|tx| tx.send(job)) {
-            Some(Ok(())) => Ok(()),
-            _ => Err(SinkRefused::Failed),
+        });
+        Ok(())
+    }
+
+    /// Hands the messages taken since the last call to the writer thread, in one go.
+    pub fn send(&mut self) {
+        self.hand_over(false);
+    }
+
+    /// Posts what is pending, and wakes the writer if `wake` or if it is worth a wake.
+    fn hand_over(&mut self, wake: bool) {
+        let batch = std::mem::take(&mut self.pending);
+        self.unwoken_records += batch.len();
+        let wake = wake
+            || self.unwoken_records >= WAKE_AFTER_RECORDS
+            || batch.iter().any(|r| r.data.len() >= RECYCLED_MIN_BYTES);
+        if !batch.is_empty() {
+            self.mailbox.post(Job::Write(batch), false);
+        }
+        if wake && self.unwoken_records > 0 {
+            self.unwoken_records = 0;
+            self.mailbox.ready.notify_one();
         }
     }
 
+    /// An empty buffer to encode a large message into (an image): one the writer is done
+    /// with when there is one.
+    pub fn buffer(&self) -> Vec<u8> {
+        self.pool.take()
+    }
+
     /// Asks the thread to flush what it has (a timer calls this when no message arrives).
-    pub fn flush(&self) {
-        if let Some(tx) = &self.tx {
-            let _ = tx.send(Job::Flush);
-        }
+    pub fn flush(&mut self) {
+        self.send();
+        self.unwoken_records = 0;
+        self.mailbox.post(Job::Flush, true);
     }
 
     /// Bytes waiting in the queue.
@@ -134,7 +271,8 @@ impl Sink {
     /// Writes what is queued, finishes the file and returns what was written (or the error
     /// that stopped the thread).
     pub fn finish(mut self) -> Result<SinkSummary, RecordingError> {
-        self.tx.take();
+        self.send();
+        self.mailbox.close();
         let thread = self.thread.take().expect("finish runs once");
         thread.join().unwrap_or_else(|_| {
             Err(RecordingError::io(
@@ -148,7 +286,8 @@ impl Sink {
 
 impl Drop for Sink {
     fn drop(&mut self) {
-        self.tx.take();
+        self.send();
+        self.mailbox.close();
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
@@ -157,23 +296,33 @@ impl Drop for Sink {
 
 fn write_loop(
     mut recording: Recording,
-    rx: Receiver<Job>,
+    mailbox: &Mailbox,
     queued: &AtomicU64,
+    pool: &Pool,
 ) -> Result<SinkSummary, RecordingError> {
-    for job in rx {
-        match job {
-            Job::Write {
-                channel,
-                sequence,
-                log_time_ns,
-                publish_time_ns,
-                data,
-            } => {
-                let r = recording.write(channel, sequence, log_time_ns, publish_time_ns, &data);
-                queued.fetch_sub(data.len() as u64, Ordering::AcqRel);
-                r?;
+    loop {
+        let jobs = mailbox.take();
+        if jobs.is_empty() {
+            break; // closed, and everything written
+        }
+        for job in jobs {
+            match job {
+                Job::Write(batch) => {
+                    for r in batch {
+                        let written = recording.write(
+                            r.channel,
+                            r.sequence,
+                            r.log_time_ns,
+                            r.publish_time_ns,
+                            &r.data,
+                        );
+                        queued.fetch_sub(r.data.len() as u64, Ordering::AcqRel);
+                        pool.give(r.data);
+                        written?;
+                    }
+                }
+                Job::Flush => recording.flush()?,
             }
-            Job::Flush => recording.flush()?,
         }
     }
     let bytes_written = recording.bytes_written();
@@ -207,7 +356,7 @@ mod tests {
         };
         let rec =
             Recording::create(WriterOptions::new(dir.path()), vec![spec], Vec::new()).unwrap();
-        let sink = Sink::start(rec, 10);
+        let mut sink = Sink::start(rec, 10);
         assert_eq!(
             sink.try_write(ChannelId(0), 1, 1, 1, vec![0; 11]),
             Err(SinkRefused::Full)
@@ -215,6 +364,7 @@ mod tests {
         for i in 0..100 {
             // Small messages: the thread drains faster than we can fill 10 bytes … mostly.
             while sink.try_write(ChannelId(0), i, 1, 1, vec![b'1'; 4]) == Err(SinkRefused::Full) {
+                sink.send();
                 std::thread::yield_now();
             }
         }
@@ -223,5 +373,68 @@ mod tests {
         assert_eq!(summary.bytes_written, 400);
         let counts = crate::Session::open(dir.path()).unwrap().counts().unwrap();
         assert_eq!(counts["/t"], 100);
+    }
+
+    #[test]
+    fn small_messages_wait_for_an_image_or_a_flush_to_wake_the_writer() {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = |topic: &str| ChannelSpec {
+            topic: topic.into(),
+            schema_name: String::new(),
+            schema_encoding: String::new(),
+            schema_data: Vec::new(),
+            message_encoding: "json".into(),
+        };
+        let rec = Recording::create(
+            WriterOptions::new(dir.path()),
+            vec![spec("/state"), spec("/image")],
+            Vec::new(),
+        )
+        .unwrap();
+        let mut sink = Sink::start(rec, 64 << 20);
+        let drained = |sink: &Sink| {
+            (0..200).any(|_| {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+                sink.mailbox.waiting() == 0
+            })
+        };
+        // Once the writer has taken a flush it sleeps until woken.
+        sink.flush();
+        assert!(drained(&sink));
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        for i in 0..10 {
+            sink.try_write(ChannelId(0), i, 1, 1, vec![b'1'; 8])
+                .unwrap();
+            sink.send();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert_eq!(
+            sink.mailbox.waiting(),
+            10,
+            "ten small batches wait, unwoken"
+        );
+        sink.try_write(ChannelId(1), 0, 2, 2, vec![0; RECYCLED_MIN_BYTES])
+            .unwrap();
+        sink.send();
+        assert!(drained(&sink), "an image wakes the writer");
+        // The image's buffer comes back for the next image.
+        assert!(
+            (0..200).any(|_| {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+                !sink.pool.0.lock().unwrap().is_empty()
+            }),
+            "the written image's buffer is recycled"
+        );
+        assert!(sink.buffer().capacity() >= RECYCLED_MIN_BYTES);
+        sink.try_write(ChannelId(0), 10, 3, 3, vec![b'1'; 8])
+            .unwrap();
+        sink.flush();
+        assert!(drained(&sink), "a flush wakes the writer");
+        let counts = {
+            let summary = sink.finish().unwrap();
+            assert_eq!(summary.bytes_written, 11 * 8 + RECYCLED_MIN_BYTES as u64);
+            crate::Session::open(dir.path()).unwrap().counts().unwrap()
+        };
+        assert_eq!((counts["/state"], counts["/image"]), (11, 1));
     }
 }

@@ -1,4 +1,4 @@
-//! Writing recordings: chunked MCAP, lz4 by default (zstd or none selectable),
+//! Writing recordings: chunked MCAP, zstd level 1 by default (lz4 or none selectable),
 //! flushed at least every [`WriterOptions::flush_every`] so a crash loses at most that much,
 //! rotated into a new file by size or duration, and locked (`flock`) while written so that
 //! recovery never touches a file a live recorder holds.
@@ -29,10 +29,12 @@ pub const PROFILE: &str = "momac";
 pub enum Compression {
     /// Not compressed.
     None,
-    /// LZ4: fast enough for camera streams on the robot's computer, the default.
-    #[default]
+    /// LZ4: fast on text, but it finds almost nothing to take out of camera images (their
+    /// sensor noise) and costs more than Zstandard at level 1 doing so.
     Lz4,
-    /// Zstandard: smaller files, more CPU.
+    /// Zstandard, the default: at level 1 it halves camera images for less CPU than LZ4
+    /// (BENCHMARKS.md, "recorder compression").
+    #[default]
     Zstd,
 }
 
@@ -114,6 +116,11 @@ pub struct WriterOptions {
     pub file_stem: String,
     /// How chunks are compressed.
     pub compression: Compression,
+    /// The codec's level (zstd 1–22, lz4 0–12); 0: the codec's default.
+    pub compression_level: u32,
+    /// Threads that compress chunks beside the writer's own (zstd only; 0: the writer's
+    /// thread compresses, one chunk at a time).
+    pub compression_threads: u32,
     /// A chunk ends once this many payload bytes are in it (it is held in memory until then).
     pub chunk_bytes: u64,
     /// The longest a written message waits before reaching the OS: a crash loses at most this.
@@ -126,18 +133,23 @@ pub struct WriterOptions {
 }
 
 impl WriterOptions {
+    /// The default level: zstd 1. Higher levels cost 5–15× the CPU for 1–6 % smaller files
+    /// on camera images (BENCHMARKS.md, "recorder compression").
+    pub const DEFAULT_COMPRESSION_LEVEL: u32 = 1;
     /// The default chunk size, 4 MiB.
     pub const DEFAULT_CHUNK_BYTES: u64 = 4 * 1024 * 1024;
     /// The default flush period, 1 s.
     pub const DEFAULT_FLUSH_EVERY: Duration = Duration::from_secs(1);
 
-    /// Defaults for writing into `dir`: `recording-NNN.mcap`, lz4, 4 MiB chunks, flushed every
-    /// second, no rotation.
+    /// Defaults for writing into `dir`: `recording-NNN.mcap`, zstd level 1, 4 MiB chunks,
+    /// flushed every second, no rotation.
     pub fn new(dir: impl Into<PathBuf>) -> Self {
         Self {
             dir: dir.into(),
             file_stem: "recording".to_owned(),
             compression: Compression::default(),
+            compression_level: Self::DEFAULT_COMPRESSION_LEVEL,
+            compression_threads: 0,
             chunk_bytes: Self::DEFAULT_CHUNK_BYTES,
             flush_every: Self::DEFAULT_FLUSH_EVERY,
             rotate_bytes: None,
@@ -460,6 +472,8 @@ impl Recording {
             source: e,
         };
         let mut writer = write_options(self.opts.compression, PROFILE)
+            .compression_level(self.opts.compression_level)
+            .compression_threads(self.opts.compression_threads)
             .create(BufWriter::new(tracked))
             .map_err(wrap)?;
         let mut channel_ids = Vec::with_capacity(self.channels.len());
@@ -572,7 +586,7 @@ mod tests {
             assert!(err.contains(c.name()), "{err}");
         }
         assert!(err.contains("gzip"));
-        assert_eq!(Compression::default(), Compression::Lz4);
+        assert_eq!(Compression::default(), Compression::Zstd);
     }
 
     #[test]

@@ -148,6 +148,47 @@ pub fn mono8_image(
     }
 }
 
+/// [`raw_image`]'s protobuf bytes written into `out` (cleared first; its capacity is reused):
+/// byte for byte what [`encode`] makes of it, without first copying the pixels into the
+/// message. prost writes fields in tag order and omits empty ones, and the pixels (`data`,
+/// tag 6) come just before the last field (`frame_id`, tag 7): the fields up to tag 5 are
+/// encoded alone, then the two are appended.
+pub fn encode_raw_image_into(
+    header: &StereoFrameHeader,
+    side: Side,
+    pixels: &[u8],
+    stamp_epoch_ns: u64,
+    out: &mut Vec<u8>,
+) {
+    /// `RawImage.data`'s and `RawImage.frame_id`'s keys: wire type 2 (length-delimited).
+    const DATA_KEY: u8 = (6 << 3) | 2;
+    const FRAME_ID_KEY: u8 = (7 << 3) | 2;
+    fn field(out: &mut Vec<u8>, key: u8, bytes: &[u8]) {
+        if bytes.is_empty() {
+            return;
+        }
+        out.push(key);
+        let mut len = bytes.len() as u64;
+        while len >= 0x80 {
+            out.push((len as u8 & 0x7F) | 0x80);
+            len >>= 7;
+        }
+        out.push(len as u8);
+        out.extend_from_slice(bytes);
+    }
+    out.clear();
+    let mut head = raw_image(header, side, &[], stamp_epoch_ns);
+    let frame_id = std::mem::take(&mut head.frame_id);
+    out.reserve(
+        foxglove::Encode::encoded_len(&head).unwrap_or(0) + 2 * 11 + pixels.len() + frame_id.len(),
+    );
+    if let Err(e) = foxglove::Encode::encode(&head, out) {
+        panic!("encoding into a growable buffer failed: {e}");
+    }
+    field(out, DATA_KEY, pixels);
+    field(out, FRAME_ID_KEY, frame_id.as_bytes());
+}
+
 /// A JPEG of camera `side` as `foxglove.CompressedImage`.
 pub fn jpeg_image(
     side: Side,
@@ -917,6 +958,25 @@ mod tests {
         let ts = back.timestamp.expect("stamped");
         assert_eq!((ts.sec(), ts.nsec()), (1_700_000_000, 123_456_789));
         assert!(decode_raw_image(&[0xff, 0xff, 0xff]).is_err());
+    }
+
+    #[test]
+    fn an_image_encoded_in_place_is_byte_for_byte_the_message() {
+        // Sizes whose length varint takes 1, 2 and 3 bytes, and no pixels at all.
+        for (w, h) in [(5, 3), (40, 10), (640, 480), (0, 0)] {
+            let header = StereoFrameHeader::mono8(3, 9, w, h);
+            let pixels: Vec<u8> = (0..header.image_len()).map(|i| (i % 253) as u8).collect();
+            let img = raw_image(&header, Side::Left, &pixels, 1_700_000_000_000_000_001);
+            let mut out = vec![9; 3]; // stale bytes are cleared
+            encode_raw_image_into(
+                &header,
+                Side::Left,
+                &pixels,
+                1_700_000_000_000_000_001,
+                &mut out,
+            );
+            assert_eq!(out, encode(&img), "{w}×{h}");
+        }
     }
 
     #[test]

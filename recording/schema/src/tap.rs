@@ -5,7 +5,7 @@
 //! stamped it (the frame's capture instant, a stage stamp, a report's own stamp), both
 //! converted from monotonic to epoch by the run's one [`EpochClock`].
 
-use foxglove::messages::{FrameTransforms, RawImage, SceneUpdate};
+use foxglove::messages::{FrameTransforms, SceneUpdate};
 use momac_types::config::Config;
 use momac_types::msg::{
     ActuatorCommand, BlobPair, ConfigStatus, ConfigUpdate, Heartbeat, OperatorRequest,
@@ -213,16 +213,34 @@ impl Tap {
         right: &[u8],
         now_ns: u64,
     ) -> [Encoded; 3] {
+        self.frame_into(header, left, right, now_ns, [Vec::new(), Vec::new()])
+    }
+
+    /// [`Tap::frame`], the images encoded into `buffers` (left, right; cleared, their capacity
+    /// reused: a recorder recycles its image buffers instead of allocating 2 × 300 KiB a frame).
+    pub fn frame_into(
+        &mut self,
+        header: &StereoFrameHeader,
+        left: &[u8],
+        right: &[u8],
+        now_ns: u64,
+        buffers: [Vec<u8>; 2],
+    ) -> [Encoded; 3] {
         let head = self.frame_header(header, now_ns);
-        let image = |side: Side, px: &[u8]| -> Encoded {
-            let img: RawImage = foxglove_msgs::raw_image(header, side, px, head.publish_time_ns);
+        let [mut left_buf, mut right_buf] = buffers;
+        let image = |side: Side, px: &[u8], buf: &mut Vec<u8>| -> Encoded {
+            foxglove_msgs::encode_raw_image_into(header, side, px, head.publish_time_ns, buf);
             Encoded {
                 topic: image_topic(side),
-                data: foxglove_msgs::encode(&img),
+                data: std::mem::take(buf),
                 ..head.clone_without_data()
             }
         };
-        [image(Side::Left, left), image(Side::Right, right), head]
+        [
+            image(Side::Left, left, &mut left_buf),
+            image(Side::Right, right, &mut right_buf),
+            head,
+        ]
     }
 
     /// The header record of a stereo frame read at monotonic `now_ns` (its misses counted):
