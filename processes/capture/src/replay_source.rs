@@ -10,7 +10,13 @@
 //! from there straight into the caller's buffers (the halves of the loaned shared-memory
 //! sample), once.
 //!
-//! Three choices ([`ReplayOptions`]):
+//! The choices ([`ReplayOptions`]):
+//!
+//! - **which part**: the frames captured between [`ReplayOptions::start_s`] and
+//!   [`ReplayOptions::end_s`] seconds after the recording's first frame, once or
+//!   ([`ReplayOptions::looped`]) over and over: each pass moves the sequence numbers and capture
+//!   instants on by one pass's span, so downstream stages and the recorder see one long run
+//!   without a repeated frame or time going back.
 //!
 //! - **which frames** ([`FrameSelection`]): all of them, or only those segment processed live
 //!   (their `frame_seq` is on `/vision/blobs`). Segment skips a frame when a newer one arrives
@@ -31,7 +37,7 @@
 //! The pacing and stamping rules are [`ReplayPacing`]'s, fed with instants.
 //! [`StereoSource::next_due_ns`] says when the next frame is due, for the capture process's
 //! timer; [`StereoSource::next_into`] also waits for it when called early. At the end of the
-//! recording `next_into` returns `Ok(None)`.
+//! recording (never, looped) `next_into` returns `Ok(None)`.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -172,6 +178,12 @@ pub struct ReplayOptions {
     /// With [`Rate::Max`]: how long to wait for segment's answer before sending the next frame
     /// anyway (a stall).
     pub stall: Duration,
+    /// Where to begin: seconds after the recording's first frame (`--start`).
+    pub start_s: f64,
+    /// Where to end: seconds after the recording's first frame (`--end`); `None`: its last.
+    pub end_s: Option<f64>,
+    /// At the end, start again at the beginning, forever (`--loop`).
+    pub looped: bool,
 }
 
 impl Default for ReplayOptions {
@@ -181,6 +193,9 @@ impl Default for ReplayOptions {
             frames: FrameSelection::default(),
             stamps: Stamps::default(),
             stall: Duration::from_millis(500),
+            start_s: 0.0,
+            end_s: None,
+            looped: false,
         }
     }
 }
@@ -206,7 +221,105 @@ impl ReplayOptions {
                 message: "0: must be at least 1 ms".into(),
             });
         }
+        let offset = |key: &'static str, s: f64| {
+            if s.is_finite() && s >= 0.0 {
+                Ok(())
+            } else {
+                Err(ReplayError::Option {
+                    key,
+                    message: format!(
+                        "{s}: must be a finite number of seconds ≥ 0 after the recording's first frame"
+                    ),
+                })
+            }
+        };
+        offset("start", self.start_s)?;
+        if let Some(end_s) = self.end_s {
+            offset("end", end_s)?;
+            if end_s <= self.start_s {
+                return Err(ReplayError::Option {
+                    key: "end",
+                    message: format!("{end_s} s: must be after --start {} s", self.start_s),
+                });
+            }
+        }
         Ok(())
+    }
+
+    /// Keeps the frames of `index` captured within [`ReplayOptions::start_s`,
+    /// [`ReplayOptions::end_s`]] of the recording's first frame.
+    fn select_span(&self, index: &mut Index, path: &Path) -> Result<(), ReplayError> {
+        let (first_ns, last_ns) = index.recorded_span_ns;
+        let span_s = (last_ns - first_ns) as f64 * 1e-9;
+        if self.start_s > span_s {
+            return Err(ReplayError::Option {
+                key: "start",
+                message: format!(
+                    "{} s: beyond the recording's span: its frames run from 0 to {span_s:.3} s after its first ({})",
+                    self.start_s,
+                    path.display()
+                ),
+            });
+        }
+        let start_ns = first_ns.saturating_add(seconds_ns(self.start_s));
+        let end_ns = self
+            .end_s
+            .map_or(u64::MAX, |e| first_ns.saturating_add(seconds_ns(e)));
+        index.frames.retain(|f| {
+            let t = f.header.capture_ns();
+            start_ns <= t && t <= end_ns
+        });
+        if index.frames.is_empty() {
+            return Err(ReplayError::NoFrames {
+                path: path.to_owned(),
+                why: format!(
+                    "none between --start {} s and --end {} s of a recording spanning 0 to {span_s:.3} s",
+                    self.start_s,
+                    self.end_s
+                        .map_or_else(|| format!("{span_s:.3}"), |e| e.to_string())
+                ),
+            });
+        }
+        if self.looped && index.frames.len() < 2 {
+            return Err(ReplayError::Option {
+                key: "loop",
+                message: format!(
+                    "a single frame between --start {} s and --end: a loop needs two to know the recording's pace",
+                    self.start_s
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// `s` seconds in ns, rounded (`s` is finite and ≥ 0: checked by [`ReplayOptions::validate`]).
+fn seconds_ns(s: f64) -> u64 {
+    (s * 1e9).round() as u64
+}
+
+/// How far each pass of a looped replay moves the recorded sequence numbers and capture
+/// instants, so both keep increasing from one pass to the next: downstream stages and the
+/// recorder see one long run, never a repeated frame or time going back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct LoopShift {
+    /// The sequence span of one pass, plus one.
+    seq: u64,
+    /// The capture span of one pass plus one mean frame interval, ns (the gap between the
+    /// last frame and the next pass's first).
+    ns: u64,
+}
+
+impl LoopShift {
+    /// For `frames` (at least two, in recorded order).
+    fn of(frames: &[index::Frame]) -> Self {
+        let (first, last) = (frames[0].header, frames[frames.len() - 1].header);
+        let span_ns = last.capture_ns().saturating_sub(first.capture_ns());
+        let mean_interval_ns = (span_ns / (frames.len() as u64 - 1)).max(1);
+        Self {
+            seq: last.sequence() - first.sequence() + 1,
+            ns: span_ns + mean_interval_ns,
+        }
     }
 }
 
@@ -298,7 +411,15 @@ pub struct ReplaySource {
     index: Index,
     /// The reading position while replaying (`None`: not started).
     cursor: Option<MessageCursor>,
+    /// The next frame's position in the frame list.
     next: usize,
+    /// Passes over the frame list completed ([`ReplayOptions::looped`]).
+    passes: u64,
+    /// Frames republished since [`StereoSource::start`].
+    sent: u64,
+    /// The sequence number of the last frame republished (0: none).
+    last_sequence: u64,
+    shift: Option<LoopShift>,
     pacing: ReplayPacing,
     warned_stall: bool,
 }
@@ -329,7 +450,9 @@ impl ReplaySource {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
-        let index = index::build(&session, path, options.frames)?;
+        let mut index = index::build(&session, path, options.frames)?;
+        options.select_span(&mut index, path)?;
+        let shift = options.looped.then(|| LoopShift::of(&index.frames));
         Ok(Self {
             path: path.to_owned(),
             session,
@@ -337,6 +460,10 @@ impl ReplaySource {
             index,
             cursor: None,
             next: 0,
+            passes: 0,
+            sent: 0,
+            last_sequence: 0,
+            shift,
             pacing: ReplayPacing::new(options),
             warned_stall: false,
         })
@@ -352,7 +479,7 @@ impl ReplaySource {
         &self.options
     }
 
-    /// Frames to replay.
+    /// Frames to replay (in one pass, with [`ReplayOptions::looped`]).
     pub fn frame_count(&self) -> usize {
         self.index.frames.len()
     }
@@ -374,13 +501,33 @@ impl ReplaySource {
     }
 
     /// Frames republished since [`StereoSource::start`].
-    pub fn frames_sent(&self) -> usize {
-        self.next
+    pub fn frames_sent(&self) -> u64 {
+        self.sent
     }
 
-    /// Every frame has been republished.
+    /// Passes over the frames completed since [`StereoSource::start`] (more than one only
+    /// with [`ReplayOptions::looped`]).
+    pub fn passes(&self) -> u64 {
+        self.passes
+    }
+
+    /// Every frame has been republished (never with [`ReplayOptions::looped`]).
     pub fn is_finished(&self) -> bool {
         self.next >= self.index.frames.len()
+    }
+
+    /// The next frame to republish, its sequence number and its capture instant as recorded,
+    /// moved by the passes already made (see [`LoopShift`]); `None` at the end.
+    fn upcoming(&self) -> Option<(index::Frame, u64, u64)> {
+        let frame = *self.index.frames.get(self.next)?;
+        let (seq_shift, ns_shift) = self
+            .shift
+            .map_or((0, 0), |s| (s.seq * self.passes, s.ns * self.passes));
+        Some((
+            frame,
+            frame.header.sequence() + seq_shift,
+            frame.header.capture_ns() + ns_shift,
+        ))
     }
 
     /// With [`Rate::Max`]: frames sent after the stall timeout without segment's answer to the
@@ -393,10 +540,7 @@ impl ReplaySource {
         SourceError::Vanished {
             which,
             device: self.path.display().to_string(),
-            last_sequence: self
-                .next
-                .checked_sub(1)
-                .map_or(0, |k| self.index.frames[k].header.sequence()),
+            last_sequence: self.last_sequence,
             reason,
         }
     }
@@ -460,6 +604,9 @@ impl StereoSource for ReplaySource {
     fn start(&mut self) -> Result<(), SourceError> {
         self.cursor = Some(MessageCursor::new(0));
         self.next = 0;
+        self.passes = 0;
+        self.sent = 0;
+        self.last_sequence = 0;
         self.pacing.restart();
         self.warned_stall = false;
         Ok(())
@@ -476,10 +623,9 @@ impl StereoSource for ReplaySource {
             return Err(SourceError::NotStarted);
         }
         self.index.geometry.check_buffers(left, right)?;
-        let Some(&frame) = self.index.frames.get(self.next) else {
+        let Some((frame, sequence, recorded_ns)) = self.upcoming() else {
             return Ok(None);
         };
-        let recorded_ns = frame.header.capture_ns();
         let due_ns = self.pacing.due_ns(recorded_ns);
         let mut now_ns = monotonic_now_ns();
         if now_ns < due_ns {
@@ -490,9 +636,16 @@ impl StereoSource for ReplaySource {
             .map_err(|e| self.vanished(Side::Left, e))?;
         self.copy_image(frame.right, right)
             .map_err(|e| self.vanished(Side::Right, e))?;
-        let sequence = frame.header.sequence();
         let capture_ns = self.pacing.send(sequence, recorded_ns, now_ns);
         self.next += 1;
+        self.sent += 1;
+        self.last_sequence = sequence;
+        if self.shift.is_some() && self.is_finished() {
+            // Again from the first frame: the cursor only reads forward.
+            self.next = 0;
+            self.passes += 1;
+            self.cursor = Some(MessageCursor::new(0));
+        }
         Ok(Some(CaptureInfo {
             sequence,
             capture_ns,
@@ -516,10 +669,8 @@ impl StereoSource for ReplaySource {
 
     /// When the next frame is due (0: now); `None` at the end.
     fn next_due_ns(&self) -> Option<u64> {
-        self.index
-            .frames
-            .get(self.next)
-            .map(|f| self.pacing.due_ns(f.header.capture_ns()))
+        self.upcoming()
+            .map(|(_, _, recorded_ns)| self.pacing.due_ns(recorded_ns))
     }
 
     /// With [`Rate::Max`]: `true` when that was the answer awaited and a next frame exists.
@@ -537,10 +688,7 @@ impl StereoSource for ReplaySource {
             return None;
         }
         self.warned_stall = true;
-        let last = self
-            .next
-            .checked_sub(1)
-            .map_or(0, |k| self.index.frames[k].header.sequence());
+        let last = self.last_sequence;
         Some(format!(
             "replay: no blob pair from segment within {} ms of a frame: frame {last} sent anyway (stalls are counted; logged once)",
             self.options.stall.as_millis()
@@ -549,8 +697,9 @@ impl StereoSource for ReplaySource {
 
     fn end_summary(&self) -> String {
         format!(
-            "the replay has ended: {} frames republished, {} stalls",
+            "the replay has ended: {} frames republished in {} pass(es), {} stalls",
             self.frames_sent(),
+            self.passes().max(1),
             self.stalls()
         )
     }

@@ -14,9 +14,11 @@
 //!   with their original timing (`--rate 1`, or scaled) or as fast as segment takes them
 //!   (`--rate max`), with the recorded stamps shifted to now (`--stamps recorded`) or fresh
 //!   ones (`--stamps replay`); `--frames processed` republishes only the frames segment
-//!   processed live. With `--frames processed --rate max --stamps recorded` and the run's
+//!   processed live; `--start S` / `--end S` replay only the frames captured between those
+//!   offsets (seconds after the recording's first frame), `--loop` replays them over and over.
+//!   With `--frames processed --rate max --stamps recorded` and the run's
 //!   configuration, triangulate reproduces the recorded estimates bit for bit. At the end of
-//!   the recording capture announces the run done (success).
+//!   the recording (never, with `--loop`) capture announces the run done (success).
 //!
 //! Exit codes: 0 clean stop (SIGINT/SIGTERM) or the source ended, 2 bad configuration or
 //! arguments (a recording that cannot be replayed included), 1 runtime failure (a camera
@@ -113,6 +115,17 @@ struct Args {
     /// sending the next frame anyway (counted as a stall), ms.
     #[arg(long, default_value_t = 500)]
     stall_ms: u64,
+    /// `--source replay:…`: begin S seconds after the recording's first frame.
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    start: f64,
+    /// `--source replay:…`: end S seconds after the recording's first frame (default: at its
+    /// last frame).
+    #[arg(long, value_name = "S")]
+    end: Option<f64>,
+    /// `--source replay:…`: at the end (of `--end`), start again at `--start`, until stopped;
+    /// frame numbers and capture stamps keep increasing from one pass to the next.
+    #[arg(long = "loop")]
+    looped: bool,
 }
 
 fn load(args: &Args) -> Result<Box<dyn StereoSource>, ConfigError> {
@@ -171,18 +184,26 @@ fn load(args: &Args) -> Result<Box<dyn StereoSource>, ConfigError> {
                 frames: args.frames,
                 stamps: args.stamps,
                 stall: Duration::from_millis(args.stall_ms),
+                start_s: args.start,
+                end_s: args.end,
+                looped: args.looped,
             };
             let replay = ReplaySource::open(path, &options)
                 .map_err(|e| ConfigError::whole_file(path, e.to_string()))?;
             info!(
-                "capture: replaying {} of {} recorded frames of {} ({} incomplete skipped): rate {}, frames {}, stamps {}",
+                "capture: replaying {} of {} recorded frames of {} ({} incomplete skipped): rate {}, frames {}, stamps {}, from {} s to {}{}",
                 replay.frame_count(),
                 replay.recorded_frame_count(),
                 path.display(),
                 replay.incomplete_frame_count(),
                 options.rate,
                 options.frames,
-                options.stamps
+                options.stamps,
+                options.start_s,
+                options
+                    .end_s
+                    .map_or_else(|| "the end".into(), |e| format!("{e} s")),
+                if options.looped { ", looped" } else { "" }
             );
             Box::new(replay)
         }

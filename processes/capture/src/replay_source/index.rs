@@ -54,6 +54,9 @@ pub(super) struct Index {
     pub recorded: u64,
     /// Headers whose images were not just before them (the recorder missed one): skipped.
     pub incomplete: u64,
+    /// The capture instants of the first and the last frame with both images (before
+    /// [`FrameSelection::Processed`]), ns: what `--start` and `--end` count from.
+    pub recorded_span_ns: (u64, u64),
 }
 
 /// Only the frame sequence of a `/vision/blobs` message.
@@ -332,6 +335,11 @@ pub(super) fn build(
         ));
     }
     let recorded = frames.len() as u64;
+    let recorded_span_ns = frames.first().map_or((0, 0), |f| {
+        let first = f.header.capture_ns();
+        let last = frames.iter().map(|f| f.header.capture_ns()).max();
+        (first, last.unwrap_or(first))
+    });
     if selection == FrameSelection::Processed {
         if !saw_blobs {
             return Err(missing(
@@ -365,6 +373,7 @@ pub(super) fn build(
         frames,
         recorded,
         incomplete,
+        recorded_span_ns,
     })
 }
 

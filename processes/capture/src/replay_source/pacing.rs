@@ -129,6 +129,7 @@ mod tests {
             frames: FrameSelection::All,
             stamps,
             stall: Duration::from_millis(500),
+            ..ReplayOptions::default()
         })
     }
 

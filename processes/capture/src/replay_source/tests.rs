@@ -723,3 +723,163 @@ fn replaying_the_processed_frames_reproduces_the_recorded_estimates() {
         estimate_bytes(recorded_estimates[&4].clone())
     );
 }
+
+fn span(start_s: f64, end_s: Option<f64>, looped: bool) -> ReplayOptions {
+    ReplayOptions {
+        start_s,
+        end_s,
+        looped,
+        ..fast()
+    }
+}
+
+#[test]
+fn start_and_end_keep_the_frames_captured_between_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.mcap");
+    let fs = frames(9, 8, 4);
+    write(
+        &path,
+        &fs.iter().cloned().map(Item::Frame).collect::<Vec<_>>(),
+        None,
+    );
+    let t0 = fs[0].header.capture_ns();
+    let offset_s = |k: usize| (fs[k].header.capture_ns() - t0) as f64 * 1e-9;
+    // From just after frame 3's instant to exactly frame 7's (inclusive).
+    let (start_s, end_s) = (offset_s(2) + 1e-6, offset_s(6));
+    let mut s = open(&path, &span(start_s, Some(end_s), false));
+    let got: Vec<u64> = drain(&mut s).iter().map(|(i, ..)| i.sequence).collect();
+    assert_eq!(got, vec![4, 5, 6, 7], "by capture instants, both ends kept");
+    // Only a start: to the last frame; a frame exactly at the start is kept.
+    let mut s = open(&path, &span(offset_s(7), None, false));
+    let got: Vec<u64> = drain(&mut s).iter().map(|(i, ..)| i.sequence).collect();
+    assert_eq!(got, vec![8, 9]);
+    // The first replayed frame is stamped now (recorded stamps): the span moves nothing else.
+    let mut s = open(&path, &span(offset_s(4), Some(offset_s(5)), false));
+    let out = drain(&mut s);
+    assert_eq!(out[0].1, fs[4].left, "the pixels of frame 5");
+    assert_eq!(
+        out[1].0.capture_ns - out[0].0.capture_ns,
+        fs[5].header.capture_ns() - fs[4].header.capture_ns()
+    );
+}
+
+#[test]
+fn a_loop_repeats_with_increasing_sequence_numbers_and_stamps() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.mcap");
+    let fs = frames(5, 8, 4);
+    write(
+        &path,
+        &fs.iter().cloned().map(Item::Frame).collect::<Vec<_>>(),
+        None,
+    );
+    let t0 = fs[0].header.capture_ns();
+    let offset_s = |k: usize| (fs[k].header.capture_ns() - t0) as f64 * 1e-9;
+    for stamps in [Stamps::Recorded, Stamps::Replay] {
+        // Frames 2..=4, looped.
+        let mut s = open(
+            &path,
+            &ReplayOptions {
+                stamps,
+                ..span(offset_s(1), Some(offset_s(3)), true)
+            },
+        );
+        let n = s.geometry().image_len();
+        let mut out = Vec::new();
+        for _ in 0..10 {
+            let (mut l, mut r) = (vec![0u8; n], vec![0u8; n]);
+            let info = s
+                .next_into(&mut l, &mut r)
+                .unwrap()
+                .expect("a loop never ends");
+            out.push((info, l));
+        }
+        assert!(!s.is_finished());
+        assert_eq!((s.frames_sent(), s.passes()), (10, 3));
+        let seqs: Vec<u64> = out.iter().map(|(i, _)| i.sequence).collect();
+        assert_eq!(
+            seqs,
+            vec![2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
+            "each pass goes on where the last ended"
+        );
+        for (k, w) in out.windows(2).enumerate() {
+            assert!(
+                w[1].0.capture_ns > w[0].0.capture_ns,
+                "{stamps:?}: time goes back at frame {k}"
+            );
+        }
+        for (k, (_, left)) in out.iter().enumerate() {
+            assert_eq!(
+                left,
+                &fs[1 + k % 3].left,
+                "frame {k} is recorded frame {}",
+                2 + k % 3
+            );
+        }
+        if stamps == Stamps::Recorded {
+            // One pass later is the pass's span plus one mean frame interval later.
+            let span_ns = fs[3].header.capture_ns() - fs[1].header.capture_ns();
+            assert_eq!(
+                out[3].0.capture_ns - out[0].0.capture_ns,
+                span_ns + span_ns / 2
+            );
+            assert_eq!(
+                out[4].0.capture_ns - out[3].0.capture_ns,
+                fs[2].header.capture_ns() - fs[1].header.capture_ns(),
+                "within a pass, the recorded differences"
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_starts_and_ends_are_named_with_the_recordings_span() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.mcap");
+    let fs = frames(4, 8, 4);
+    write(
+        &path,
+        &fs.iter().cloned().map(Item::Frame).collect::<Vec<_>>(),
+        None,
+    );
+    let span_s = (fs[3].header.capture_ns() - fs[0].header.capture_ns()) as f64 * 1e-9;
+    let err = |o: ReplayOptions| ReplaySource::open(&path, &o).unwrap_err();
+    let key = |e: &ReplayError| match e {
+        ReplayError::Option { key, .. } => *key,
+        other => panic!("{other}"),
+    };
+    for (o, want) in [
+        (span(-1.0, None, false), "start"),
+        (span(f64::NAN, None, false), "start"),
+        (span(0.0, Some(f64::INFINITY), false), "end"),
+        (span(0.0, Some(-0.5), false), "end"),
+        (span(0.002, Some(0.002), false), "end"),
+        (span(0.003, Some(0.001), false), "end"),
+    ] {
+        let e = err(o);
+        assert_eq!(key(&e), want, "{e}");
+        assert!(
+            e.to_string().starts_with(&format!("replay: --{want}: ")),
+            "{e}"
+        );
+    }
+    let e = err(span(span_s + 0.5, None, false));
+    assert_eq!(key(&e), "start");
+    let text = e.to_string();
+    assert!(
+        text.contains("beyond the recording's span")
+            && text.contains(&format!("{span_s:.3} s"))
+            && text.contains("r.mcap"),
+        "{text}"
+    );
+    // Between two frames: nothing to replay, said with the span.
+    let gap_s = (fs[1].header.capture_ns() - fs[0].header.capture_ns()) as f64 * 1e-9;
+    let e = err(span(gap_s * 0.25, Some(gap_s * 0.75), false));
+    assert!(
+        matches!(&e, ReplayError::NoFrames { why, .. } if why.contains("--start")),
+        "{e}"
+    );
+    let e = err(span(span_s, None, true));
+    assert_eq!(key(&e), "loop", "one frame cannot be looped: {e}");
+}
