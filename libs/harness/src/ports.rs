@@ -306,7 +306,7 @@ fn notify(notifier: &Notifier<ipc::Service>, event: &str, stats: &Stats) {
 pub struct Sub<M: Message + 'static> {
     subscriber: Subscriber<ipc::Service, M, ()>,
     wake: SubWake,
-    _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
 }
 
 impl<M: Message + 'static> Debug for Sub<M> {
@@ -332,7 +332,7 @@ impl<M: Message + 'static> Sub<M> {
         Ok(Self {
             subscriber,
             wake: SubWake::open(node, &ch, stats)?,
-            _service: service,
+            service,
         })
     }
 
@@ -383,6 +383,13 @@ impl<M: Message + 'static> Sub<M> {
     /// Deadlines this subscription missed.
     pub fn deadline_misses(&self) -> u64 {
         self.wake.deadline_misses.get()
+    }
+
+    /// Publishers on the channel now: whether anyone can send here at all. A process that
+    /// exits removes its own; a killed one's stays until iceoryx2's dead-node cleanup (at
+    /// the next start of any process).
+    pub fn publisher_count(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
     }
 }
 

@@ -30,8 +30,10 @@
 //!   so the replay run's latency figures are its own.
 //! - **what pace** ([`Rate`]): the original timing scaled by a factor (frame `k` is due
 //!   `(capture_k − capture_0) / rate` after the first), or as fast as the pipeline takes them
-//!   (`max`): the next frame once segment's blob pair of the previous one arrived
-//!   ([`ReplaySource::acknowledge`]), or after [`ReplayOptions::stall`] without one (a stall,
+//!   (`max`): the next frame once neither segment (its blob pair of the previous frame) nor
+//!   the recorder (its progress, [`window`] frames behind at most) holds it back
+//!   ([`StereoSource::progress`]), each only while present; a consumer that does not report
+//!   within [`ReplayOptions::stall`] is not waited on until it reports again (a stall,
 //!   counted).
 //!
 //! The pacing and stamping rules are [`ReplayPacing`]'s, fed with instants.
@@ -49,7 +51,8 @@ use momac_recording_file::frames::MessageCursor;
 use momac_types::msg::{FrameSource, StereoFrameHeader};
 
 use crate::source::{
-    CaptureInfo, FrameGeometry, Side, SourceError, SourceNeeds, StereoSource, monotonic_now_ns,
+    CaptureInfo, FrameConsumer, FrameGeometry, Side, SourceError, SourceNeeds, StereoSource,
+    monotonic_now_ns,
 };
 
 mod index;
@@ -59,7 +62,7 @@ pub mod pacing;
 mod tests;
 
 use index::{ImageRef, Index};
-pub use pacing::ReplayPacing;
+pub use pacing::{ReplayPacing, window};
 
 /// How fast frames are republished.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,7 +70,7 @@ pub enum Rate {
     /// The recorded timing scaled: 1 the original pace, 2 twice as fast, 0.5 half as fast.
     Factor(f64),
     /// As fast as the pipeline takes them: the next frame when segment answered the previous
-    /// one (or after the stall timeout).
+    /// one and the recorder is at most [`window`] frames behind (or after the stall timeout).
     Max,
 }
 
@@ -175,8 +178,8 @@ pub struct ReplayOptions {
     pub frames: FrameSelection,
     /// Which stamps.
     pub stamps: Stamps,
-    /// With [`Rate::Max`]: how long to wait for segment's answer before sending the next frame
-    /// anyway (a stall).
+    /// With [`Rate::Max`]: how long to wait for a frame consumer's progress before sending the
+    /// next frame anyway (a stall; that consumer is not waited on until it reports again).
     pub stall: Duration,
     /// Where to begin: seconds after the recording's first frame (`--start`).
     pub start_s: f64,
@@ -421,7 +424,6 @@ pub struct ReplaySource {
     last_sequence: u64,
     shift: Option<LoopShift>,
     pacing: ReplayPacing,
-    warned_stall: bool,
 }
 
 impl fmt::Debug for ReplaySource {
@@ -465,7 +467,6 @@ impl ReplaySource {
             last_sequence: 0,
             shift,
             pacing: ReplayPacing::new(options),
-            warned_stall: false,
         })
     }
 
@@ -608,7 +609,6 @@ impl StereoSource for ReplaySource {
         self.sent = 0;
         self.last_sequence = 0;
         self.pacing.restart();
-        self.warned_stall = false;
         Ok(())
     }
 
@@ -658,10 +658,11 @@ impl StereoSource for ReplaySource {
         self.cursor = None;
     }
 
-    /// Segment's blob pairs with [`Rate::Max`]; a frame service of the recording's size.
+    /// Segment's blob pairs and the recorder's progress with [`Rate::Max`]; a frame service
+    /// of the recording's size.
     fn needs(&self) -> SourceNeeds {
         SourceNeeds {
-            blob_pairs: self.options.rate == Rate::Max,
+            consumer_progress: self.options.rate == Rate::Max,
             payload_beyond_default: true,
             ..SourceNeeds::default()
         }
@@ -673,26 +674,23 @@ impl StereoSource for ReplaySource {
             .map(|(_, _, recorded_ns)| self.pacing.due_ns(recorded_ns))
     }
 
-    /// With [`Rate::Max`]: `true` when that was the answer awaited and a next frame exists.
-    fn acknowledge(&mut self, frame_seq: u64) -> bool {
-        self.pacing.acknowledge(frame_seq) && !self.is_finished()
+    /// With [`Rate::Max`]: `true` when that released the next frame and one exists.
+    fn progress(&mut self, consumer: FrameConsumer, frame_seq: u64) -> bool {
+        self.pacing.progress(consumer, frame_seq) && !self.is_finished()
+    }
+
+    /// With [`Rate::Max`]: `true` when that released the next frame and one exists.
+    fn consumer_present(&mut self, consumer: FrameConsumer, present: bool) -> bool {
+        self.pacing.set_present(consumer, present) && !self.is_finished()
     }
 
     fn late_frames(&self) -> u64 {
         self.pacing.stalls()
     }
 
-    /// The first stall, once.
+    /// A consumer given up on or gone, once each.
     fn take_warning(&mut self) -> Option<String> {
-        if self.pacing.stalls() == 0 || self.warned_stall {
-            return None;
-        }
-        self.warned_stall = true;
-        let last = self.last_sequence;
-        Some(format!(
-            "replay: no blob pair from segment within {} ms of a frame: frame {last} sent anyway (stalls are counted; logged once)",
-            self.options.stall.as_millis()
-        ))
+        self.pacing.take_warning()
     }
 
     fn end_summary(&self) -> String {

@@ -122,14 +122,25 @@ impl CaptureInfo {
     }
 }
 
+/// A process that takes the published frames and says how far it has got: what a replay
+/// at full speed paces on ([`StereoSource::progress`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FrameConsumer {
+    /// Segment: the `frame_seq` of each blob pair it publishes.
+    Segment,
+    /// The recorder: `RecorderProgress::last_frame_seq`, the last frame its writer took in.
+    Recorder,
+}
+
 /// What a source needs from the capture process besides buffers to fill.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SourceNeeds {
     /// The simulator's world truth, fed through [`StereoSource::observe_truth`].
     pub world_truth: bool,
-    /// Segment's blob pairs, fed through [`StereoSource::acknowledge`] (a replay paced by
-    /// the pipeline).
-    pub blob_pairs: bool,
+    /// Segment's blob pairs and the recorder's progress, fed through
+    /// [`StereoSource::progress`], and whether each has a publisher, through
+    /// [`StereoSource::consumer_present`] (a replay paced by its frame consumers).
+    pub consumer_progress: bool,
     /// A frame service sized to this source's payload even beyond the default capacity (a
     /// recording's frames may be larger than any configured camera's).
     pub payload_beyond_default: bool,
@@ -194,10 +205,19 @@ pub trait StereoSource {
         let _ = truth;
     }
 
-    /// Segment's blob pair of frame `frame_seq` arrived (when [`SourceNeeds::blob_pairs`]).
-    /// `true`: the next frame is due now, whatever [`StereoSource::next_due_ns`] said before.
-    fn acknowledge(&mut self, frame_seq: u64) -> bool {
-        let _ = frame_seq;
+    /// `consumer` has got as far as frame `frame_seq` (when
+    /// [`SourceNeeds::consumer_progress`]). `true`: the next frame is due now, whatever
+    /// [`StereoSource::next_due_ns`] said before.
+    fn progress(&mut self, consumer: FrameConsumer, frame_seq: u64) -> bool {
+        let _ = (consumer, frame_seq);
+        false
+    }
+
+    /// Whether `consumer` has a publisher on its channel now (when
+    /// [`SourceNeeds::consumer_progress`]): an absent one is not waited for. `true`: the next
+    /// frame is due now.
+    fn consumer_present(&mut self, consumer: FrameConsumer, present: bool) -> bool {
+        let _ = (consumer, present);
         false
     }
 

@@ -11,8 +11,8 @@
 //! - `camera`: the two cameras of cameras.toml through OpenCV (a build with `--features
 //!   opencv`); paced by the cameras themselves.
 //! - `replay:PATH`: the frames of a recording (a `.mcap` file or a session folder) republished
-//!   with their original timing (`--rate 1`, or scaled) or as fast as segment takes them
-//!   (`--rate max`), with the recorded stamps shifted to now (`--stamps recorded`) or fresh
+//!   with their original timing (`--rate 1`, or scaled) or as fast as segment and the
+//!   recorder take them (`--rate max`), with the recorded stamps shifted to now (`--stamps recorded`) or fresh
 //!   ones (`--stamps replay`); `--frames processed` republishes only the frames segment
 //!   processed live; `--start S` / `--end S` replay only the frames captured between those
 //!   offsets (seconds after the recording's first frame), `--loop` replays them over and over.
@@ -35,10 +35,12 @@ use momac_capture::camera::CameraSource;
 use momac_capture::camera_file::load_cameras;
 use momac_capture::replay_source::{FrameSelection, Rate, ReplayOptions, ReplaySource, Stamps};
 use momac_capture::sim_source::{SimOptions, SimSource};
-use momac_capture::source::{CaptureInfo, FrameGeometry, SourceError, StereoSource};
+use momac_capture::source::{CaptureInfo, FrameConsumer, FrameGeometry, SourceError, StereoSource};
 use momac_harness::{ConfigArgs, FRAME_MAX_PAYLOAD_BYTES, Process, ProcessOptions, Wake};
 use momac_types::config::{Config, ConfigError, load_camera_profiles};
-use momac_types::msg::{BlobPair, FrameSource, RunOutcome, StereoFrameHeader, WorldTruth};
+use momac_types::msg::{
+    BlobPair, FrameSource, RecorderProgress, RunOutcome, StereoFrameHeader, WorldTruth,
+};
 use tracing::{info, warn};
 
 /// Where frames come from: `sim`, `camera` or `replay:PATH`.
@@ -97,7 +99,9 @@ struct Args {
     camera_profile: Option<String>,
     /// `--source replay:…`: the pace. A factor of the recorded timing (`1` the original,
     /// `2` twice as fast, `0.5` half as fast), or `max`: the next frame as soon as segment's
-    /// blob pair for the previous one arrived (or after `--stall-ms` without one).
+    /// blob pair for the previous one arrived and the recorder is at most 8 frames behind,
+    /// each only if it runs (a consumer silent for `--stall-ms` is not waited on until it
+    /// reports again).
     #[arg(long, default_value = "1")]
     rate: Rate,
     /// `--source replay:…`: `all` recorded frames, or only those segment `processed` live
@@ -111,8 +115,8 @@ struct Args {
     /// is stamped when it is republished (the replay run's latency figures are its own).
     #[arg(long, default_value = "recorded")]
     stamps: Stamps,
-    /// `--source replay:… --rate max`: how long to wait for segment's blob pair before
-    /// sending the next frame anyway (counted as a stall), ms.
+    /// `--source replay:… --rate max`: how long to wait for segment's blob pair or the
+    /// recorder's progress before sending the next frame anyway (counted as a stall), ms.
     #[arg(long, default_value_t = 500)]
     stall_ms: u64,
     /// `--source replay:…`: begin S seconds after the recording's first frame.
@@ -230,10 +234,30 @@ fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {
         .world_truth
         .then(|| process.subscriber::<WorldTruth>())
         .transpose()?;
+    // A replay at full speed paces on the frame consumers that report progress.
     let answers = needs
-        .blob_pairs
+        .consumer_progress
         .then(|| process.subscriber::<BlobPair>())
         .transpose()?;
+    let recorder = needs
+        .consumer_progress
+        .then(|| process.subscriber::<RecorderProgress>())
+        .transpose()?;
+    // Who is there to wait for, asked before each frame: a consumer with no publisher (never
+    // started, or exited) is not waited on. `true`: that released the next frame.
+    let refresh = |source: &mut Box<dyn StereoSource>| {
+        let mut release = false;
+        if let Some(a) = &answers {
+            release |= source.consumer_present(FrameConsumer::Segment, a.publisher_count() > 0);
+        }
+        if let Some(r) = &recorder {
+            release |= source.consumer_present(FrameConsumer::Recorder, r.publisher_count() > 0);
+        }
+        while let Some(warning) = source.take_warning() {
+            warn!("capture: {warning}");
+        }
+        release
+    };
     let stats = process.stats();
     let kind: FrameSource = source.kind();
     source.start().context("capture: starting the source")?;
@@ -253,6 +277,8 @@ fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {
         Duration::from_nanos(due.map_or(0, |d| d.saturating_sub(lp.now_ns())))
     };
     let answers_token = answers.as_ref().map(|a| lp.watch(a, None));
+    let recorder_token = recorder.as_ref().map(|r| lp.watch(r, None));
+    refresh(&mut source);
     let mut next = lp.after(delay_to(&lp, source.next_due_ns()));
     process.ready()?;
 
@@ -261,13 +287,36 @@ fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {
             && Some(wake) == answers_token.map(Wake::Message)
         {
             let mut release = false;
-            answers.drain(|pair| release |= source.acknowledge(pair.trace.frame_seq));
+            answers.drain(|pair| {
+                release |= source.progress(FrameConsumer::Segment, pair.trace.frame_seq);
+            });
+            if release {
+                next = lp.after(Duration::ZERO);
+            }
+            return Ok(());
+        }
+        if let Some(recorder) = &recorder
+            && Some(wake) == recorder_token.map(Wake::Message)
+        {
+            let mut release = false;
+            recorder.drain(|p| {
+                release |= source.progress(FrameConsumer::Recorder, p.last_frame_seq);
+            });
             if release {
                 next = lp.after(Duration::ZERO);
             }
             return Ok(());
         }
         if wake != Wake::Timer(next) {
+            return Ok(());
+        }
+        // A consumer that arrived since holds the frame back: wait for it (or its timeout)
+        // here, in the loop, rather than in the source.
+        refresh(&mut source);
+        if let Some(due) = source.next_due_ns()
+            && due > lp.now_ns()
+        {
+            next = lp.after(delay_to(lp, Some(due)));
             return Ok(());
         }
         let late_before = source.late_frames();
@@ -293,9 +342,7 @@ fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {
         if let Some(e) = failure {
             return Err(e).context("capture");
         }
-        if let Some(warning) = source.take_warning() {
-            warn!("capture: {warning}");
-        }
+        refresh(&mut source);
         match sent {
             Some(info) => {
                 let now = lp.now_ns();
@@ -316,7 +363,7 @@ fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {
     info!("capture: stopping ({exit:?})");
     source.stop();
     drop(lp);
-    drop((frames, truth, answers));
+    drop((frames, truth, answers, recorder));
     process.shutdown();
     Ok(())
 }

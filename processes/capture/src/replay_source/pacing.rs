@@ -3,13 +3,80 @@
 //!
 //! - [`Rate::Factor`]: frame `k` is due `(capture_k − capture_0) / rate` after the first
 //!   frame went out.
-//! - [`Rate::Max`]: the next frame is due when segment's blob pair of the previous one arrives
-//!   ([`ReplayPacing::acknowledge`]), or the stall timeout after it went out; a frame sent
-//!   while the previous answer is still awaited is a stall, counted.
+//! - [`Rate::Max`]: the next frame is due as soon as no frame consumer that reports progress
+//!   is too far behind ([`window`]): segment (its blob pairs) and the recorder (its
+//!   `recorder/progress`), each only while it is present (has a publisher on that channel:
+//!   one absent from the start is not waited on, one that exits is waited on no more).
+//!   A consumer still too far behind the stall timeout after the last frame went out is
+//!   not waited on until it reports a newer frame (a hung or killed one does not hold the
+//!   replay); the frame sent then is a stall, counted.
 //! - [`Stamps::Recorded`]: the recorded capture instant shifted by one constant (the first
 //!   frame is stamped when it goes out); [`Stamps::Replay`]: the instant it goes out.
 
+use std::collections::VecDeque;
+
+use momac_types::msg::{blob, recorder};
+
 use super::{Rate, ReplayOptions, Stamps};
+use crate::source::FrameConsumer;
+
+/// How many published frames `consumer` may not have reported yet before [`Rate::Max`]
+/// waits for it.
+///
+/// - Segment: 1. It reads the newest frame and skips older ones, so a second frame in
+///   flight would go unprocessed; one at a time, it processes every frame, which is what lets
+///   `--frames processed` reproduce the recorded estimates bit for bit.
+/// - The recorder: 8. Its tap copies each frame out of shared memory as it arrives (within
+///   segment's time for one frame) into its writer's queue, and reports a frame once the
+///   writer has taken it in; 8 stereo frames (about 5 MB at 640×480) are far below that
+///   queue's size (`--queue-mb`, 64 by default), so nothing is refused, while the writer still
+///   takes frames in batches instead of in lock-step with capture.
+pub const fn window(consumer: FrameConsumer) -> usize {
+    match consumer {
+        FrameConsumer::Segment => 1,
+        FrameConsumer::Recorder => 8,
+    }
+}
+
+/// The largest [`window`]: how many published frames [`ReplayPacing`] remembers.
+const MAX_WINDOW: usize = 8;
+
+impl FrameConsumer {
+    const ALL: [FrameConsumer; 2] = [FrameConsumer::Segment, FrameConsumer::Recorder];
+
+    fn slot(self) -> usize {
+        self as usize
+    }
+
+    /// Its name in log lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameConsumer::Segment => "segment",
+            FrameConsumer::Recorder => "the recorder",
+        }
+    }
+
+    /// The channel it reports progress on.
+    pub fn service(self) -> &'static str {
+        match self {
+            FrameConsumer::Segment => blob::CHANNEL.service,
+            FrameConsumer::Recorder => recorder::PROGRESS_CHANNEL.service,
+        }
+    }
+}
+
+/// What [`ReplayPacing`] knows of one frame consumer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Follower {
+    /// It has a publisher on its progress channel.
+    present: bool,
+    /// The newest frame it reported (0: none yet).
+    last_seq: u64,
+    /// It did not report in time: not waited on until it reports a newer frame.
+    given_up: bool,
+    /// Its first give-up or departure was logged.
+    warned: bool,
+}
 
 /// The first replayed frame: when it went out and its recorded capture instant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,30 +92,73 @@ pub struct ReplayPacing {
     stamps: Stamps,
     stall_ns: u64,
     anchor: Option<Anchor>,
-    /// With [`Rate::Max`]: the frame sent last whose blob pair has not arrived, and when it
-    /// was sent.
-    awaiting: Option<(u64, u64)>,
+    /// The sequence numbers of the last [`MAX_WINDOW`] frames sent, oldest first.
+    recent: VecDeque<u64>,
+    /// When the last frame went out.
+    last_sent_ns: u64,
+    /// By [`FrameConsumer::slot`].
+    followers: [Follower; 2],
     stalls: u64,
+    warnings: VecDeque<String>,
 }
 
 impl ReplayPacing {
-    /// Pacing by `options`, before the first frame.
+    /// Pacing by `options`, before the first frame. Segment is taken as present and the
+    /// recorder as absent until [`ReplayPacing::set_present`] says otherwise.
     pub fn new(options: &ReplayOptions) -> Self {
+        let follower = |present| Follower {
+            present,
+            last_seq: 0,
+            given_up: false,
+            warned: false,
+        };
         Self {
             rate: options.rate,
             stamps: options.stamps,
             stall_ns: options.stall.as_nanos() as u64,
             anchor: None,
-            awaiting: None,
+            recent: VecDeque::with_capacity(MAX_WINDOW),
+            last_sent_ns: 0,
+            followers: [follower(true), follower(false)],
             stalls: 0,
+            warnings: VecDeque::new(),
         }
     }
 
-    /// Back to before the first frame.
+    /// Back to before the first frame (who is present stays).
     pub fn restart(&mut self) {
         self.anchor = None;
-        self.awaiting = None;
+        self.recent.clear();
         self.stalls = 0;
+        self.warnings.clear();
+        for f in &mut self.followers {
+            *f = Follower {
+                present: f.present,
+                last_seq: 0,
+                given_up: false,
+                warned: false,
+            };
+        }
+    }
+
+    /// Published frames `consumer` has not reported yet (at most [`MAX_WINDOW`]).
+    fn behind(&self, consumer: FrameConsumer) -> usize {
+        let last = self.followers[consumer.slot()].last_seq;
+        self.recent.iter().rev().take_while(|&&s| s > last).count()
+    }
+
+    /// `consumer` holds the next frame back.
+    fn holds(&self, consumer: FrameConsumer) -> bool {
+        let f = self.followers[consumer.slot()];
+        self.rate == Rate::Max
+            && f.present
+            && !f.given_up
+            && self.behind(consumer) >= window(consumer)
+    }
+
+    /// Some consumer holds the next frame back.
+    pub fn is_held(&self) -> bool {
+        FrameConsumer::ALL.into_iter().any(|c| self.holds(c))
     }
 
     /// When the frame recorded at `recorded_ns` is due, `CLOCK_MONOTONIC` ns (0: now).
@@ -58,46 +168,98 @@ impl ReplayPacing {
                 let dt_ns = recorded_ns.saturating_sub(a.capture0_ns);
                 a.start_ns.saturating_add(scale_ns(dt_ns, rate))
             }),
-            Rate::Max => self
-                .awaiting
-                .map_or(0, |(_, sent_ns)| sent_ns.saturating_add(self.stall_ns)),
+            Rate::Max if self.is_held() => self.last_sent_ns.saturating_add(self.stall_ns),
+            Rate::Max => 0,
         }
     }
 
-    /// Frame `sequence`, recorded at `recorded_ns`, goes out at `now_ns`: counts a stall if
-    /// the previous answer is still awaited, and returns the frame's capture stamp.
+    /// Frame `sequence`, recorded at `recorded_ns`, goes out at `now_ns`: a consumer still
+    /// holding it back is not waited on any more (a stall, counted and logged once), and the
+    /// frame's capture stamp is returned.
     pub fn send(&mut self, sequence: u64, recorded_ns: u64, now_ns: u64) -> u64 {
-        if self.awaiting.is_some() {
-            self.stalls += 1;
+        let mut stalled = false;
+        for c in FrameConsumer::ALL {
+            if !self.holds(c) {
+                continue;
+            }
+            stalled = true;
+            let last = self.recent.back().copied().unwrap_or(0);
+            let f = &mut self.followers[c.slot()];
+            f.given_up = true;
+            if !std::mem::replace(&mut f.warned, true) {
+                let timeout_ms = self.stall_ns / 1_000_000;
+                let reported = match f.last_seq {
+                    0 => "none yet".to_owned(),
+                    s => format!("frame {s}"),
+                };
+                self.warnings.push_back(format!(
+                    "replay: no progress from {} within {timeout_ms} ms of frame {last} (its last report: {reported}): frame {sequence} sent anyway, and {} is not waited on until it reports a newer frame (stalls are counted; logged once)",
+                    c.name(),
+                    c.name(),
+                ));
+            }
         }
+        self.stalls += u64::from(stalled);
         let anchor = *self.anchor.get_or_insert(Anchor {
             start_ns: now_ns,
             capture0_ns: recorded_ns,
         });
-        if self.rate == Rate::Max {
-            self.awaiting = Some((sequence, now_ns));
+        if self.recent.len() == MAX_WINDOW {
+            self.recent.pop_front();
         }
+        self.recent.push_back(sequence);
+        self.last_sent_ns = now_ns;
         match self.stamps {
             Stamps::Recorded => shifted_ns(recorded_ns, anchor.capture0_ns, anchor.start_ns),
             Stamps::Replay => now_ns,
         }
     }
 
-    /// With [`Rate::Max`]: segment's blob pair of frame `frame_seq` arrived. `true` when that
-    /// was the answer awaited: the next frame (if any) is due now.
-    pub fn acknowledge(&mut self, frame_seq: u64) -> bool {
-        match self.awaiting {
-            Some((seq, _)) if seq == frame_seq && self.rate == Rate::Max => {
-                self.awaiting = None;
-                true
-            }
-            _ => false,
+    /// With [`Rate::Max`]: `consumer` has got as far as frame `frame_seq`. `true` when that
+    /// releases the next frame (it is due now). A report of a frame not sent yet (a report
+    /// from before this replay) is ignored.
+    pub fn progress(&mut self, consumer: FrameConsumer, frame_seq: u64) -> bool {
+        let newest = self.recent.back().copied().unwrap_or(0);
+        if self.rate != Rate::Max || frame_seq > newest {
+            return false;
         }
+        let held = self.is_held();
+        let f = &mut self.followers[consumer.slot()];
+        if frame_seq > f.last_seq {
+            f.given_up = false;
+        }
+        f.last_seq = frame_seq;
+        held && !self.is_held()
     }
 
-    /// Frames sent while the previous answer was still awaited.
+    /// Whether `consumer` has a publisher on its progress channel now. `true` when its
+    /// absence releases the next frame. One that leaves after it reported, or while waited
+    /// on, is logged once.
+    pub fn set_present(&mut self, consumer: FrameConsumer, present: bool) -> bool {
+        let held = self.is_held();
+        let waited_on = self.holds(consumer);
+        let f = &mut self.followers[consumer.slot()];
+        // Said when it matters: it was waited on, or had been reporting (not at the start).
+        let mattered = waited_on || (f.present && !f.given_up && f.last_seq > 0);
+        if mattered && !present && !std::mem::replace(&mut f.warned, true) {
+            self.warnings.push_back(format!(
+                "replay: {} has gone (no publisher on {}): not waited on until it is back (logged once)",
+                consumer.name(),
+                consumer.service()
+            ));
+        }
+        f.present = present;
+        held && !self.is_held()
+    }
+
+    /// Frames sent while a consumer still held them back.
     pub fn stalls(&self) -> u64 {
         self.stalls
+    }
+
+    /// The next condition worth one log line (a consumer given up on, or gone).
+    pub fn take_warning(&mut self) -> Option<String> {
+        self.warnings.pop_front()
     }
 }
 
@@ -149,7 +311,10 @@ mod tests {
         // Sent late: the stamp keeps the recorded difference, the next due stays on the grid.
         assert_eq!(p.send(2, 10_100 * MS, 50_070 * MS), 50_100 * MS);
         assert_eq!(p.due_ns(10_300 * MS), 50_150 * MS);
-        assert!(!p.acknowledge(1), "a factor is not paced by answers");
+        assert!(
+            !p.progress(FrameConsumer::Segment, 1),
+            "a factor is not paced by answers"
+        );
         assert_eq!(p.stalls(), 0);
 
         let mut p = pacing(Rate::Factor(1.0), Stamps::Replay);
@@ -177,12 +342,15 @@ mod tests {
             "the stall timeout after it went out"
         );
         assert!(
-            !p.acknowledge(9),
+            !p.progress(FrameConsumer::Segment, 9),
             "another frame's answer does not release it"
         );
-        assert!(p.acknowledge(1));
+        assert!(p.progress(FrameConsumer::Segment, 1));
         assert_eq!(p.due_ns(2 * MS), 0, "answered: the next is due now");
-        assert!(!p.acknowledge(1), "an answer counts once");
+        assert!(
+            !p.progress(FrameConsumer::Segment, 1),
+            "an answer counts once"
+        );
         p.send(2, 2 * MS, 20 * MS);
         assert_eq!(p.stalls(), 0);
         // No answer to frame 2: frame 3 goes out at the timeout, a stall.
@@ -190,6 +358,130 @@ mod tests {
         assert_eq!(p.stalls(), 1);
         p.restart();
         assert_eq!((p.stalls(), p.due_ns(4 * MS)), (0, 0));
+    }
+
+    /// Sends frames `seqs` at 1 ms intervals from `t0_ms`, each when due (asserted due now).
+    fn send_all(p: &mut ReplayPacing, seqs: std::ops::RangeInclusive<u64>, t0_ms: u64) {
+        for (k, seq) in seqs.enumerate() {
+            assert_eq!(p.due_ns(seq * MS), 0, "frame {seq} is due at once");
+            p.send(seq, seq * MS, (t0_ms + k as u64) * MS);
+        }
+    }
+
+    #[test]
+    fn max_runs_at_most_a_window_ahead_of_the_recorder() {
+        let mut p = pacing(Rate::Max, Stamps::Recorded);
+        p.set_present(FrameConsumer::Segment, false);
+        p.set_present(FrameConsumer::Recorder, true);
+        send_all(&mut p, 1..=8, 100);
+        assert!(p.is_held(), "8 frames unreported: the window is full");
+        assert_eq!(p.due_ns(9 * MS), 107 * MS + 500 * MS, "or the timeout");
+        assert!(
+            !p.progress(FrameConsumer::Recorder, 9),
+            "frame 9 is not sent yet"
+        );
+        assert!(
+            p.progress(FrameConsumer::Recorder, 1),
+            "one taken in: one more may go"
+        );
+        assert_eq!(p.due_ns(9 * MS), 0);
+        assert!(!p.progress(FrameConsumer::Recorder, 2), "already free");
+        send_all(&mut p, 9..=10, 200);
+        assert!(p.is_held());
+        assert_eq!(p.stalls(), 0);
+        assert_eq!(p.take_warning(), None);
+    }
+
+    #[test]
+    fn max_waits_for_the_slowest_present_consumer() {
+        let mut p = pacing(Rate::Max, Stamps::Recorded);
+        p.set_present(FrameConsumer::Recorder, true);
+        // Segment answers every frame at once; the recorder takes nothing in.
+        for seq in 1..=8 {
+            assert_eq!(p.due_ns(0), 0, "frame {seq}");
+            p.send(seq, 0, seq * MS);
+            assert!(p.is_held(), "segment has frame {seq} to answer");
+            let released = p.progress(FrameConsumer::Segment, seq);
+            assert_eq!(released, seq < 8, "frame {seq}: the recorder holds the 9th");
+        }
+        assert!(p.progress(FrameConsumer::Recorder, 4));
+        p.send(9, 0, 20 * MS);
+        assert!(
+            !p.progress(FrameConsumer::Recorder, 5),
+            "segment still has frame 9 to answer"
+        );
+        assert!(p.progress(FrameConsumer::Segment, 9));
+
+        // Nobody present: nothing to wait for, ever.
+        let mut p = pacing(Rate::Max, Stamps::Replay);
+        p.set_present(FrameConsumer::Segment, false);
+        send_all(&mut p, 1..=50, 0);
+        assert_eq!((p.stalls(), p.take_warning()), (0, None));
+
+        // A factor paces by the clock alone.
+        let mut p = pacing(Rate::Factor(1.0), Stamps::Recorded);
+        p.set_present(FrameConsumer::Recorder, true);
+        p.send(1, MS, 10 * MS);
+        p.send(2, 2 * MS, 11 * MS);
+        assert!(!p.is_held());
+        assert!(!p.progress(FrameConsumer::Recorder, 1));
+        assert_eq!(p.due_ns(3 * MS), 12 * MS);
+    }
+
+    #[test]
+    fn a_hung_consumer_is_given_up_until_it_reports_and_a_gone_one_is_not_waited_on() {
+        let mut p = pacing(Rate::Max, Stamps::Recorded);
+        p.set_present(FrameConsumer::Segment, false);
+        p.set_present(FrameConsumer::Recorder, true);
+        send_all(&mut p, 1..=8, 0);
+        p.progress(FrameConsumer::Recorder, 2);
+        send_all(&mut p, 9..=10, 10);
+        // Hung: frame 11 goes at the timeout, a stall, said once.
+        assert_eq!(p.due_ns(0), 511 * MS);
+        p.send(11, 0, 511 * MS);
+        assert_eq!(p.stalls(), 1);
+        let w = p.take_warning().expect("said once");
+        assert!(
+            w.contains("the recorder") && w.contains("500 ms of frame 10") && w.contains("frame 2"),
+            "{w}"
+        );
+        send_all(&mut p, 12..=30, 600);
+        assert_eq!(
+            (p.stalls(), p.take_warning()),
+            (1, None),
+            "given up: not waited on"
+        );
+        // Reporting again: waited on again, 8 frames behind at most.
+        assert!(
+            !p.progress(FrameConsumer::Recorder, 2),
+            "no newer frame: still given up"
+        );
+        assert!(!p.is_held());
+        p.progress(FrameConsumer::Recorder, 21);
+        assert!(p.is_held(), "9 frames behind");
+        assert!(
+            !p.progress(FrameConsumer::Recorder, 22),
+            "8 behind: the window is full"
+        );
+        assert!(p.progress(FrameConsumer::Recorder, 23));
+
+        // Gone while waited on: the frame is free at once, said once; back: waited on again.
+        let mut p = pacing(Rate::Max, Stamps::Recorded);
+        p.set_present(FrameConsumer::Segment, true);
+        p.send(1, 0, 0);
+        assert!(p.is_held());
+        assert!(p.set_present(FrameConsumer::Segment, false));
+        let w = p.take_warning().expect("said");
+        assert!(
+            w.contains("segment has gone") && w.contains("momac/vision/blobs"),
+            "{w}"
+        );
+        send_all(&mut p, 2..=3, 1);
+        assert!(!p.set_present(FrameConsumer::Segment, true));
+        assert!(p.is_held(), "back, with frames to answer");
+        assert_eq!(p.stalls(), 0, "a departure is not a stall");
+        p.restart();
+        assert!(!p.is_held());
     }
 
     #[test]

@@ -440,8 +440,11 @@ fn max_rate_waits_for_the_blob_pair_or_the_stall_timeout() {
         Some(first.capture_ns + stall.as_nanos() as u64),
         "waits for segment"
     );
-    assert!(!s.acknowledge(first.sequence + 1), "not the frame awaited");
-    assert!(s.acknowledge(first.sequence));
+    assert!(
+        !s.progress(FrameConsumer::Segment, first.sequence + 1),
+        "not the frame awaited"
+    );
+    assert!(s.progress(FrameConsumer::Segment, first.sequence));
     assert_eq!(s.next_due_ns(), Some(0), "answered: due now");
     let second = s.next_into(&mut l, &mut r).unwrap().unwrap();
     assert_eq!(s.stalls(), 0);
@@ -449,7 +452,10 @@ fn max_rate_waits_for_the_blob_pair_or_the_stall_timeout() {
     let third = s.next_into(&mut l, &mut r).unwrap().unwrap();
     assert!(third.capture_ns >= second.capture_ns + stall.as_nanos() as u64);
     assert_eq!((s.stalls(), third.sequence), (1, 3));
-    assert!(!s.acknowledge(3), "nothing left to send");
+    assert!(
+        !s.progress(FrameConsumer::Segment, 3),
+        "nothing left to send"
+    );
     assert_eq!(s.next_into(&mut l, &mut r).unwrap(), None);
 }
 
@@ -683,7 +689,7 @@ fn replaying_the_processed_frames_reproduces_the_recorded_estimates() {
         while let Some(info) = source.next_into_payload(&mut payload).unwrap() {
             let header = info.header(&source.geometry(), source.kind());
             let pair = segmenter.step(&header, &payload).unwrap();
-            assert!(source.acknowledge(info.sequence) != source.is_finished());
+            assert!(source.progress(FrameConsumer::Segment, info.sequence) != source.is_finished());
             let e = json::TargetEstimateJson::from(&triangulate.step(&pair));
             out.insert(info.sequence, e);
         }
