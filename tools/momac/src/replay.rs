@@ -13,7 +13,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
-use momac_offline::replay_check::{CheckOptions, check};
+use momac_offline::progress::Progress;
+use momac_offline::replay_check::{CheckOptions, check_with_progress};
 use momac_recording_file::Session;
 use momac_types::config::ConfigPaths;
 
@@ -86,7 +87,10 @@ pub(crate) fn run(args: &Args) -> Result<(), Failure> {
         let _ = std::fs::remove_dir_all(&dir);
     }
     let opts = opts?;
-    let report = check(&args.recording, &opts).map_err(|e| Failure::Usage(anyhow!(e)))?;
+    let mut progress = Progress::on_terminal("momac replay --check");
+    let report = check_with_progress(&args.recording, &opts, &mut progress)
+        .map_err(|e| Failure::Usage(anyhow!(e)))?;
+    progress.finish();
     println!("{report}");
     if report.is_identical() {
         Ok(())

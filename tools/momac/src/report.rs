@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::anyhow;
-use momac_offline::report::{ReportError, write_report};
+use momac_offline::progress::Progress;
+use momac_offline::report::{ReportError, write_report_with_progress};
 
 use momac_harness::Failure;
 
@@ -20,10 +21,14 @@ pub(crate) struct Args {
 }
 
 pub(crate) fn run(args: &Args) -> Result<(), Failure> {
-    let s = write_report(&args.session, args.out.as_deref()).map_err(|e| match e {
-        e @ ReportError::Read { .. } => Failure::Usage(anyhow!(e)),
-        e => Failure::Runtime(anyhow!(e)),
-    })?;
+    let mut progress = Progress::on_terminal("momac report: reading");
+    let s = write_report_with_progress(&args.session, args.out.as_deref(), &mut progress).map_err(
+        |e| match e {
+            e @ ReportError::Read { .. } => Failure::Usage(anyhow!(e)),
+            e => Failure::Runtime(anyhow!(e)),
+        },
+    )?;
+    progress.finish();
     println!(
         "{}: {} figures ({} without data), {} messages over {:.1} s; outcome {}{}{}",
         s.path.display(),

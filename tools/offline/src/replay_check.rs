@@ -46,6 +46,8 @@ use std::path::{Path, PathBuf};
 
 use momac_recording_file::frames::{FrameRead, ImageSide, MessageRef, RecordedFrame};
 use momac_recording_file::{RecordingError, Session};
+
+use crate::progress::{Progress, Unit, message_total};
 use momac_recording_schema::foxglove_msgs::decode_raw_image;
 use momac_recording_schema::json::{
     BlobPairJson, CameraBlobJson, ConfigStatusJson, StereoFrameJson, TargetEstimateJson, Xyz,
@@ -312,8 +314,23 @@ pub enum CheckError {
 /// topic and message index), a configuration the stages refuse, a recording without frame
 /// headers or blob pairs.
 pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, CheckError> {
+    check_with_progress(recording, opts, &mut Progress::hidden())
+}
+
+/// [`check`] advancing `progress` by the messages read (each is read twice: once for the
+/// recorded results, once for the frames).
+///
+/// # Errors
+///
+/// As [`check`].
+pub fn check_with_progress(
+    recording: &Path,
+    opts: &CheckOptions,
+    progress: &mut Progress,
+) -> Result<CheckReport, CheckError> {
     let session = Session::open(recording)?;
-    let recorded = read_results(&session)?;
+    progress.begin(2 * message_total(&session), Unit::Messages);
+    let recorded = read_results(&session, progress)?;
     if recorded.blobs.is_empty() {
         return Err(CheckError::Nothing {
             path: recording.to_owned(),
@@ -373,7 +390,7 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
         recorded,
     };
     let mut headers = 0u64;
-    for frame in session.frames(topics::FRAME, FrameReader) {
+    for frame in session.frames(topics::FRAME, FrameReader { progress }) {
         headers += 1;
         if let RecordedFrame::Complete {
             header: (header, file),
@@ -466,13 +483,14 @@ impl Retuning {
 }
 
 /// First pass: the recorded blob pairs and estimates.
-fn read_results(session: &Session) -> Result<Recorded, CheckError> {
+fn read_results(session: &Session, progress: &mut Progress) -> Result<Recorded, CheckError> {
     let mut out = Recorded::default();
     for file in session.files() {
         let path = file.path();
         let mut index = 0u64;
         let mut failure: Option<CheckError> = None;
         let walked = file.for_each_message(|m| {
+            progress.add(1);
             let i = index;
             index += 1;
             let bad = |topic: &'static str, e: serde_json::Error| CheckError::BadMessage {
@@ -559,16 +577,20 @@ fn bad_message(m: &MessageRef<'_>, topic: &'static str, message: String) -> Chec
 }
 
 /// Second pass: what a frame's messages become, for [`Session::frames`] to pair (the pixels
-/// copied: segment takes both images as one payload).
-struct FrameReader;
+/// copied: segment takes both images as one payload); every message read advances the
+/// progress line.
+struct FrameReader<'p> {
+    progress: &'p mut Progress,
+}
 
-impl FrameRead for FrameReader {
+impl FrameRead for FrameReader<'_> {
     type Image = Image;
     /// The header, and which file of the session its message is in.
     type Header = (StereoFrameHeader, usize);
     type Error = CheckError;
 
     fn image(&mut self, side: ImageSide, m: &MessageRef<'_>) -> Result<Image, CheckError> {
+        self.progress.add(1);
         let topic = match side {
             ImageSide::Left => topics::LEFT_IMAGE.name,
             ImageSide::Right => topics::RIGHT_IMAGE.name,
@@ -586,9 +608,15 @@ impl FrameRead for FrameReader {
     }
 
     fn header(&mut self, m: &MessageRef<'_>) -> Result<(StereoFrameHeader, usize), CheckError> {
+        self.progress.add(1);
         let j: StereoFrameJson = serde_json::from_slice(m.data)
             .map_err(|e| bad_message(m, topics::STEREO_FRAME.name, format!("JSON: {e}")))?;
         Ok((StereoFrameHeader::from(&j), m.file))
+    }
+
+    fn other(&mut self, _m: &MessageRef<'_>) -> Result<(), CheckError> {
+        self.progress.add(1);
+        Ok(())
     }
 }
 

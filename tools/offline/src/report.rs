@@ -25,6 +25,7 @@ mod load;
 
 use std::path::{Path, PathBuf};
 
+use crate::progress::Progress;
 use momac_recording_file::RecordingError;
 
 /// What [`write_report`] wrote and found.
@@ -113,7 +114,16 @@ fn launch_reason(session: &Path) -> Option<String> {
 /// `recording/` subfolder, or one `.mcap`) and writes its report to `out` (default:
 /// [`default_output`]).
 pub fn write_report(session: &Path, out: Option<&Path>) -> Result<ReportSummary, ReportError> {
-    let rec = load::load(session).map_err(|source| ReportError::Read {
+    write_report_with_progress(session, out, &mut Progress::hidden())
+}
+
+/// [`write_report`] advancing `progress` by the messages read.
+pub fn write_report_with_progress(
+    session: &Path,
+    out: Option<&Path>,
+    progress: &mut Progress,
+) -> Result<ReportSummary, ReportError> {
+    let rec = load::load(session, progress).map_err(|source| ReportError::Read {
         path: session.to_owned(),
         source,
     })?;

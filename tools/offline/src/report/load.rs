@@ -13,6 +13,8 @@ use momac_recording_schema::json::{
 use momac_recording_schema::topics;
 use serde::de::DeserializeOwned;
 
+use crate::progress::{Progress, Unit, message_total};
+
 /// One decoded message.
 #[derive(Debug, Clone)]
 pub(crate) struct Stamped<T> {
@@ -87,9 +89,10 @@ impl Clock {
     }
 }
 
-/// Reads the session at `path` (a folder or one `.mcap`).
-pub(crate) fn load(path: &Path) -> Result<Recording, RecordingError> {
+/// Reads the session at `path` (a folder or one `.mcap`), advancing `progress` by message.
+pub(crate) fn load(path: &Path, progress: &mut Progress) -> Result<Recording, RecordingError> {
     let session = Session::open(path)?;
+    progress.begin(message_total(&session), Unit::Messages);
     let mut rec = Recording {
         files: session
             .files()
@@ -107,6 +110,7 @@ pub(crate) fn load(path: &Path) -> Result<Recording, RecordingError> {
     let mut last_log: u64 = 0;
     let mut offset: Option<i128> = None;
     session.for_each_message(|m| {
+        progress.add(1);
         rec.messages += 1;
         *rec.per_topic.entry(m.topic.to_owned()).or_insert(0) += 1;
         first_log = Some(first_log.map_or(m.log_time_ns, |f| f.min(m.log_time_ns)));
