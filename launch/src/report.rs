@@ -9,7 +9,10 @@
 //! reads it with Python `hdrh` and checks it against `report.json`), and returns the [`Report`]:
 //!
 //! - **stages**: tag `<process>`, the process's stage latency (input trace stamp → its output);
-//! - **end to end**: tags `<process>.e2e` (the bridge's capture → on the wire);
+//! - **end to end**: the bridge's capture → on the wire, two measures of it (defined once in
+//!   [`momac_types::msg::END_TO_END`]): tag `bridge.e2e` per command (every command written,
+//!   re-issues from a held estimate included) and `bridge.e2e_frame` per frame (the first
+//!   command derived from each frame);
 //! - **loop periods**: tags `<process>.period`;
 //! - **other** named histograms (`bridge.ack_rtt`, `bridge.port_write`, `bridge.wire`, …);
 //!
@@ -37,6 +40,7 @@ use momac_harness::{
     sanitize_tag,
 };
 use momac_types::display::ns_as_ms;
+use momac_types::msg::{END_TO_END, EndToEnd};
 use momac_types::thesis::{CONTROL_PERIOD_MS, VISION_PERIOD_MS};
 use serde::{Deserialize, Serialize};
 
@@ -49,8 +53,10 @@ pub const REPORT_JSON: &str = "report.json";
 
 pub use momac_types::thesis::{CONTROL_PERIOD_NS, VISION_PERIOD_NS};
 
-/// The suffix of the end-to-end histograms' tags (the bridge's `e2e`: capture → on the wire).
-pub const E2E_SUFFIX: &str = "e2e";
+/// The end-to-end measure a tag's histogram name within its process stands for.
+fn end_to_end_measure(histogram: &str) -> Option<EndToEnd> {
+    END_TO_END.into_iter().find(|m| m.histogram == histogram)
+}
 
 /// One supervised process over the whole run (launch's supervisor fills it in).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -152,7 +158,7 @@ pub struct RunSection {
 pub enum Group {
     /// A process's stage latency (tag `<process>`).
     Stage,
-    /// End to end (tag `<process>.e2e`).
+    /// End to end (tags `<process>.e2e` per command, `<process>.e2e_frame` per frame).
     EndToEnd,
     /// A loop period (tag `<process>.period`).
     LoopPeriod,
@@ -218,6 +224,9 @@ pub struct LatencyRow {
     pub histogram: String,
     /// Its group.
     pub group: Group,
+    /// For an end-to-end row, the measure's label (`end to end per command`, `… per frame`).
+    #[serde(default)]
+    pub measure: Option<String>,
     /// Values recorded.
     pub count: u64,
     /// Interval lines merged.
@@ -459,7 +468,7 @@ fn classify(tag: &str, known: &[String]) -> (String, String, Group) {
     let (histogram, group) = match rest {
         "" => ("stage", Group::Stage),
         PERIOD_SUFFIX => (PERIOD_SUFFIX, Group::LoopPeriod),
-        E2E_SUFFIX => (E2E_SUFFIX, Group::EndToEnd),
+        e2e if end_to_end_measure(e2e).is_some() => (e2e, Group::EndToEnd),
         other => (other, Group::Other),
     };
     (process, histogram.to_string(), group)
@@ -470,9 +479,14 @@ fn row(tag: &str, h: &Histogram<u64>, intervals: u64, known: &[String]) -> Laten
     let q = |q: f64| (!h.is_empty()).then(|| h.value_at_quantile(q));
     let (p50, p99, p999) = (q(0.50), q(0.99), q(0.999));
     let max = (!h.is_empty()).then(|| h.max());
+    let measure = (group == Group::EndToEnd)
+        .then(|| end_to_end_measure(&histogram))
+        .flatten()
+        .map(|m| m.label.to_string());
     LatencyRow {
         tag: tag.to_string(),
         thesis: thesis_reference(&process, group),
+        measure,
         process,
         histogram,
         group,
@@ -624,16 +638,32 @@ impl Report {
                 let _ = writeln!(t, "  (none)");
                 continue;
             }
+            // End-to-end rows name their measure after the thesis's figure.
+            let measures = rows.iter().any(|r| r.measure.is_some());
             let _ = writeln!(
                 t,
-                "  {:<width$} {:>9} {:>10} {:>10} {:>10} {:>10}  thesis",
-                "tag", "count", "p50", "p99", "p99.9", "max"
+                "  {:<width$} {:>9} {:>10} {:>10} {:>10} {:>10}  {}",
+                "tag",
+                "count",
+                "p50",
+                "p99",
+                "p99.9",
+                "max",
+                if measures {
+                    "thesis          measure"
+                } else {
+                    "thesis"
+                }
             );
             for row in rows {
                 let thesis = row.thesis.as_ref().map_or_else(
                     || "\u{2014}".to_string(),
                     |th| format!("{} {} ms", th.loop_name, th.period_ms),
                 );
+                let thesis = match &row.measure {
+                    Some(m) => format!("{thesis:<15} {m}"),
+                    None => thesis,
+                };
                 let cell =
                     |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.3}"));
                 if row.count == 0 {
@@ -654,6 +684,11 @@ impl Report {
                     cell(row.p999_ms),
                     cell(row.max_ms),
                 );
+            }
+            for m in END_TO_END {
+                if rows.iter().any(|r| r.measure.as_deref() == Some(m.label)) {
+                    let _ = writeln!(t, "  {}: {}", m.label, m.definition);
+                }
             }
         }
         let _ = writeln!(t);
@@ -740,6 +775,7 @@ impl Report {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use momac_types::msg::{E2E_PER_COMMAND, E2E_PER_FRAME};
     use std::time::SystemTime;
 
     /// A deterministic pseudo-random stream (xorshift64*), so the test needs no `rand`.
@@ -849,6 +885,7 @@ mod tests {
         let bridge = [
             ("bridge", 20_000, 900_000),
             ("bridge.e2e", 20_000_000, 120_000_000),
+            ("bridge.e2e_frame", 15_000_000, 100_000_000),
             ("bridge.ack_rtt", 6_000_000, 15_000_000),
             ("bridge.period", 55_000_000, 65_000_000),
         ];
@@ -919,7 +956,23 @@ mod tests {
 
         let names = |rows: &[LatencyRow]| rows.iter().map(|r| r.tag.clone()).collect::<Vec<_>>();
         assert_eq!(names(&report.stages), ["segment", "bridge"]);
-        assert_eq!(names(&report.end_to_end), ["bridge.e2e"]);
+        assert_eq!(
+            names(&report.end_to_end),
+            ["bridge.e2e", "bridge.e2e_frame"]
+        );
+        let measures: Vec<_> = report
+            .end_to_end
+            .iter()
+            .map(|r| r.measure.clone())
+            .collect();
+        assert_eq!(
+            measures,
+            [
+                Some(E2E_PER_COMMAND.label.to_string()),
+                Some(E2E_PER_FRAME.label.to_string())
+            ]
+        );
+        assert!(report.stages.iter().all(|r| r.measure.is_none()));
         assert_eq!(
             names(&report.loop_periods),
             ["segment.period", "bridge.period"]
@@ -929,7 +982,7 @@ mod tests {
         // The merged log: every interval, sorted by absolute start, same per-tag counts.
         let merged = momac_harness::read_hlog(&fs::read(session.join(MERGED_HLOG)).unwrap());
         assert!(merged.bad_lines.is_empty(), "{:?}", merged.bad_lines);
-        assert_eq!(merged.intervals.len(), 6 * 2 + 3 * 4 + 2 * 4);
+        assert_eq!(merged.intervals.len(), 6 * 2 + 3 * 5 + 2 * 5);
         assert!(
             merged
                 .intervals
@@ -963,6 +1016,8 @@ mod tests {
             ("control.period", 59_000_000, 61_000_000),
             ("capture.period", 179_000_000, 181_000_000),
             ("sim.period", 1_000_000, 2_000_000),
+            ("bridge.e2e", 20_000_000, 90_000_000),
+            ("bridge.e2e_frame", 10_000_000, 60_000_000),
         ];
         write_process_log(
             &session,
@@ -1004,6 +1059,15 @@ mod tests {
         assert!(line("control.period").ends_with("control 60 ms"), "{text}");
         assert!(line("control").ends_with("control 60 ms"), "{text}");
         assert!(line("sim.period").ends_with('\u{2014}'), "{text}");
+        // Both end-to-end measures, each under its label and defined below the rows.
+        for m in END_TO_END {
+            let tag = format!("bridge.{}", m.histogram);
+            assert!(line(&tag).ends_with(m.label), "{tag} in\n{text}");
+            assert!(
+                text.contains(&format!("  {}: {}", m.label, m.definition)),
+                "{text}"
+            );
+        }
         let p99 = report.row("control.period").unwrap().p99_ms.unwrap();
         assert!(
             line("control.period").contains(&format!("{p99:.3}")),
@@ -1130,6 +1194,7 @@ mod tests {
             ("bridge".into(), "period".into(), Group::LoopPeriod)
         );
         assert_eq!(classify("bridge.e2e", &known).2, Group::EndToEnd);
+        assert_eq!(classify("bridge.e2e_frame", &known).2, Group::EndToEnd);
         assert_eq!(classify("bridge.port_write", &known).2, Group::Other);
         assert_eq!(
             classify("my.cam.period", &known),

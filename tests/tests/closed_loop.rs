@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use common::machine::alone;
 use common::{Launch, Run, Watcher, alive, kill, session, wait_until, workspace};
-use momac_types::msg::WorldTruth;
+use momac_types::msg::{E2E_PER_COMMAND, E2E_PER_FRAME, WorldTruth};
 
 /// How a trial is set up.
 #[derive(Default)]
@@ -423,6 +423,16 @@ fn the_default_scenario_orients_approaches_and_grips() {
         let row = report_row(&f.report, tag);
         assert!(row["count"].as_u64().unwrap() > 100, "{tag}: {row}");
     }
+    // Per frame counts a frame's first command only: never more samples than per command.
+    let per_command = report_row(&f.report, "bridge.e2e");
+    let per_frame = report_row(&f.report, "bridge.e2e_frame");
+    assert_eq!(per_command["measure"], E2E_PER_COMMAND.label);
+    assert_eq!(per_frame["measure"], E2E_PER_FRAME.label);
+    let count = |r: &serde_json::Value| r["count"].as_u64().unwrap();
+    assert!(
+        count(per_frame) > 100 && count(per_frame) <= count(per_command),
+        "{per_frame} vs {per_command}"
+    );
 }
 
 /// An LED too small for its range (r 2 mm at 2.9 m: a pixel or two, below `min_area_px`) is

@@ -194,12 +194,15 @@ fn commanded_wheel_speeds_move_the_robot_as_dead_reckoning_predicts() {
             .any(|l| l.contains("command → ack round trip: n ")),
         "the bridge measured the ack round trip:\n{log}"
     );
-    assert!(
-        summary
-            .iter()
-            .any(|l| l.contains("capture → on the wire (e2e): n ")),
-        "the bridge measured capture → wire:\n{log}"
-    );
+    for measure in momac_types::msg::END_TO_END {
+        assert!(
+            summary
+                .iter()
+                .any(|l| l.contains(&format!("{}: n ", measure.label))),
+            "the bridge measured capture → wire ({}):\n{log}",
+            measure.label
+        );
+    }
 }
 
 fn settle_time(samples: &[(f64, i16, i16)], tolerance: i16) -> Option<f64> {

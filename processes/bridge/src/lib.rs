@@ -14,7 +14,9 @@
 //!   link's timers, the command latency;
 //! - [`hold`]: the operator's Stop and Resume — their order, and the session file that makes
 //!   a hold outlive a restarted bridge;
-//! - [`backoff`]: reopening a lost port without a busy loop.
+//! - [`backoff`]: reopening a lost port without a busy loop;
+//! - [`end_to_end`]: a command on the wire counted per command and, the first of its frame,
+//!   per frame.
 //!
 //! ```
 //! use std::time::Duration;
@@ -36,6 +38,7 @@
 pub mod backoff;
 pub mod connection;
 pub mod convert;
+pub mod end_to_end;
 pub mod hold;
 pub mod link;
 pub mod port;

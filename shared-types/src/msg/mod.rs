@@ -36,7 +36,7 @@ pub use stats::{
     RunOutcome, RunReason,
 };
 pub use telemetry::{NodeTelemetry, RobotTelemetry};
-pub use trace::{Stage, Trace};
+pub use trace::{E2E_PER_COMMAND, E2E_PER_FRAME, END_TO_END, EndToEnd, FirstOfFrame, Stage, Trace};
 pub use tuning::{ConfigStatus, ConfigUpdate};
 pub use world::{MAX_DISTRACTORS, WorldTruth};
 

@@ -104,6 +104,60 @@ impl Trace {
     }
 }
 
+/// One end-to-end measure: what it counts, the histogram it is kept in and the label every
+/// report shows it under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EndToEnd {
+    /// The bridge's histogram (its interval-log tag is `bridge.<histogram>`).
+    pub histogram: &'static str,
+    /// The name reports show it under.
+    pub label: &'static str,
+    /// What one sample is, as one line for a report's footnote.
+    pub definition: &'static str,
+}
+
+/// Every command written to the wire: capture of the frame it derives from → its last byte on
+/// the wire. Control answers on its own period from the newest estimate, so a frame's
+/// estimate is re-issued in several commands, each later than the first: this measure counts
+/// them all (SPEC §8's end to end as the robot feels it).
+pub const E2E_PER_COMMAND: EndToEnd = EndToEnd {
+    histogram: "e2e",
+    label: "end to end per command",
+    definition: "every command written: capture of the frame it derives from -> its last byte                  on the wire (commands re-issued from a held estimate included)",
+};
+
+/// The first command derived from each frame: capture → its last byte on the wire. How soon a
+/// new image reaches the robot; never more samples than [`E2E_PER_COMMAND`].
+pub const E2E_PER_FRAME: EndToEnd = EndToEnd {
+    histogram: "e2e_frame",
+    label: "end to end per frame",
+    definition: "the first command derived from each frame: its capture -> that command's last                  byte on the wire",
+};
+
+/// Both end-to-end measures, per command first.
+pub const END_TO_END: [EndToEnd; 2] = [E2E_PER_COMMAND, E2E_PER_FRAME];
+
+/// Tells the first command of each frame ([`E2E_PER_FRAME`]) in a stream of commands taken in
+/// the order they reached the wire. A frame is told by its capture instant, not its
+/// `frame_seq` (a restarted capture counts from 1 again); a command of a frame no later than
+/// the newest already counted is a re-issue (or an older frame overtaken), not a first.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FirstOfFrame {
+    newest_capture_ns: u64,
+}
+
+impl FirstOfFrame {
+    /// Whether the command whose frame was captured at `capture_ns` is its frame's first;
+    /// 0 (derived from no frame) never is.
+    pub fn is_first(&mut self, capture_ns: u64) -> bool {
+        if capture_ns == 0 || capture_ns <= self.newest_capture_ns {
+            return false;
+        }
+        self.newest_capture_ns = capture_ns;
+        true
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -127,6 +181,22 @@ mod tests {
         let mut t = Trace::for_frame(1, 5_000);
         t.stamp(Stage::Segment, 4_000);
         assert_eq!(t.latency_ns(Stage::Capture, Stage::Segment), None);
+    }
+
+    #[test]
+    fn only_the_first_command_of_a_newer_frame_is_a_first() {
+        let mut f = FirstOfFrame::default();
+        // Frame at 100: a command, then two re-issues; frame 200; an overtaken 150; no frame.
+        let firsts: Vec<bool> = [100, 100, 100, 200, 150, 0, 200, 300]
+            .into_iter()
+            .map(|c| f.is_first(c))
+            .collect();
+        assert_eq!(
+            firsts,
+            [true, false, false, true, false, false, false, true]
+        );
+        assert_ne!(E2E_PER_COMMAND.histogram, E2E_PER_FRAME.histogram);
+        assert_ne!(E2E_PER_COMMAND.label, E2E_PER_FRAME.label);
     }
 
     #[test]

@@ -4,8 +4,9 @@
 //! - the platform's trajectory on the floor with the target (thesis fig 7.9, 7.13, 7.22a);
 //! - the end effector in the arm plane (7.22b) and the platform's error dynamics (7.10, 7.22c);
 //! - both wheels and both links: reference, actual and control effort (7.22d–g);
-//! - the sequencer phase, per-stage and end-to-end latency (7.11) and the vision and control
-//!   periods against the thesis's 180 ms and 60 ms;
+//! - the sequencer phase, per-stage latency, end to end per command and per frame (7.11; named
+//!   as in launch's report) and the vision and control periods against the thesis's 180 ms and
+//!   60 ms;
 //! - a summary: outcome, time to grip, restarts, drops, what the recorder missed.
 //!
 //! A session without `/sim/world` (a real robot) gets the figures it has data for and a note
@@ -54,8 +55,15 @@ pub struct ReportSummary {
     pub drops: u64,
     /// Messages the recorder missed (its last `/recorder/missed`), all topics.
     pub recorder_missed: u64,
-    /// Median end-to-end latency, ms (capture → bridge, or → control without bridge stamps).
-    pub e2e_latency_p50_ms: Option<f64>,
+    /// Median end-to-end latency per command ([`momac_types::msg::E2E_PER_COMMAND`]), ms
+    /// (capture → bridge, or → control without bridge stamps).
+    pub e2e_per_command_p50_ms: Option<f64>,
+    /// Commands in it.
+    pub e2e_per_command_samples: usize,
+    /// Median end-to-end latency per frame ([`momac_types::msg::E2E_PER_FRAME`]), ms.
+    pub e2e_per_frame_p50_ms: Option<f64>,
+    /// Frames in it.
+    pub e2e_per_frame_samples: usize,
     /// Whether the end-to-end latency reaches the bridge (telemetry carried bridge stamps).
     pub bridge_stamped: bool,
     /// Whether the session has world truth (`/sim/world`).
@@ -163,7 +171,10 @@ pub fn write_report(session: &Path, out: Option<&Path>) -> Result<ReportSummary,
         restarts: summary.restarts(),
         drops: summary.drops(),
         recorder_missed: summary.missed_total(),
-        e2e_latency_p50_ms: analysis::quantile(&lat.e2e, 0.5),
+        e2e_per_command_p50_ms: analysis::quantile(&lat.e2e_per_command, 0.5),
+        e2e_per_command_samples: lat.e2e_per_command.len(),
+        e2e_per_frame_p50_ms: analysis::quantile(&lat.e2e_per_frame, 0.5),
+        e2e_per_frame_samples: lat.e2e_per_frame.len(),
         bridge_stamped: lat.bridge_stamped,
         has_world_truth: !rec.world.is_empty(),
     })

@@ -513,8 +513,17 @@ fn a_simulated_run_gets_every_figure_and_the_right_summary() {
     assert_eq!(s.recorder_missed, 2);
     assert!(s.bridge_stamped && s.has_world_truth);
     // e2e: 12 ms to the estimate, up to one 60 ms tick to control, 2 ms to the wire.
-    let e2e = s.e2e_latency_p50_ms.unwrap();
-    assert!(e2e > 14.0 && e2e < 74.0, "e2e p50 {e2e}");
+    let e2e = s.e2e_per_frame_p50_ms.unwrap();
+    assert!(e2e > 14.0 && e2e < 74.0, "e2e per frame p50 {e2e}");
+    // Control answers every 60 ms from the newest estimate, which comes every 180 ms: each
+    // frame's estimate is re-issued, so there are more commands than frames, and later ones.
+    assert!(
+        s.e2e_per_frame_samples > 0 && s.e2e_per_frame_samples < s.e2e_per_command_samples,
+        "{} frames, {} commands",
+        s.e2e_per_frame_samples,
+        s.e2e_per_command_samples
+    );
+    assert!(s.e2e_per_command_p50_ms.unwrap() > e2e);
     assert!((s.duration_s - 10.0).abs() < 0.05, "{}", s.duration_s);
 
     let html = std::fs::read_to_string(&s.path).unwrap();
@@ -564,7 +573,12 @@ fn a_simulated_run_gets_every_figure_and_the_right_summary() {
         &html,
         &s,
         TITLES[8],
-        &["latency, ms", "fraction of frames at or below"],
+        &[
+            "latency, ms",
+            "fraction of samples at or below",
+            "end to end per command",
+            "end to end per frame",
+        ],
     );
     check_plotted(&html, &s, TITLES[9], &["period, ms", "thesis: 180 ms"]);
     check_plotted(&html, &s, TITLES[10], &["period, ms", "thesis: 60 ms"]);
@@ -631,7 +645,14 @@ fn a_real_robot_run_skips_the_truth_only_figure_and_says_why() {
         html.contains("no bridge stamps"),
         "the page says the e2e stops at control"
     );
-    assert!(html.contains("End-to-end latency (capture → control: no bridge stamps)"));
+    for measure in ["per command", "per frame"] {
+        assert!(
+            html.contains(&format!(
+                "End to end {measure} (capture → control: no bridge stamps)"
+            )),
+            "{measure}"
+        );
+    }
 }
 
 #[test]

@@ -13,6 +13,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 use momac_bridge::connection::{Connection, ConnectionEvent, PortAction};
+use momac_bridge::end_to_end::EndToEnd;
 use momac_bridge::hold::{HoldFile, OperatorEvent};
 use momac_bridge::link::{FrameKind, LinkEvent};
 use momac_bridge::port::Port;
@@ -22,7 +23,9 @@ use momac_harness::{
 };
 use momac_types::config::{self, ConfigError};
 use momac_types::display::{latency_summary_ms, ns_ms_or_secs};
-use momac_types::msg::{ActuatorCommand, OperatorRequest, RobotTelemetry, Stage};
+use momac_types::msg::{
+    ActuatorCommand, E2E_PER_COMMAND, E2E_PER_FRAME, OperatorRequest, RobotTelemetry, Stage,
+};
 use tracing::{debug, info, warn};
 
 /// The bridge between control and the robot's serial line.
@@ -69,7 +72,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
     let requests = process.subscriber::<OperatorRequest>()?;
     let telemetry = process.publisher::<RobotTelemetry>()?;
     let stats = process.stats();
-    let figures = Figures::new(stats);
+    let mut figures = Figures::new(stats);
     let mut lp = process.event_loop();
     let command_token = lp.watch(&commands, None);
     let request_token = lp.watch(&requests, None);
@@ -128,7 +131,7 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         }
         conn.tick(lp.now_ns());
         serial.carry_out(&mut conn, lp);
-        serial.write(&mut conn, lp, &figures);
+        serial.write(&mut conn, lp, &mut figures);
         serial.carry_out(&mut conn, lp);
         // After the writes: the operator's Stop is on its way before its file is written.
         while let Some(event) = conn.poll_event() {
@@ -160,7 +163,8 @@ fn run(opts: ProcessOptions, s: Settings) -> Result<()> {
         ("command → ack round trip", &figures.ack_rtt),
         ("command frame on the wire", &figures.wire_time),
         ("port write", &figures.write_time),
-        ("capture → on the wire (e2e)", &figures.e2e),
+        (E2E_PER_COMMAND.label, &figures.e2e_per_command),
+        (E2E_PER_FRAME.label, &figures.e2e_per_frame),
     ] {
         info!("bridge: {what}: {}", latency_summary_ms(&h.whole_run()));
     }
@@ -175,7 +179,10 @@ struct Figures<'a> {
     ack_rtt: NamedHistogram,
     write_time: NamedHistogram,
     wire_time: NamedHistogram,
-    e2e: NamedHistogram,
+    e2e_per_command: NamedHistogram,
+    e2e_per_frame: NamedHistogram,
+    /// Which commands are their frame's first.
+    e2e: EndToEnd,
 }
 
 impl<'a> Figures<'a> {
@@ -185,7 +192,9 @@ impl<'a> Figures<'a> {
             ack_rtt: stats.histogram("ack_rtt"),
             write_time: stats.histogram("port_write"),
             wire_time: stats.histogram("wire"),
-            e2e: stats.histogram("e2e"),
+            e2e_per_command: stats.histogram(E2E_PER_COMMAND.histogram),
+            e2e_per_frame: stats.histogram(E2E_PER_FRAME.histogram),
+            e2e: EndToEnd::default(),
         }
     }
 }
@@ -272,7 +281,7 @@ impl Serial {
 
     /// Writes what the link wants written, stamping each command when its last byte is with
     /// the driver.
-    fn write(&mut self, conn: &mut Connection, lp: &EventLoop<'_>, f: &Figures<'_>) {
+    fn write(&mut self, conn: &mut Connection, lp: &EventLoop<'_>, f: &mut Figures<'_>) {
         let Some(port) = self.port.as_mut() else {
             return;
         };
@@ -291,8 +300,11 @@ impl Serial {
                 if let Some(ns) = trace.stage_latency_ns(Stage::Bridge) {
                     f.stats.record_stage_latency_ns(ns);
                 }
-                if let Some(ns) = trace.end_to_end_ns() {
-                    f.e2e.record(ns);
+                if let Some(e2e) = f.e2e.written(&trace) {
+                    f.e2e_per_command.record(e2e.per_command_ns);
+                    if let Some(ns) = e2e.per_frame_ns {
+                        f.e2e_per_frame.record(ns);
+                    }
                 }
             }
         }

@@ -7,6 +7,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use momac_recording_schema::json::{StampsJson, WorldTruthJson, Xyz};
 use momac_types::config::{self, Source};
 use momac_types::geometry::{ArmGeometry, ArmMount, PotCalibration};
+use momac_types::msg::{E2E_PER_COMMAND, E2E_PER_FRAME, EndToEnd, FirstOfFrame};
 
 use super::load::Recording;
 
@@ -271,25 +272,38 @@ pub(crate) fn distance(a: &Xyz, b: &Xyz) -> f64 {
 pub(crate) struct Latencies {
     /// (stage name, samples): segment, triangulate, control, bridge.
     pub stages: Vec<(&'static str, Vec<f64>)>,
-    /// End to end: capture → bridge, or capture → control without bridge stamps.
-    pub e2e: Vec<f64>,
+    /// End to end per command ([`E2E_PER_COMMAND`]): capture → bridge, or capture → control
+    /// without bridge stamps.
+    pub e2e_per_command: Vec<f64>,
+    /// End to end per frame ([`E2E_PER_FRAME`]), the same way.
+    pub e2e_per_frame: Vec<f64>,
     /// The recording has bridge stamps (telemetry carries the acknowledged command's trace).
     pub bridge_stamped: bool,
 }
 
 impl Latencies {
-    /// What the end-to-end samples measure.
-    pub fn e2e_label(&self) -> &'static str {
+    /// The label of `measure` on the page: launch's, and where it ends.
+    pub fn e2e_label(&self, measure: EndToEnd) -> String {
         if self.bridge_stamped {
-            "end to end (capture → bridge)"
+            format!("{} (capture → bridge)", measure.label)
         } else {
-            "end to end (capture → control)"
+            format!("{} (capture → control)", measure.label)
         }
     }
 
-    /// Latencies of `rec`, one sample per frame: the first estimate, command and command on
-    /// the wire derived from each frame (frames are told apart by their capture instant,
-    /// which a restarted capture's repeated `frame_seq` does not do).
+    /// Both end-to-end measures, per command first, with their samples.
+    pub fn end_to_end(&self) -> [(EndToEnd, &[f64]); 2] {
+        [
+            (E2E_PER_COMMAND, &self.e2e_per_command),
+            (E2E_PER_FRAME, &self.e2e_per_frame),
+        ]
+    }
+
+    /// Latencies of `rec`. The stages take one sample per frame: the first estimate, command
+    /// and command on the wire derived from each frame (frames are told apart by their
+    /// capture instant, which a restarted capture's repeated `frame_seq` does not do). End to
+    /// end is both measures: every command seen (on the wire: each distinct trace telemetry
+    /// carried; without bridge stamps: every command at control) and the first of each frame.
     pub fn of(rec: &Recording) -> Self {
         let ms = |from: u64, to: u64| -> Option<f64> {
             (from != 0 && to != 0 && to >= from).then(|| (to - from) as f64 * 1e-6)
@@ -337,14 +351,14 @@ impl Latencies {
             .filter_map(|s| ms(s.control_ns, s.bridge_ns))
             .collect();
         let bridge_stamped = !wire.is_empty();
-        let e2e = if bridge_stamped {
-            wire.iter()
-                .filter_map(|s| ms(s.capture_ns, s.bridge_ns))
-                .collect()
+        let (e2e_per_command, e2e_per_frame) = if bridge_stamped {
+            end_to_end(rec.telemetry.iter().map(|t| t.msg.trace.stamps), |s| {
+                s.bridge_ns
+            })
         } else {
-            cmd.iter()
-                .filter_map(|s| ms(s.capture_ns, s.control_ns))
-                .collect()
+            end_to_end(rec.commands.iter().map(|c| c.msg.trace.stamps), |s| {
+                s.control_ns
+            })
         };
         Self {
             stages: vec![
@@ -353,10 +367,35 @@ impl Latencies {
                 ("control (triangulate → control)", ctl),
                 ("bridge (control → bridge)", brg),
             ],
-            e2e,
+            e2e_per_command,
+            e2e_per_frame,
             bridge_stamped,
         }
     }
+}
+
+/// The two end-to-end measures, ms, of the commands whose traces are `traces` (repeats of one
+/// command — telemetry carries the last acknowledged command's trace until the next — are one
+/// command), capture → `end`: every command, and the first of each frame in the order `end`
+/// stamped them ([`FirstOfFrame`], the rule the bridge counts by).
+pub(crate) fn end_to_end(
+    traces: impl Iterator<Item = StampsJson>,
+    end: fn(&StampsJson) -> u64,
+) -> (Vec<f64>, Vec<f64>) {
+    let commands: BTreeSet<(u64, u64, u64)> = traces
+        .filter(|s| s.capture_ns != 0 && end(s) >= s.capture_ns)
+        .map(|s| (end(&s), s.capture_ns, s.control_ns))
+        .collect();
+    let mut frames = FirstOfFrame::default();
+    let (mut per_command, mut per_frame) = (Vec::new(), Vec::new());
+    for (end_ns, capture_ns, _) in commands {
+        let ms = (end_ns - capture_ns) as f64 * 1e-6;
+        per_command.push(ms);
+        if frames.is_first(capture_ns) {
+            per_frame.push(ms);
+        }
+    }
+    (per_command, per_frame)
 }
 
 /// Periods, ms: vision from consecutive estimates' capture stamps, control from consecutive
@@ -410,6 +449,34 @@ mod tests {
         assert_eq!(quantile(&v, 1.0), Some(100.0));
         assert_eq!(quantile(&v, 0.0), Some(1.0));
         assert_eq!(quantile(&[], 0.5), None);
+    }
+
+    fn stamps(capture_ns: u64, control_ns: u64, bridge_ns: u64) -> StampsJson {
+        StampsJson {
+            capture_ns,
+            control_ns,
+            bridge_ns,
+            ..StampsJson::default()
+        }
+    }
+
+    #[test]
+    fn a_reissued_command_counts_only_per_command() {
+        let ms = 1_000_000;
+        // Telemetry order: frame at 0 ms answered at 10 ms (seen twice), re-issued at 30 ms,
+        // a frame at 33 ms at 40 ms, an unstamped command.
+        let telemetry = [
+            stamps(1, 9 * ms, 10 * ms),
+            stamps(1, 9 * ms, 10 * ms),
+            stamps(1, 29 * ms, 30 * ms),
+            stamps(33 * ms, 39 * ms, 40 * ms),
+            stamps(0, 45 * ms, 46 * ms),
+        ];
+        let (per_command, per_frame) = end_to_end(telemetry.into_iter(), |s| s.bridge_ns);
+        let round = |v: &[f64]| v.iter().map(|x| x.round() as u64).collect::<Vec<_>>();
+        assert_eq!(round(&per_command), [10, 30, 7]);
+        assert_eq!(round(&per_frame), [10, 7]);
+        assert!(per_frame.len() <= per_command.len());
     }
 
     #[test]

@@ -4,6 +4,7 @@
 
 use momac_recording_schema::json::{NodeTelemetryJson, RobotTelemetryJson, WorldTruthJson, Xyz};
 use momac_types::display::ms_1dp_unit_or_dash;
+use momac_types::msg::{E2E_PER_COMMAND, E2E_PER_FRAME};
 use momac_types::thesis;
 
 use super::analysis::{Geometry, Latencies, distance, platform_error, quantile};
@@ -601,15 +602,27 @@ fn latency(inp: &Inputs<'_>) -> Figure {
         palette::PURPLE,
         palette::RED,
     ];
-    let mut all: Vec<(&str, &[f64])> = lat.stages.iter().map(|(n, v)| (*n, v.as_slice())).collect();
-    all.push((lat.e2e_label(), &lat.e2e));
+    let mut all: Vec<(String, &[f64])> = lat
+        .stages
+        .iter()
+        .map(|(n, v)| ((*n).to_owned(), v.as_slice()))
+        .collect();
+    let mut counted = vec!["frames"; all.len()];
+    for (measure, v) in lat.end_to_end() {
+        all.push((lat.e2e_label(measure), v));
+        counted.push(if measure == E2E_PER_COMMAND {
+            "commands"
+        } else {
+            "frames"
+        });
+    }
     let mut panels = Vec::new();
-    let mut cdf_panel = Panel::new("latency, ms", "fraction of frames at or below");
+    let mut cdf_panel = Panel::new("latency, ms", "fraction of samples at or below");
     cdf_panel.title = Some("Cumulative distributions".to_owned());
     for (k, (name, v)) in all.iter().enumerate() {
         let hi = quantile(v, 0.995).map_or(1.0, |q| (q * 1.15).max(0.5));
         let h = histogram(v, 0.0, hi, 40);
-        let mut p = Panel::new("latency, ms", "frames");
+        let mut p = Panel::new("latency, ms", counted[k]);
         p.y_from_zero = true;
         p.x_range = Some((0.0, hi));
         let short = name.split(" (").next().unwrap_or(name);
@@ -640,10 +653,11 @@ fn latency(inp: &Inputs<'_>) -> Figure {
     panels.push(cdf_panel);
     let bridge_note = if lat.bridge_stamped {
         "Bridge stamps come from /robot/telemetry, which carries the trace of the last command \
-         the robot acknowledged."
+         the robot acknowledged: per command counts each distinct command telemetry carried \
+         (bridge's own per-command figure in launch's report counts every command written)."
     } else {
         "This recording has no bridge stamps (no /robot/telemetry with a stamped trace): the \
-         end-to-end figure shown is capture → control, without the serial write."
+         end-to-end figures shown are capture → control, without the serial write."
     };
     figure(
         (
@@ -653,14 +667,18 @@ fn latency(inp: &Inputs<'_>) -> Figure {
             format!(
                 "Per-stage latency from the trace stamps, one sample per frame: segment − capture \
              and triangulate − segment from /vision/estimate, control − triangulate from the \
-             first /control/command made from the frame, bridge − control and the end-to-end \
-             figure from the first command of the frame on the wire. {bridge_note} Each \
-             histogram spans 0 to 1.15 × its 99.5th percentile; the last panel overlays the \
-             cumulative distributions."
+             first /control/command made from the frame, bridge − control from the first \
+             command of the frame on the wire. End to end two ways, as launch's report: {} — \
+             {}; {} — {}. {bridge_note} Each histogram spans 0 to 1.15 × its 99.5th \
+             percentile; the last panel overlays the cumulative distributions.",
+                E2E_PER_COMMAND.label,
+                E2E_PER_COMMAND.definition,
+                E2E_PER_FRAME.label,
+                E2E_PER_FRAME.definition,
             ),
         ),
         &panels,
-        (2, (1100, 1150)),
+        (2, (1100, 1500)),
         || {
             "No traces with stamps in this session (no estimates, commands or telemetry)."
                 .to_owned()

@@ -162,12 +162,19 @@ pub(crate) fn page(p: &Page<'_>) -> String {
             &format!("{g:.1} mm (truth)"),
         );
     }
-    let e2e = if p.lat.bridge_stamped {
-        "End-to-end latency (capture → bridge)"
-    } else {
-        "End-to-end latency (capture → control: no bridge stamps)"
-    };
-    row(&mut out, e2e, &pct(&p.lat.e2e));
+    for (measure, samples) in p.lat.end_to_end() {
+        let end = if p.lat.bridge_stamped {
+            "capture → bridge"
+        } else {
+            "capture → control: no bridge stamps"
+        };
+        let label = format!("{} ({end})", measure.label);
+        let mut first = label.chars();
+        let label = first
+            .next()
+            .map_or_else(String::new, |c| c.to_uppercase().chain(first).collect());
+        row(&mut out, &label, &pct(samples));
+    }
     row(
         &mut out,
         &format!("Vision period (thesis {VISION_PERIOD_MS:.0} ms)"),
