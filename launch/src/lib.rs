@@ -9,10 +9,13 @@
 //! - [`policy`]: restart decisions (backoff doubling, at most `max_restarts` per window), pure;
 //! - [`child`]: one child process (own process group, pidfd, group signals, its log);
 //! - [`supervisor`]: the run itself — start order, heartbeats, health checks, restarts, stop;
+//! - [`black_box`]: the snapshots launch asks the recorder for (a crash, a give-up, a failed
+//!   run);
 //! - [`status`]: the live status table (in place on a TTY, plain lines otherwise);
 //! - [`report`]: the latency report at the end, from the processes' HDR interval logs.
 #![warn(missing_docs)]
 
+pub mod black_box;
 pub mod child;
 pub mod launch_file;
 pub mod policy;

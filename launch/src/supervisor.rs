@@ -10,11 +10,16 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
-use momac_harness::{EventLoop, ExitReason, Interest, Process, ProcessOptions, Sub, Token, Wake};
+use momac_harness::{
+    EventLoop, ExitReason, Interest, Process, ProcessOptions, Pub, Sub, Token, Wake,
+};
 use momac_types::display::{ms_or_secs, ns_ms_or_secs};
-use momac_types::msg::{Heartbeat, OutcomeReason, ProcessStats, RunOutcome, RunReason};
+use momac_types::msg::{
+    Heartbeat, OutcomeReason, ProcessStats, RunOutcome, RunReason, SnapshotRequest, SnapshotTrigger,
+};
 use tracing::{error, info, warn};
 
+use crate::black_box::{self, Waited};
 use crate::child::{Child, SpawnSpec, last_line, mark_log, wait_readable};
 use crate::launch_file::{LaunchFile, ProcessSpec};
 use crate::policy::{Death, Decision, RestartHistory, signal_name};
@@ -164,6 +169,10 @@ struct Supervisor<'a> {
     reason: Option<RunReason>,
     console: &'a Console,
     run_start_ns: u64,
+    /// Snapshot requests to the recorder's black box (nobody listens without one).
+    snapshots: Pub<SnapshotRequest>,
+    /// The last request's number.
+    snapshot_id: u32,
 }
 
 /// Runs the launch file until Ctrl-C/SIGTERM, its duration, or a process announcing the run is
@@ -185,6 +194,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
     let process = Process::start(popts)?;
     let heartbeats = process.subscriber::<Heartbeat>()?;
     let stats = process.subscriber::<ProcessStats>()?;
+    let snapshots = process.publisher::<SnapshotRequest>()?;
     let logs = opts.session.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let slots = opts
@@ -229,6 +239,8 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         reason: None,
         console,
         run_start_ns: momac_harness::monotonic_ns(),
+        snapshots,
+        snapshot_id: 0,
     };
 
     let mut lp = process.event_loop();
@@ -294,6 +306,10 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         .reason
         .unwrap_or_else(|| RunReason::new(OutcomeReason::Stopped).with_detail(&end_reason));
     drop(lp);
+    // A failed run's snapshot is written before the recorder is stopped.
+    if let Some((trigger, why)) = black_box::on_run_end(sup.run_outcome, &reason) {
+        sup.snapshot_before_stopping(trigger, &why);
+    }
     info!("launch: stopping ({end_reason})");
     sup.stop_all(&stats);
     // On a terminal the block ends showing how each process ended; plain lines already said
@@ -620,7 +636,8 @@ impl Supervisor<'_> {
         }
         slot.died_ns = Some(now);
         let p = slot.spec.policy;
-        match p.decide(&mut slot.history, death, now) {
+        let decision = p.decide(&mut slot.history, death, now);
+        match decision {
             Decision::Restart { delay, attempt } => {
                 slot.state = State::Backoff;
                 slot.note = format!("restart in {}", ms_or_secs(delay));
@@ -671,6 +688,12 @@ impl Supervisor<'_> {
                     }
                 );
             }
+        }
+        let slot = &self.slots[i];
+        if let Some((trigger, why)) =
+            black_box::on_death(&slot.spec.name, death, decision, &slot.note)
+        {
+            self.ask_snapshot(trigger, &why);
         }
         let slot = &self.slots[i];
         if slot.state == State::GaveUp && slot.spec.required {
@@ -794,6 +817,65 @@ impl Supervisor<'_> {
             session_dir: self.opts.session.clone(),
         };
         self.console.show(&header, &self.rows(now_ns));
+    }
+
+    /// Asks the recorder's black box for a snapshot; returns how many recorders got the
+    /// request (0: none runs with a black box, which is fine).
+    fn ask_snapshot(&mut self, trigger: SnapshotTrigger, why: &str) -> usize {
+        self.snapshot_id = self.snapshot_id.wrapping_add(1);
+        let request = SnapshotRequest::new(
+            trigger,
+            self.snapshot_id,
+            momac_harness::monotonic_ns(),
+            why,
+        );
+        match self.snapshots.publish(&request) {
+            Ok(0) => {
+                tracing::debug!("launch: no recorder listens for snapshots ({why})");
+                0
+            }
+            Ok(n) => {
+                info!(
+                    "launch: asked the recorder for a snapshot ({}: {why})",
+                    trigger.name()
+                );
+                n
+            }
+            Err(e) => {
+                warn!("launch: asking for a snapshot: {e:#}");
+                0
+            }
+        }
+    }
+
+    /// Asks for a snapshot and waits (at most [`black_box::SNAPSHOT_WAIT`]) for the recorder
+    /// to have written it, so that stopping the recorder does not cut it short. A second
+    /// Ctrl-C/SIGTERM ends the wait.
+    fn snapshot_before_stopping(&mut self, trigger: SnapshotTrigger, why: &str) {
+        let dir = black_box::recording_dir(&self.opts.session);
+        let before = momac_types::msg::recorder::snapshot_files(&dir);
+        if self.ask_snapshot(trigger, why) == 0 {
+            info!("launch: no recorder with a black box (--snapshot-s) runs: no snapshot");
+            return;
+        }
+        info!(
+            "launch: waiting up to {} for the snapshot in {}",
+            ms_or_secs(black_box::SNAPSHOT_WAIT),
+            dir.display()
+        );
+        momac_harness::drain_termination_fd();
+        let signals_before = momac_harness::termination_count();
+        let waited = black_box::wait_for_snapshot(&dir, &before, black_box::SNAPSHOT_WAIT, |nap| {
+            // Sleeps on the signal fd, so a Ctrl-C ends the nap at once.
+            let _ = wait_readable(&[momac_harness::termination_fd()], nap);
+            momac_harness::drain_termination_fd();
+            momac_harness::termination_count() > signals_before
+        });
+        let message = black_box::waited_message(&waited, &dir);
+        match waited {
+            Waited::Written(..) => info!("{message}"),
+            Waited::TimedOut(_) | Waited::Interrupted => warn!("{message}"),
+        }
     }
 
     /// Stops every running child in reverse start order: SIGTERM to its group, SIGKILL after

@@ -157,6 +157,58 @@ pub struct RecorderProgress {
     pub frames_missed: u64,
 }
 
+/// The first bytes of a black-box snapshot's file name: `snapshot-NNN.mcap` in the recorder's
+/// output folder (`SESSION/recording` by default).
+pub const SNAPSHOT_FILE_PREFIX: &str = "snapshot-";
+
+/// The MCAP format's magic: a file starts with it, and a complete one (footer written) also
+/// ends with it. The mcap crate's `MAGIC`; kept here so that launch and tools that wait for a
+/// snapshot need no MCAP reader (a test in `tests/tests/snapshot.rs` holds them equal).
+pub const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// The snapshot files in `dir` (none if it does not exist), by name.
+pub fn snapshot_files(dir: &std::path::Path) -> std::collections::BTreeSet<std::path::PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Default::default();
+    };
+    entries
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(SNAPSHOT_FILE_PREFIX) && n.ends_with(".mcap"))
+        })
+        .collect()
+}
+
+/// Whether the MCAP file at `path` is complete: it ends with [`MCAP_MAGIC`] (its writer wrote
+/// the footer and closed it).
+pub fn is_complete_mcap(path: &std::path::Path) -> bool {
+    use std::io::{Read, Seek, SeekFrom};
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return false;
+    };
+    let n = MCAP_MAGIC.len() as i64;
+    let mut tail = [0u8; 8];
+    f.metadata().is_ok_and(|m| m.len() >= 2 * n as u64)
+        && f.seek(SeekFrom::End(-n)).is_ok()
+        && f.read_exact(&mut tail).is_ok()
+        && &tail == MCAP_MAGIC
+}
+
+/// A complete snapshot file in `dir` that is not in `before` (what [`snapshot_files`] listed
+/// before the request), the last by name if several.
+pub fn new_complete_snapshot(
+    dir: &std::path::Path,
+    before: &std::collections::BTreeSet<std::path::PathBuf>,
+) -> Option<std::path::PathBuf> {
+    snapshot_files(dir)
+        .into_iter()
+        .rev()
+        .find(|p| !before.contains(p) && is_complete_mcap(p))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -171,5 +223,33 @@ mod tests {
         let names: std::collections::BTreeSet<_> =
             SnapshotTrigger::ALL.iter().map(|t| t.name()).collect();
         assert_eq!(names.len(), SnapshotTrigger::ALL.len());
+    }
+
+    #[test]
+    fn only_a_new_snapshot_that_ends_with_the_magic_is_complete() {
+        let dir = std::env::temp_dir().join(format!("momac-snapshot-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let magic = MCAP_MAGIC.as_slice();
+        let old = dir.join("snapshot-000.mcap");
+        std::fs::write(&old, [magic, b"old", magic].concat()).unwrap();
+        std::fs::write(dir.join("recording-000.mcap"), [magic, magic].concat()).unwrap();
+        let before = snapshot_files(&dir);
+        assert_eq!(before.len(), 1);
+        assert_eq!(
+            new_complete_snapshot(&dir, &before),
+            None,
+            "only the old one"
+        );
+        let new = dir.join("snapshot-001.mcap");
+        std::fs::write(&new, [magic, b"chunks"].concat()).unwrap();
+        assert_eq!(
+            new_complete_snapshot(&dir, &before),
+            None,
+            "still being written"
+        );
+        std::fs::write(&new, [magic, b"chunks", magic].concat()).unwrap();
+        assert_eq!(new_complete_snapshot(&dir, &before), Some(new));
+        assert!(snapshot_files(&dir.join("absent")).is_empty());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

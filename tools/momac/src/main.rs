@@ -10,6 +10,8 @@
 //!   estimates against the recorded ones;
 //! - `momac stop` / `momac resume`: the operator's stop and resume of a running robot, through
 //!   bridge (acknowledged by its telemetry).
+//! - `momac snapshot`: asks the recorder's black box to write the seconds it holds (with
+//!   `--session`: waits for the file and prints its path).
 //! - `momac set KEY=VALUE …`: changes keys of controller.toml in a running pipeline (the
 //!   owning process checks and applies each, and says so).
 //!
@@ -28,6 +30,7 @@ mod recover;
 mod replay;
 mod report;
 mod set;
+mod snapshot;
 
 /// momac — the supervisory computer of a vision-guided mobile manipulator.
 #[derive(Debug, Parser)]
@@ -63,6 +66,9 @@ enum Command {
     /// process checks each as loading the file would, applies it between two steps and
     /// answers; the file is not written.
     Set(set::Args),
+    /// Ask the recorder's black box (`--snapshot-s`) to write the last seconds it holds to
+    /// snapshot-NNN.mcap; with --session, wait for the file and print its path.
+    Snapshot(snapshot::Args),
 }
 
 fn main() -> ExitCode {
@@ -76,6 +82,7 @@ fn main() -> ExitCode {
         Command::Stop(args) => operator::run(OperatorAction::Stop, &args),
         Command::Resume(args) => operator::run(OperatorAction::Resume, &args),
         Command::Set(args) => set::run(&args),
+        Command::Snapshot(args) => snapshot::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }

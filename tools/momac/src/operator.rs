@@ -34,7 +34,7 @@ pub(crate) struct Args {
 }
 
 /// A positive, finite number of seconds.
-fn positive_seconds(s: &str) -> Result<Duration, String> {
+pub(crate) fn positive_seconds(s: &str) -> Result<Duration, String> {
     let v: f64 = s.parse().map_err(|e| format!("{s:?}: {e}"))?;
     if !(v.is_finite() && v > 0.0) {
         return Err(format!("{s:?}: must be a positive number of seconds"));
