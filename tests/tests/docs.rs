@@ -232,11 +232,9 @@ fn the_shipped_foxglove_layout_names_real_topics_fields_and_services() {
         if let Some(service) = panel.get("serviceName") {
             let s = service.as_str().unwrap();
             assert!(
-                [
-                    momac_live::server::STOP_SERVICE,
-                    momac_live::server::RESUME_SERVICE
-                ]
-                .contains(&s),
+                momac_live::server::SERVICES
+                    .iter()
+                    .any(|(name, ..)| *name == s),
                 "{id}: {s} is not a service of live"
             );
             checked += 1;

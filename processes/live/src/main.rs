@@ -29,7 +29,8 @@ use momac_recording_schema::clock::EpochClock;
 use momac_recording_schema::tap::Tap;
 use momac_types::config::{Config, ConfigError, tunable};
 use momac_types::msg::{
-    ConfigStatus, ConfigUpdate, OperatorAction, OperatorRequest, RequestSource,
+    ConfigStatus, ConfigUpdate, OperatorAction, OperatorRequest, RequestSource, SnapshotRequest,
+    SnapshotTrigger,
 };
 use tracing::{info, warn};
 
@@ -96,6 +97,7 @@ fn main() -> ExitCode {
 struct Control {
     updates: Pub<ConfigUpdate>,
     operator: Pub<OperatorRequest>,
+    snapshots: Pub<SnapshotRequest>,
     desk:
         Desk<foxglove::websocket::SetParametersResponder, foxglove::websocket::service::Responder>,
     params: Arc<Mutex<ParamTable>>,
@@ -157,6 +159,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
         Some(Control {
             updates: process.publisher()?,
             operator: process.publisher()?,
+            snapshots: process.publisher()?,
             desk: Desk::new(args.confirm_timeout_ms * 1_000_000),
             params,
             effective: opts
@@ -274,6 +277,32 @@ fn handle_requests(
                     .expect_hold(action == OperatorAction::Stop, id, responder, now);
                 lp.after(c.timeout);
                 lp.after(RESEND);
+            }
+            Request::Snapshot { responder } => {
+                let id = c.desk.request_id();
+                let r = SnapshotRequest::new(
+                    SnapshotTrigger::Live,
+                    id,
+                    now,
+                    "asked from the live view",
+                );
+                match c.snapshots.publish(&r)? {
+                    0 => {
+                        let e = "no recorder listens for snapshots (none runs with --snapshot-s)";
+                        warn!("live: a viewer asks for a snapshot: {e}");
+                        server.publish_status(Status::error(e.to_owned()));
+                        responder.respond_err(e.to_owned());
+                    }
+                    n => {
+                        let msg = format!(
+                            "asked {n} recorder(s) for a snapshot (request {id}); the recorder's log names the file"
+                        );
+                        info!("live: a viewer asks for a snapshot: {msg}");
+                        responder.respond_ok(
+                            serde_json::json!({ "ok": true, "message": msg }).to_string(),
+                        );
+                    }
+                }
             }
         }
     }

@@ -1,6 +1,10 @@
 //! The Foxglove WebSocket server (`foxglove.sdk.v1`): what it advertises, and — with
-//! `--allow-control` only — the parameters and the stop and resume services, whose requests
-//! go to the process's loop through [`crate::requests`].
+//! `--allow-control` only — the parameters and the [`SERVICES`] (stop, resume, snapshot),
+//! whose requests go to the process's loop through [`crate::requests`].
+//!
+//! The snapshot service moves nothing, yet it is offered with the others only: it makes the
+//! robot PC write seconds of images to its disk, and a watch-only server stays one that no
+//! viewer can make do anything.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -25,6 +29,37 @@ use crate::requests::Outbox;
 pub const STOP_SERVICE: &str = "/momac/stop";
 /// The resume service.
 pub const RESUME_SERVICE: &str = "/momac/resume";
+/// The black-box snapshot service: the recorder writes the seconds it holds.
+pub const SNAPSHOT_SERVICE: &str = "/momac/snapshot";
+
+/// What a service asks of the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServiceAction {
+    /// The operator's stop or resume, through bridge.
+    Operator(OperatorAction),
+    /// A snapshot of the recorder's black box.
+    Snapshot,
+}
+
+/// The services offered with `--allow-control`: name, what it asks, its request schema's
+/// name.
+pub const SERVICES: [(&str, ServiceAction, &str); 3] = [
+    (
+        STOP_SERVICE,
+        ServiceAction::Operator(OperatorAction::Stop),
+        "momac.OperatorRequest",
+    ),
+    (
+        RESUME_SERVICE,
+        ServiceAction::Operator(OperatorAction::Resume),
+        "momac.OperatorRequest",
+    ),
+    (
+        SNAPSHOT_SERVICE,
+        ServiceAction::Snapshot,
+        "momac.SnapshotRequest",
+    ),
+];
 
 /// What a viewer asks of the loop.
 #[derive(Debug)]
@@ -40,6 +75,11 @@ pub enum Request {
     Operator {
         /// Which.
         action: OperatorAction,
+        /// The reply.
+        responder: Responder,
+    },
+    /// Ask the recorder for a snapshot; answer through the responder.
+    Snapshot {
         /// The reply.
         responder: Responder,
     },
@@ -96,16 +136,16 @@ impl ParameterHandler for Params {
     }
 }
 
-struct OperatorService {
-    action: OperatorAction,
+struct ServiceHandler {
+    action: ServiceAction,
     outbox: Outbox<Request>,
 }
 
-impl Handler for OperatorService {
+impl Handler for ServiceHandler {
     fn call(&self, _request: ServiceRequest, responder: Responder) {
-        let _ = self.outbox.send(Request::Operator {
-            action: self.action,
-            responder,
+        let _ = self.outbox.send(match self.action {
+            ServiceAction::Operator(action) => Request::Operator { action, responder },
+            ServiceAction::Snapshot => Request::Snapshot { responder },
         });
     }
 }
@@ -142,21 +182,16 @@ pub fn start(
         .message_backlog_size(settings.backlog)
         .listener(Arc::new(Viewers::default()));
     if let Some(control) = control {
-        let service = |name: &str, action| {
-            Service::builder(name, ServiceSchema::new("momac.OperatorRequest")).handler(
-                OperatorService {
-                    action,
-                    outbox: control.outbox.clone(),
-                },
-            )
-        };
+        let services = SERVICES.map(|(name, action, schema)| {
+            Service::builder(name, ServiceSchema::new(schema)).handler(ServiceHandler {
+                action,
+                outbox: control.outbox.clone(),
+            })
+        });
         server = server
             .capabilities([Capability::Parameters, Capability::Services])
             .supported_encodings(["json"])
-            .services([
-                service(STOP_SERVICE, OperatorAction::Stop),
-                service(RESUME_SERVICE, OperatorAction::Resume),
-            ])
+            .services(services)
             .parameter_handler(Arc::new(Params(control)));
     }
     server.start_blocking().with_context(|| {
@@ -165,4 +200,22 @@ pub fn start(
             settings.bind
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_service_table_offers_stop_resume_and_snapshot() {
+        let names: Vec<&str> = SERVICES.iter().map(|s| s.0).collect();
+        assert_eq!(names, [STOP_SERVICE, RESUME_SERVICE, SNAPSHOT_SERVICE]);
+        assert_eq!(SNAPSHOT_SERVICE, "/momac/snapshot");
+        assert!(SERVICES.contains(&(
+            SNAPSHOT_SERVICE,
+            ServiceAction::Snapshot,
+            "momac.SnapshotRequest"
+        )));
+        assert_eq!(SERVICES[0].1, ServiceAction::Operator(OperatorAction::Stop));
+    }
 }
