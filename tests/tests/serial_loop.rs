@@ -185,7 +185,9 @@ fn commanded_wheel_speeds_move_the_robot_as_dead_reckoning_predicts() {
     let log = std::fs::read_to_string(&bridge.log).unwrap();
     let summary = log
         .lines()
-        .filter(|l| l.contains("round trip") || l.contains("on the wire"))
+        .filter(|l| {
+            l.contains("round trip") || l.contains("on the wire") || l.contains("end to end")
+        })
         .collect::<Vec<_>>();
     println!("{}", summary.join("\n"));
     assert!(
