@@ -70,6 +70,7 @@ mod signals;
 mod stage;
 mod stats;
 mod tuner;
+pub mod wake_queue;
 
 pub use deadline::Deadline;
 pub use event_loop::{EventLoop, ExitReason, Interest, Token, Wake};

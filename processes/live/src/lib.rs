@@ -11,7 +11,7 @@
 //! - [`server`]: the server, bound to loopback unless told otherwise ([`bind`]); with
 //!   `--allow-control` it offers the tunable keys of `controller.toml` as parameters
 //!   ([`params`]) and the services `/momac/stop` and `/momac/resume`, whose requests reach
-//!   the process's loop through [`requests`] and wait in [`desk`] for the owner's answer;
+//!   the process's loop through `momac_harness::wake_queue` and wait in [`desk`] for the owner's answer;
 //! - [`effective`]: the controller file with the accepted changes, in the session folder;
 //! - [`logging`]: a client's errors logged once per client.
 //!
@@ -25,6 +25,5 @@ pub mod effective;
 pub mod images;
 pub mod logging;
 pub mod params;
-pub mod requests;
 pub mod server;
 pub mod sink;

@@ -15,13 +15,13 @@ use anyhow::{Context as _, Result};
 use clap::Parser;
 use foxglove::WebSocketServerHandle;
 use foxglove::websocket::Status;
+use momac_harness::wake_queue::{self, Inbox};
 use momac_harness::{ConfigArgs, Interest, Process, ProcessOptions, Pub, Wake, monotonic_ns};
 use momac_live::bind::BindAddr;
 use momac_live::desk::{Desk, HoldDone, SetDone};
 use momac_live::effective::EffectiveConfig;
 use momac_live::logging::OncePerClient;
 use momac_live::params::ParamTable;
-use momac_live::requests::{self, Inbox};
 use momac_live::server::{self, ControlHandlers, Request, ServerSettings};
 use momac_live::sink::{ImageSettings, LiveSink, Observed};
 use momac_recorder::channels::Channels;
@@ -128,7 +128,7 @@ fn run(args: &Args, opts: ProcessOptions, config: Config) -> Result<()> {
             jpeg_quality: args.jpeg_quality,
         },
     )?;
-    let (outbox, inbox) = requests::queue::<Request>().context("creating the request queue")?;
+    let (outbox, inbox) = wake_queue::queue::<Request>().context("creating the request queue")?;
     let settings = ServerSettings {
         bind: args.bind.clone(),
         backlog: args.backlog as usize,

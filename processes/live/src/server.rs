@@ -23,7 +23,7 @@ use tracing::info;
 
 use crate::bind::BindAddr;
 use crate::params::ParamTable;
-use crate::requests::Outbox;
+use momac_harness::wake_queue::Outbox;
 
 /// The stop service.
 pub const STOP_SERVICE: &str = "/momac/stop";

@@ -6,14 +6,18 @@ use momac_recording_file::sink::{Sink, SinkRefused, SinkSummary};
 use momac_recording_file::writer::ChannelId;
 use momac_recording_schema::json::MissedJson;
 use momac_recording_schema::tap::{self, Encoded, Recordable, Tap};
-use momac_types::msg::StereoFrameHeader;
+use momac_recording_schema::topics;
+use momac_types::msg::{RecorderProgress, StereoFrameHeader};
 use tracing::warn;
 
-/// The tap, the writer thread's queue, and the miss account reported so far.
+use crate::selection::{Selection, Verdict};
+
+/// The tap, the selection, the writer thread's queue, and the miss account reported so far.
 #[derive(Debug)]
 pub struct Recorder {
     tap: Tap,
     sink: Sink,
+    selection: Selection,
     batch: Vec<Encoded>,
     warned_full: bool,
     reported_missed: u64,
@@ -31,30 +35,46 @@ pub struct Finished {
 }
 
 impl Recorder {
-    /// Records through `tap` into `sink`.
-    pub fn new(tap: Tap, sink: Sink) -> Self {
+    /// Records what `selection` keeps through `tap` into `sink`.
+    pub fn new(tap: Tap, sink: Sink, selection: Selection) -> Self {
         Self {
             tap,
             sink,
+            selection,
             batch: Vec::new(),
             warned_full: false,
             reported_missed: 0,
         }
     }
 
-    /// Hands one record to the writer thread. A full queue (the disk is behind) counts it as
-    /// missed, logged once; the pipeline never waits for the disk.
+    /// Hands one record to the writer thread, if the selection keeps it (what it leaves out
+    /// is counted as filtered, not missed). A full queue (the disk is behind) counts it as
+    /// missed, logged once; so does a stopped writer (no disk space: logged when it stops);
+    /// the pipeline never waits for the disk. `frame_seq`: the stereo frame the record belongs
+    /// to, 0 for a state message.
     ///
     /// # Errors
     ///
     /// The writer thread stopped on an error.
-    pub fn write(&mut self, e: Encoded) -> Result<()> {
+    pub fn write(&mut self, e: Encoded, frame_seq: u64) -> Result<()> {
+        if self.selection.admit(e.topic.name, e.log_time_ns) == Verdict::Filtered {
+            self.tap.filtered(e.topic.name, 1);
+            return Ok(());
+        }
         let ch = ChannelId(tap::channel_index(&e.topic));
-        match self
-            .sink
-            .try_write(ch, e.sequence, e.log_time_ns, e.publish_time_ns, e.data)
-        {
+        match self.sink.try_write(
+            ch,
+            e.sequence,
+            e.log_time_ns,
+            e.publish_time_ns,
+            frame_seq,
+            e.data,
+        ) {
             Ok(()) => Ok(()),
+            Err(SinkRefused::Stopped) => {
+                self.tap.not_written(e.topic.name, 1);
+                Ok(())
+            }
             Err(SinkRefused::Full) => {
                 self.tap.not_written(e.topic.name, 1);
                 if !self.warned_full {
@@ -82,7 +102,7 @@ impl Recorder {
     /// As [`Recorder::write`].
     pub fn write_batch(&mut self) -> Result<()> {
         let mut batch = std::mem::take(&mut self.batch);
-        let result = batch.drain(..).try_for_each(|e| self.write(e));
+        let result = batch.drain(..).try_for_each(|e| self.write(e, 0));
         self.batch = batch;
         self.sink.send();
         result
@@ -100,9 +120,23 @@ impl Recorder {
         right: &[u8],
         now_ns: u64,
     ) -> Result<()> {
-        let buffers = [self.sink.buffer(), self.sink.buffer()];
+        // An image the selection leaves out is not even encoded.
+        let log_ns = self.tap.clock().epoch_ns(now_ns);
+        let mut buffers = [None, None];
+        for (buf, topic) in buffers
+            .iter_mut()
+            .zip([topics::LEFT_IMAGE, topics::RIGHT_IMAGE])
+        {
+            if self.selection.peek(topic.name, log_ns) == Verdict::Keep {
+                *buf = Some(self.sink.buffer());
+            } else {
+                self.selection.admit(topic.name, log_ns);
+                self.tap.filtered(topic.name, 1);
+            }
+        }
+        let frame_seq = header.trace.frame_seq;
         for e in self.tap.frame_into(header, left, right, now_ns, buffers) {
-            self.write(e)?;
+            self.write(e, frame_seq)?;
         }
         self.sink.send();
         Ok(())
@@ -113,6 +147,50 @@ impl Recorder {
         self.sink.flush();
     }
 
+    /// Writes `/recorder/missed` now (at monotonic `now_ns`), e.g. to say why the recorder
+    /// stops writing before it does.
+    ///
+    /// # Errors
+    ///
+    /// As [`Recorder::write`].
+    pub fn write_missed(&mut self, now_ns: u64) -> Result<()> {
+        let e = self.tap.missed_report(now_ns);
+        self.write(e, 0)?;
+        self.sink.send();
+        Ok(())
+    }
+
+    /// Why no file is written (`None`: writing again), said in every `/recorder/missed`.
+    pub fn set_stopped(&mut self, why: Option<String>) {
+        self.tap.set_stopped(why);
+    }
+
+    /// The recorder's progress at monotonic `now_ns` (`last_frame_seq` is the writer's: the
+    /// caller sets it).
+    pub fn progress(&self, now_ns: u64) -> RecorderProgress {
+        let missed = self.tap.missed();
+        RecorderProgress {
+            stamp_ns: now_ns,
+            frames: missed.recorded(topics::STEREO_FRAME.name),
+            frames_missed: missed.missed(topics::STEREO_FRAME.name),
+            ..RecorderProgress::default()
+        }
+    }
+
+    /// The writer thread's queue and black box.
+    pub fn sink(&mut self) -> &mut Sink {
+        &mut self.sink
+    }
+
+    /// Counts what the writer dropped while no file was open as missed.
+    fn harvest_lost(&mut self) {
+        for (channel, n) in self.sink.take_lost() {
+            if let Some(t) = topics::ALL.get(channel) {
+                self.tap.not_written(t.name, n);
+            }
+        }
+    }
+
     /// The period's account at monotonic `now_ns`: when more was missed since the last
     /// report, logs it, writes `/recorder/missed` and returns how many more (the process
     /// counts them as dropped, beside every other process's losses).
@@ -121,6 +199,7 @@ impl Recorder {
     ///
     /// As [`Recorder::write`].
     pub fn report_period(&mut self, now_ns: u64) -> Result<Option<u64>> {
+        self.harvest_lost();
         let missed = self.tap.missed().total_missed();
         if missed == self.reported_missed {
             return Ok(None);
@@ -128,9 +207,7 @@ impl Recorder {
         let new = missed - self.reported_missed;
         warn!("recorder: missed {missed} messages so far ({new} this period)");
         self.reported_missed = missed;
-        let e = self.tap.missed_report(now_ns);
-        self.write(e)?;
-        self.sink.send();
+        self.write_missed(now_ns)?;
         Ok(Some(new))
     }
 
@@ -141,8 +218,9 @@ impl Recorder {
     ///
     /// As [`Recorder::write`], or the writer's error finishing the file.
     pub fn finish(mut self, now_ns: u64) -> Result<Finished> {
+        self.harvest_lost();
         let e = self.tap.missed_report(now_ns);
-        self.write(e)?;
+        self.write(e, 0)?;
         let unreported_missed = self.tap.missed().total_missed() - self.reported_missed;
         let missed = self.tap.missed().report(0);
         let summary = self.sink.finish()?;
@@ -171,6 +249,7 @@ impl momac_recorder::channels::TapSink for Recorder {
 #[cfg(test)]
 mod tests {
     use momac_recording_file::Session;
+    use momac_recording_file::store::{Continuous, Store};
     use momac_recording_file::writer::{Recording, WriterOptions};
     use momac_recording_schema::clock::EpochClock;
     use momac_recording_schema::topics;
@@ -186,7 +265,13 @@ mod tests {
             Recording::create(WriterOptions::new(dir), tap::channel_specs(), Vec::new()).unwrap();
         Recorder::new(
             Tap::new(EpochClock::from_pair(0, 0), &config, 50_000_000),
-            Sink::start(recording, queue_bytes),
+            Sink::start(
+                Store::Continuous(Continuous::new(recording, 0)),
+                queue_bytes,
+                ChannelId(tap::channel_index(&topics::STEREO_FRAME)),
+                Box::new(|_| {}),
+            ),
+            Selection::all(),
         )
     }
 

@@ -88,3 +88,22 @@ impl RecordingError {
         }
     }
 }
+
+impl RecordingError {
+    /// Whether the disk (or the user's quota) is full: the recorder waits for space instead
+    /// of failing.
+    pub fn is_out_of_space(&self) -> bool {
+        let os = |e: &std::io::Error| {
+            matches!(e.raw_os_error(), Some(libc::ENOSPC) | Some(libc::EDQUOT))
+                || e.kind() == std::io::ErrorKind::StorageFull
+        };
+        match self {
+            RecordingError::Io { source, .. } => os(source),
+            RecordingError::Write {
+                source: mcap::McapError::Io(e),
+                ..
+            } => os(e),
+            _ => false,
+        }
+    }
+}

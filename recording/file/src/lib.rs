@@ -20,6 +20,7 @@ pub mod frames;
 pub mod read;
 pub mod recover;
 pub mod sink;
+pub mod store;
 pub mod writer;
 
 pub use error::RecordingError;

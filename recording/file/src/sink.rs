@@ -7,6 +7,7 @@
 //! missed — it never blocks, so it never falls behind its subscriptions for long, and the
 //! pipeline never waits for it.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Condvar;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -14,17 +15,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use crate::RecordingError;
-use crate::writer::{ChannelId, Recording};
-
-/// One message for the writer.
-#[derive(Debug)]
-struct Record {
-    channel: ChannelId,
-    sequence: u32,
-    log_time_ns: u64,
-    publish_time_ns: u64,
-    data: Vec<u8>,
-}
+use crate::store::{Record, SinkEvent, SnapshotAsk, Store};
+use crate::writer::ChannelId;
 
 #[derive(Debug)]
 enum Job {
@@ -32,6 +24,10 @@ enum Job {
     /// however many there are.
     Write(Vec<Record>),
     Flush,
+    /// Finish the open file: free space is low (the recorder has said so on the file).
+    Suspend(String),
+    /// Write the black box's window.
+    Snapshot(SnapshotAsk),
 }
 
 /// The writer's inbox. The writer is woken only for what is worth a wake — a batch with an
@@ -134,6 +130,9 @@ pub enum SinkRefused {
     /// The writer thread stopped on an error ([`Sink::finish`] returns it).
     #[error("writer stopped on an error")]
     Failed,
+    /// No file is open (the disk is full or nearly): the writer waits for space.
+    #[error("no file open: waiting for disk space")]
+    Stopped,
 }
 
 /// What the writer thread wrote.
@@ -147,8 +146,7 @@ pub struct SinkSummary {
     pub file_bytes: u64,
 }
 
-/// A [`Recording`] on its own thread behind a byte-bounded queue.
-#[derive(Debug)]
+/// A [`Store`] on its own thread behind a byte-bounded queue.
 pub struct Sink {
     mailbox: Arc<Mailbox>,
     /// Taken since the last [`Sink::send`].
@@ -159,26 +157,63 @@ pub struct Sink {
     queued_bytes: Arc<AtomicU64>,
     max_queue_bytes: u64,
     failed: Arc<AtomicBool>,
+    shared: Arc<Shared>,
     thread: Option<JoinHandle<Result<SinkSummary, RecordingError>>>,
 }
 
+impl std::fmt::Debug for Sink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sink")
+            .field("queued_bytes", &self.queued_bytes())
+            .field("max_queue_bytes", &self.max_queue_bytes)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What the writer thread tells the reading side without a message.
+#[derive(Debug, Default)]
+struct Shared {
+    /// `frame_seq` of the last stereo frame taken in whole (written or held).
+    last_frame_seq: AtomicU64,
+    /// Records the writer could not write, per channel (no file open).
+    lost: Mutex<BTreeMap<usize, u64>>,
+    /// Whether nothing is written now (the try_write side refuses at once).
+    stopped: AtomicBool,
+}
+
 impl Sink {
-    /// Starts the thread writing into `recording`, with at most `max_queue_bytes` of messages
-    /// waiting.
-    pub fn start(recording: Recording, max_queue_bytes: u64) -> Self {
+    /// Starts the thread writing into `store`, with at most `max_queue_bytes` of messages
+    /// waiting; `events` is called on the writer thread for what the reading side must act
+    /// on ([`SinkEvent`]) and after each stereo frame taken in ([`Sink::last_frame_seq`]).
+    /// `frame_header` is the channel of a stereo frame's header, the last of its records.
+    pub fn start(
+        store: Store,
+        max_queue_bytes: u64,
+        frame_header: ChannelId,
+        events: Box<dyn FnMut(Option<SinkEvent>) + Send>,
+    ) -> Self {
         let mailbox = Arc::new(Mailbox::default());
         let queued_bytes = Arc::new(AtomicU64::new(0));
         let failed = Arc::new(AtomicBool::new(false));
         let pool = Arc::new(Pool::default());
+        let shared = Arc::new(Shared::default());
         let thread = {
             let queued = queued_bytes.clone();
             let failed = failed.clone();
             let pool = pool.clone();
             let mailbox = mailbox.clone();
+            let shared = shared.clone();
             std::thread::Builder::new()
                 .name("recorder-writer".into())
                 .spawn(move || {
-                    let r = write_loop(recording, &mailbox, &queued, &pool);
+                    let ctx = Context {
+                        mailbox: &mailbox,
+                        queued: &queued,
+                        pool: &pool,
+                        shared: &shared,
+                        frame_header,
+                    };
+                    let r = write_loop(store, &ctx, events);
                     if r.is_err() {
                         failed.store(true, Ordering::Release);
                     }
@@ -194,22 +229,63 @@ impl Sink {
             queued_bytes,
             max_queue_bytes,
             failed,
+            shared,
             thread: Some(thread),
         }
     }
 
+    /// `frame_seq` of the last stereo frame the writer has taken in whole (its images and
+    /// header written, or held in the black box); 0 before the first.
+    pub fn last_frame_seq(&self) -> u64 {
+        self.shared.last_frame_seq.load(Ordering::Acquire)
+    }
+
+    /// Records the writer dropped since the last call because no file was open, per channel
+    /// index.
+    pub fn take_lost(&self) -> BTreeMap<usize, u64> {
+        std::mem::take(
+            &mut self
+                .shared
+                .lost
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner),
+        )
+    }
+
+    /// Finishes the open file: free space is low ([`SinkEvent::LowSpace`]); `why` is said in
+    /// the [`SinkEvent::Stopped`] that follows.
+    pub fn suspend(&mut self, why: String) {
+        self.send();
+        self.unwoken_records = 0;
+        self.mailbox.post(Job::Suspend(why), true);
+    }
+
+    /// Asks the black box for a snapshot ([`SinkEvent::SnapshotWritten`] follows).
+    pub fn snapshot(&mut self, ask: SnapshotAsk) {
+        self.send();
+        self.unwoken_records = 0;
+        self.mailbox.post(Job::Snapshot(ask), true);
+    }
+
     /// Takes one message for the writer, or refuses at once (never blocks). It is handed
-    /// over with the others taken since at the next [`Sink::send`].
+    /// over with the others taken since at the next [`Sink::send`]. `frame_seq`: the stereo
+    /// frame it belongs to (its images and header, the header last), 0 for any other.
+    #[allow(clippy::too_many_arguments)]
     pub fn try_write(
         &mut self,
         channel: ChannelId,
         sequence: u32,
         log_time_ns: u64,
         publish_time_ns: u64,
+        frame_seq: u64,
         data: Vec<u8>,
     ) -> Result<(), SinkRefused> {
         if self.failed.load(Ordering::Acquire) {
             return Err(SinkRefused::Failed);
+        }
+        if self.shared.stopped.load(Ordering::Acquire) {
+            self.pool.give(data);
+            return Err(SinkRefused::Stopped);
         }
         let len = data.len() as u64;
         if self.queued_bytes.load(Ordering::Acquire) + len > self.max_queue_bytes {
@@ -224,6 +300,7 @@ impl Sink {
             sequence,
             log_time_ns,
             publish_time_ns,
+            frame_seq,
             data,
         });
         Ok(())
@@ -294,39 +371,97 @@ impl Drop for Sink {
     }
 }
 
+struct Context<'a> {
+    mailbox: &'a Mailbox,
+    queued: &'a AtomicU64,
+    pool: &'a Pool,
+    shared: &'a Shared,
+    frame_header: ChannelId,
+}
+
 fn write_loop(
-    mut recording: Recording,
-    mailbox: &Mailbox,
-    queued: &AtomicU64,
-    pool: &Pool,
+    mut store: Store,
+    ctx: &Context<'_>,
+    mut events: Box<dyn FnMut(Option<SinkEvent>) + Send>,
 ) -> Result<SinkSummary, RecordingError> {
+    let mut emit = |e: Option<SinkEvent>| {
+        match e {
+            Some(SinkEvent::Stopped { .. }) => ctx.shared.stopped.store(true, Ordering::Release),
+            Some(SinkEvent::Resumed { .. }) => ctx.shared.stopped.store(false, Ordering::Release),
+            _ => {}
+        }
+        events(e);
+    };
     loop {
-        let jobs = mailbox.take();
+        let jobs = ctx.mailbox.take();
         if jobs.is_empty() {
             break; // closed, and everything written
         }
+        let mut frames = false;
+        let mut event = |e: SinkEvent| emit(Some(e));
         for job in jobs {
             match job {
                 Job::Write(batch) => {
                     for r in batch {
-                        let written = recording.write(
-                            r.channel,
-                            r.sequence,
-                            r.log_time_ns,
-                            r.publish_time_ns,
-                            &r.data,
-                        );
-                        queued.fetch_sub(r.data.len() as u64, Ordering::AcqRel);
-                        pool.give(r.data);
-                        written?;
+                        let len = r.data.len() as u64;
+                        let (channel, frame_seq) = (r.channel, r.frame_seq);
+                        let header = frame_seq != 0 && channel == ctx.frame_header;
+                        match &mut store {
+                            Store::Continuous(c) => {
+                                let written = c.write(&r, &mut event);
+                                ctx.queued.fetch_sub(len, Ordering::AcqRel);
+                                ctx.pool.give(r.data);
+                                if !written? {
+                                    *ctx.shared
+                                        .lost
+                                        .lock()
+                                        .unwrap_or_else(std::sync::PoisonError::into_inner)
+                                        .entry(channel.0)
+                                        .or_default() += 1;
+                                }
+                            }
+                            Store::BlackBox(b) => {
+                                ctx.queued.fetch_sub(len, Ordering::AcqRel);
+                                for old in b.push(r) {
+                                    ctx.pool.give(old);
+                                }
+                            }
+                        }
+                        if header {
+                            ctx.shared.last_frame_seq.store(frame_seq, Ordering::Release);
+                            frames = true;
+                        }
                     }
                 }
-                Job::Flush => recording.flush()?,
+                Job::Flush => {
+                    if let Store::Continuous(c) = &mut store {
+                        c.flush(&mut event)?;
+                    }
+                }
+                Job::Suspend(why) => {
+                    if let Store::Continuous(c) = &mut store {
+                        c.suspend(why, &mut event)?;
+                    }
+                }
+                Job::Snapshot(ask) => match &store {
+                    Store::BlackBox(b) => event(match b.snapshot(&ask) {
+                        Ok(written) => written,
+                        Err(e) => SinkEvent::SnapshotFailed { why: e.to_string() },
+                    }),
+                    Store::Continuous(_) => event(SinkEvent::SnapshotFailed {
+                        why: "this recorder writes every message to its files (no --snapshot-s): there is no black box to snapshot".into(),
+                    }),
+                },
             }
         }
+        if frames {
+            emit(None);
+        }
     }
-    let bytes_written = recording.bytes_written();
-    let files = recording.finish()?;
+    let (files, bytes_written) = match store {
+        Store::Continuous(c) => c.finish()?,
+        Store::BlackBox(_) => (Vec::new(), 0),
+    };
     let file_bytes = files
         .iter()
         .filter_map(|p| std::fs::metadata(p).ok())
@@ -342,7 +477,17 @@ fn write_loop(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::writer::{ChannelSpec, WriterOptions};
+    use crate::store::Continuous;
+    use crate::writer::{ChannelSpec, Recording, WriterOptions};
+
+    fn start(rec: Recording, budget: u64) -> Sink {
+        Sink::start(
+            Store::Continuous(Continuous::new(rec, 0)),
+            budget,
+            ChannelId(99),
+            Box::new(|_| {}),
+        )
+    }
 
     #[test]
     fn queued_messages_are_written_and_a_full_queue_refuses() {
@@ -356,14 +501,15 @@ mod tests {
         };
         let rec =
             Recording::create(WriterOptions::new(dir.path()), vec![spec], Vec::new()).unwrap();
-        let mut sink = Sink::start(rec, 10);
+        let mut sink = start(rec, 10);
         assert_eq!(
-            sink.try_write(ChannelId(0), 1, 1, 1, vec![0; 11]),
+            sink.try_write(ChannelId(0), 1, 1, 1, 0, vec![0; 11]),
             Err(SinkRefused::Full)
         );
         for i in 0..100 {
             // Small messages: the thread drains faster than we can fill 10 bytes … mostly.
-            while sink.try_write(ChannelId(0), i, 1, 1, vec![b'1'; 4]) == Err(SinkRefused::Full) {
+            while sink.try_write(ChannelId(0), i, 1, 1, 0, vec![b'1'; 4]) == Err(SinkRefused::Full)
+            {
                 sink.send();
                 std::thread::yield_now();
             }
@@ -391,7 +537,7 @@ mod tests {
             Vec::new(),
         )
         .unwrap();
-        let mut sink = Sink::start(rec, 64 << 20);
+        let mut sink = start(rec, 64 << 20);
         let drained = |sink: &Sink| {
             (0..200).any(|_| {
                 std::thread::sleep(std::time::Duration::from_millis(5));
@@ -403,7 +549,7 @@ mod tests {
         assert!(drained(&sink));
         std::thread::sleep(std::time::Duration::from_millis(20));
         for i in 0..10 {
-            sink.try_write(ChannelId(0), i, 1, 1, vec![b'1'; 8])
+            sink.try_write(ChannelId(0), i, 1, 1, 0, vec![b'1'; 8])
                 .unwrap();
             sink.send();
         }
@@ -413,7 +559,7 @@ mod tests {
             10,
             "ten small batches wait, unwoken"
         );
-        sink.try_write(ChannelId(1), 0, 2, 2, vec![0; RECYCLED_MIN_BYTES])
+        sink.try_write(ChannelId(1), 0, 2, 2, 0, vec![0; RECYCLED_MIN_BYTES])
             .unwrap();
         sink.send();
         assert!(drained(&sink), "an image wakes the writer");
@@ -426,7 +572,7 @@ mod tests {
             "the written image's buffer is recycled"
         );
         assert!(sink.buffer().capacity() >= RECYCLED_MIN_BYTES);
-        sink.try_write(ChannelId(0), 10, 3, 3, vec![b'1'; 8])
+        sink.try_write(ChannelId(0), 10, 3, 3, 0, vec![b'1'; 8])
             .unwrap();
         sink.flush();
         assert!(drained(&sink), "a flush wakes the writer");

@@ -376,6 +376,42 @@ impl Recording {
         Ok(std::mem::take(&mut self.files))
     }
 
+    /// Finishes the open file (the disk is nearly full) and writes none until
+    /// [`Recording::resume`]; returns the file finished, if one was open.
+    pub fn suspend(&mut self) -> Result<Option<PathBuf>, RecordingError> {
+        match self.open.take() {
+            Some(file) => {
+                let path = file.path.clone();
+                self.finished_file_bytes += file.finish()?;
+                Ok(Some(path))
+            }
+            None => Ok(None),
+        }
+    }
+
+    /// Closes the open file without finishing it (a write to it failed: the disk is full).
+    /// It stays readable up to its last whole record; [`crate::recover()`] finishes it.
+    pub fn abandon(&mut self) -> Option<PathBuf> {
+        let file = self.open.take()?;
+        self.finished_file_bytes += file.disk_bytes();
+        // Dropped without its summary: closing the file releases its lock.
+        Some(file.path)
+    }
+
+    /// Continues in a new file after [`Recording::suspend`] or [`Recording::abandon`];
+    /// returns its path.
+    pub fn resume(&mut self) -> Result<&Path, RecordingError> {
+        if self.open.is_none() {
+            self.rotate()?;
+        }
+        Ok(self.current_path())
+    }
+
+    /// Whether a file is open for writing.
+    pub fn is_open(&self) -> bool {
+        self.open.is_some()
+    }
+
     /// The file being written.
     pub fn current_path(&self) -> &Path {
         match &self.open {
@@ -461,6 +497,20 @@ impl Recording {
         if !try_lock(&file, &path)? {
             return Err(RecordingError::Locked { path });
         }
+        match self.start_file(path.clone(), index, file) {
+            Ok(()) => Ok(()),
+            Err(e) => {
+                // A header the disk had no room for: no half-made file is left behind (a
+                // recorder waiting for space tries again and again).
+                let _ = std::fs::remove_file(&path);
+                Err(e)
+            }
+        }
+    }
+
+    /// Writes a new file's header, schemas, channels and metadata, flushed, and makes it the
+    /// open one.
+    fn start_file(&mut self, path: PathBuf, index: u32, file: File) -> Result<(), RecordingError> {
         let len_bytes = Arc::new(AtomicU64::new(0));
         let tracked = TrackedFile {
             file,

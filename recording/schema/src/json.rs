@@ -763,6 +763,10 @@ pub struct MissedJson {
     pub stamp_ns: u64,
     /// Per channel (topic name): messages missed since the recorder started.
     pub missed: Vec<MissedChannelJson>,
+    /// Why the recorder writes no file now (free space below `--min-free-mb`, a full disk);
+    /// absent while it writes. What it reads meanwhile is counted as missed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stopped: Option<String>,
 }
 
 /// One channel's misses.
@@ -772,8 +776,12 @@ pub struct MissedChannelJson {
     pub topic: String,
     /// Messages the recorder saw.
     pub recorded: u64,
-    /// Messages it missed (gaps in a publisher's `publish_seq`, queue overflow).
+    /// Messages it missed (gaps in a publisher's `publish_seq`, queue overflow, no file to
+    /// write to).
     pub missed: u64,
+    /// Messages it left out by choice (`--topics`, `--exclude`, `--max-hz`): not missed.
+    #[serde(default)]
+    pub filtered: u64,
 }
 
 /// The JSON schema of `T`, as the bytes of an MCAP `jsonschema` schema record. Subschemas

@@ -17,6 +17,7 @@ use crate::json::{MissedChannelJson, MissedJson};
 struct TopicCount {
     recorded: u64,
     missed: u64,
+    filtered: u64,
     last_seq: HashMap<u32, u32>,
 }
 
@@ -24,6 +25,7 @@ struct TopicCount {
 #[derive(Debug, Default)]
 pub struct MissedCounter {
     topics: BTreeMap<&'static str, TopicCount>,
+    stopped: Option<String>,
 }
 
 impl MissedCounter {
@@ -57,6 +59,24 @@ impl MissedCounter {
         t.missed += n;
     }
 
+    /// `n` samples of `topic` left out by choice (the recording's selection): one less
+    /// recorded, `n` more filtered, none missed.
+    pub fn filtered(&mut self, topic: &'static str, n: u64) {
+        let t = self.topics.entry(topic).or_default();
+        t.recorded = t.recorded.saturating_sub(n);
+        t.filtered += n;
+    }
+
+    /// Messages of `topic` left out by choice.
+    pub fn filtered_count(&self, topic: &str) -> u64 {
+        self.topics.get(topic).map_or(0, |t| t.filtered)
+    }
+
+    /// Why no file is written now (`None`: writing); said in every report until cleared.
+    pub fn set_stopped(&mut self, why: Option<String>) {
+        self.stopped = why;
+    }
+
     /// Messages missed on `topic`.
     pub fn missed(&self, topic: &str) -> u64 {
         self.topics.get(topic).map_or(0, |t| t.missed)
@@ -83,8 +103,10 @@ impl MissedCounter {
                     topic: (*topic).to_owned(),
                     recorded: t.recorded,
                     missed: t.missed,
+                    filtered: t.filtered,
                 })
                 .collect(),
+            stopped: self.stopped.clone(),
         }
     }
 }
@@ -117,9 +139,19 @@ mod tests {
         c.observe("/b", &trace(1, 3)); // backwards: a new count
         c.not_written("/b", 1);
         assert_eq!((c.recorded("/b"), c.missed("/b")), (1, 1));
+        c.observe("/c", &trace(1, 1));
+        c.observe("/c", &trace(1, 2));
+        c.filtered("/c", 1);
+        assert_eq!(
+            (c.recorded("/c"), c.missed("/c"), c.filtered_count("/c")),
+            (1, 0, 1),
+            "left out by choice is not missed"
+        );
         assert_eq!(c.total_missed(), 5);
+        c.set_stopped(Some("disk full".into()));
         let r = c.report(7);
-        assert_eq!(r.missed.len(), 2);
+        assert_eq!(r.stopped.as_deref(), Some("disk full"));
+        assert_eq!(r.missed.len(), 3);
         assert_eq!(r.missed[0].topic, "/a");
     }
 }

@@ -163,9 +163,19 @@ impl Tap {
         &self.missed
     }
 
-    /// Samples of `topic` read but not written (the writer's queue was full).
+    /// Samples of `topic` read but not written (the writer's queue was full, no file open).
     pub fn not_written(&mut self, topic: &'static str, n: u64) {
         self.missed.not_written(topic, n);
+    }
+
+    /// Samples of `topic` left out by choice (the recording's selection).
+    pub fn filtered(&mut self, topic: &'static str, n: u64) {
+        self.missed.filtered(topic, n);
+    }
+
+    /// Why no file is written now (`None`: writing), for every `/recorder/missed` from now.
+    pub fn set_stopped(&mut self, why: Option<String>) {
+        self.missed.set_stopped(why);
     }
 
     fn times(&self, stamp_ns: u64, now_ns: u64) -> (u64, u64) {
@@ -213,34 +223,45 @@ impl Tap {
         right: &[u8],
         now_ns: u64,
     ) -> [Encoded; 3] {
-        self.frame_into(header, left, right, now_ns, [Vec::new(), Vec::new()])
+        let records = self.frame_into(
+            header,
+            left,
+            right,
+            now_ns,
+            [Some(Vec::new()), Some(Vec::new())],
+        );
+        records
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("two images and a header"))
     }
 
     /// [`Tap::frame`], the images encoded into `buffers` (left, right; cleared, their capacity
-    /// reused: a recorder recycles its image buffers instead of allocating 2 × 300 KiB a frame).
+    /// reused: a recorder recycles its image buffers instead of allocating 2 × 300 KiB a
+    /// frame); an image without a buffer is not encoded (the recording leaves it out). The
+    /// records in the order of [`Tap::frame`].
     pub fn frame_into(
         &mut self,
         header: &StereoFrameHeader,
         left: &[u8],
         right: &[u8],
         now_ns: u64,
-        buffers: [Vec<u8>; 2],
-    ) -> [Encoded; 3] {
+        buffers: [Option<Vec<u8>>; 2],
+    ) -> Vec<Encoded> {
         let head = self.frame_header(header, now_ns);
-        let [mut left_buf, mut right_buf] = buffers;
-        let image = |side: Side, px: &[u8], buf: &mut Vec<u8>| -> Encoded {
-            foxglove_msgs::encode_raw_image_into(header, side, px, head.publish_time_ns, buf);
+        let [left_buf, right_buf] = buffers;
+        let image = |side: Side, px: &[u8], mut buf: Vec<u8>| -> Encoded {
+            foxglove_msgs::encode_raw_image_into(header, side, px, head.publish_time_ns, &mut buf);
             Encoded {
                 topic: image_topic(side),
-                data: std::mem::take(buf),
+                data: buf,
                 ..head.clone_without_data()
             }
         };
-        [
-            image(Side::Left, left, &mut left_buf),
-            image(Side::Right, right, &mut right_buf),
-            head,
-        ]
+        let mut out = Vec::with_capacity(3);
+        out.extend(left_buf.map(|b| image(Side::Left, left, b)));
+        out.extend(right_buf.map(|b| image(Side::Right, right, b)));
+        out.push(head);
+        out
     }
 
     /// The header record of a stereo frame read at monotonic `now_ns` (its misses counted):

@@ -189,6 +189,9 @@ pub const ALL: [Topic; 18] = [
 pub const METADATA_RUN: &str = "momac.run";
 /// The metadata record holding every configuration and calibration file, by path.
 pub const METADATA_CONFIG: &str = "momac.config";
+/// The metadata record of the recording's selection: `topics`, `exclude`, `max_hz` as given,
+/// and `left_out`, the topics left out entirely by choice.
+pub const METADATA_SELECTION: &str = "momac.selection";
 
 /// The topic of `name`, if it is one of momac's.
 pub fn by_name(name: &str) -> Option<Topic> {

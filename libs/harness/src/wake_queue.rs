@@ -1,7 +1,7 @@
-//! What the server's threads ask of the process's loop. The WebSocket server runs on its own
-//! threads (tokio), while the iceoryx2 ports are `!Send` and live on the main thread: a
-//! viewer's parameter set or stop goes through a queue, and an eventfd wakes the loop (which
-//! sleeps in `ppoll` with it among its fds — no polling).
+//! What a process's own threads hand to its loop. The iceoryx2 ports are `!Send` and live on
+//! the main thread, so another thread (the live view's WebSocket server, the recorder's
+//! writer) puts what the loop must act on in a queue, and an eventfd wakes the loop: it
+//! sleeps in `ppoll` with the fd among its own (`EventLoop::watch_fd`) — no polling.
 
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};

@@ -1,0 +1,396 @@
+//! What the writer thread does with the messages it is handed: write them to the session's
+//! files, guarding the disk ([`Continuous`]), or keep the last seconds of them in RAM and write
+//! those on request ([`BlackBox`]).
+//!
+//! The disk guard: below `min_free_bytes` of free space the open file is finished cleanly
+//! (the recorder says so first, on `/recorder/missed`) and nothing is written until the space
+//! is back; a write that fails because the disk is full leaves the file as it is — readable
+//! up to its last whole chunk, `momac recover` finishes it — and waits the same way. Either
+//! way the recorder keeps running and counts what it could not write.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use crate::RecordingError;
+use crate::read::MetadataRecords;
+use crate::writer::{ChannelId, ChannelSpec, Recording, WriterOptions};
+
+/// One message for the writer.
+#[derive(Debug)]
+pub(crate) struct Record {
+    pub(crate) channel: ChannelId,
+    pub(crate) sequence: u32,
+    pub(crate) log_time_ns: u64,
+    pub(crate) publish_time_ns: u64,
+    /// The stereo frame the record belongs to (its images and header), 0 for any other.
+    pub(crate) frame_seq: u64,
+    pub(crate) data: Vec<u8>,
+}
+
+/// What the writer thread tells the recorder's loop.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SinkEvent {
+    /// Free space fell below the minimum: the recorder should say so on `/recorder/missed`,
+    /// then [`crate::sink::Sink::suspend`].
+    LowSpace {
+        /// Free bytes on the recording's file system.
+        free_bytes: u64,
+    },
+    /// No file is written from now on (why, and the file closed or left for recovery).
+    Stopped {
+        /// Why, for the log and `/recorder/missed`.
+        why: String,
+    },
+    /// Writing again, into `path`.
+    Resumed {
+        /// The new file.
+        path: PathBuf,
+    },
+    /// A black-box snapshot was written.
+    SnapshotWritten {
+        /// The file.
+        path: PathBuf,
+        /// Messages in it.
+        messages: u64,
+        /// Stereo frames in it (whole ones: both images and the header).
+        frames: u64,
+        /// Log time of its first and last message, ns since the epoch.
+        span_ns: (u64, u64),
+    },
+    /// A snapshot could not be written.
+    SnapshotFailed {
+        /// Why.
+        why: String,
+    },
+}
+
+/// A black-box snapshot asked for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SnapshotAsk {
+    /// What asked (`crash`, `terminal`, `signal`, …).
+    pub trigger: String,
+    /// Why, as the asker said.
+    pub reason: String,
+}
+
+/// Free bytes for an unprivileged writer on the file system holding `dir`.
+pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes())
+        .map_err(|_| std::io::Error::other("a path with a NUL byte"))?;
+    // SAFETY: statvfs writes into the zeroed struct it is given; `c` is a valid C string.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// How often the free space is looked at while writing.
+const SPACE_CHECK_EVERY: Duration = Duration::from_millis(250);
+
+/// The session's files, with the disk guard.
+#[derive(Debug)]
+pub struct Continuous {
+    recording: Recording,
+    min_free_bytes: u64,
+    last_check: Option<Instant>,
+    /// Said [`SinkEvent::LowSpace`], waiting for the recorder's suspend.
+    warned_low: bool,
+    /// Why nothing is written (`None`: writing).
+    stopped: Option<String>,
+}
+
+impl Continuous {
+    /// Writes into `recording`; below `min_free_bytes` free (0: no guard) it stops.
+    pub fn new(recording: Recording, min_free_bytes: u64) -> Self {
+        Self {
+            recording,
+            min_free_bytes,
+            last_check: None,
+            warned_low: false,
+            stopped: None,
+        }
+    }
+
+    fn dir(&self) -> PathBuf {
+        self.recording.options().dir.clone()
+    }
+
+    /// Looks at the free space when due: says LowSpace once while writing; resumes when it is
+    /// back with a margin (a tenth of the minimum, at least 16 MiB) while stopped.
+    fn check_space(&mut self, force: bool, events: &mut dyn FnMut(SinkEvent)) {
+        if self.min_free_bytes == 0 {
+            return;
+        }
+        if !force
+            && self
+                .last_check
+                .is_some_and(|t| t.elapsed() < SPACE_CHECK_EVERY)
+        {
+            return;
+        }
+        self.last_check = Some(Instant::now());
+        let Ok(free) = free_bytes(&self.dir()) else {
+            return;
+        };
+        if self.stopped.is_none() {
+            if free < self.min_free_bytes && !self.warned_low {
+                self.warned_low = true;
+                events(SinkEvent::LowSpace { free_bytes: free });
+            }
+            return;
+        }
+        let margin = (self.min_free_bytes / 10).max(16 << 20);
+        if free >= self.min_free_bytes + margin {
+            match self.recording.resume() {
+                Ok(path) => {
+                    let path = path.to_owned();
+                    self.stopped = None;
+                    self.warned_low = false;
+                    events(SinkEvent::Resumed { path });
+                }
+                // Still no room for a file's header: try at the next look.
+                Err(e) if e.is_out_of_space() => {}
+                Err(e) => {
+                    self.stopped = Some(format!("cannot start a new file: {e}"));
+                }
+            }
+        }
+    }
+
+    /// Writes `r`, or counts it lost while stopped (`false`).
+    pub(crate) fn write(
+        &mut self,
+        r: &Record,
+        events: &mut dyn FnMut(SinkEvent),
+    ) -> Result<bool, RecordingError> {
+        self.check_space(false, events);
+        if self.stopped.is_some() {
+            return Ok(false);
+        }
+        match self.recording.write(
+            r.channel,
+            r.sequence,
+            r.log_time_ns,
+            r.publish_time_ns,
+            &r.data,
+        ) {
+            Ok(()) => Ok(true),
+            Err(e) if e.is_out_of_space() => {
+                let file = self.recording.abandon();
+                let why = format!(
+                    "the disk is full ({e}); {} is readable up to its last whole chunk (`momac recover` finishes it); waiting for free space",
+                    file.map_or_else(|| "no file".to_owned(), |p| p.display().to_string())
+                );
+                self.stopped = Some(why.clone());
+                events(SinkEvent::Stopped { why });
+                Ok(false)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Flushes (and looks at the free space: a stopped recorder resumes here).
+    pub(crate) fn flush(
+        &mut self,
+        events: &mut dyn FnMut(SinkEvent),
+    ) -> Result<(), RecordingError> {
+        self.check_space(true, events);
+        if self.stopped.is_some() {
+            return Ok(());
+        }
+        match self.recording.flush() {
+            Err(e) if e.is_out_of_space() => {
+                let file = self.recording.abandon();
+                let why = format!(
+                    "the disk is full ({e}); {} is readable up to its last whole chunk (`momac recover` finishes it); waiting for free space",
+                    file.map_or_else(|| "no file".to_owned(), |p| p.display().to_string())
+                );
+                self.stopped = Some(why.clone());
+                events(SinkEvent::Stopped { why });
+                Ok(())
+            }
+            r => r,
+        }
+    }
+
+    /// Finishes the open file cleanly (free space is low) and writes nothing until it is back.
+    pub(crate) fn suspend(
+        &mut self,
+        why: String,
+        events: &mut dyn FnMut(SinkEvent),
+    ) -> Result<(), RecordingError> {
+        if self.stopped.is_some() {
+            return Ok(());
+        }
+        let closed = match self.recording.suspend() {
+            Ok(p) => p,
+            Err(e) if e.is_out_of_space() => self.recording.abandon(),
+            Err(e) => return Err(e),
+        };
+        let why = match closed {
+            Some(p) => format!("{why}; {} closed", p.display()),
+            None => why,
+        };
+        self.stopped = Some(why.clone());
+        events(SinkEvent::Stopped { why });
+        Ok(())
+    }
+
+    pub(crate) fn finish(self) -> Result<(Vec<PathBuf>, u64), RecordingError> {
+        let bytes = self.recording.bytes_written();
+        let recording = self.recording;
+        let files = if recording.is_open() {
+            recording.finish()?
+        } else {
+            recording.files().to_vec()
+        };
+        Ok((files, bytes))
+    }
+}
+
+/// The black box: the last `window` of every channel in RAM (at most `max_bytes`), written to
+/// `snapshot-NNN.mcap` on request.
+#[derive(Debug)]
+pub struct BlackBox {
+    window_ns: u64,
+    max_bytes: u64,
+    snapshot: WriterOptions,
+    channels: Vec<ChannelSpec>,
+    metadata: MetadataRecords,
+    /// The channel of a stereo frame's header (its last record), to count whole frames.
+    frame_header: ChannelId,
+    ring: VecDeque<Record>,
+    bytes: u64,
+    /// A frame whose first records were evicted: its remaining records are left out of a
+    /// snapshot, which holds whole frames only.
+    cut_frame: u64,
+    /// Said that the bytes bound holds less than the window (once).
+    warned_short: bool,
+}
+
+impl BlackBox {
+    /// Keeps `window` (and at most `max_bytes`) of messages; snapshots are written with
+    /// `snapshot`'s options (its folder, compression; file stem `snapshot`), `channels` and
+    /// `metadata` (a `momac.snapshot` record is added). `frame_header` is the channel of a
+    /// frame's header record.
+    pub fn new(
+        window: Duration,
+        max_bytes: u64,
+        mut snapshot: WriterOptions,
+        channels: Vec<ChannelSpec>,
+        metadata: MetadataRecords,
+        frame_header: ChannelId,
+    ) -> Self {
+        snapshot.file_stem = "snapshot".to_owned();
+        snapshot.rotate_bytes = None;
+        snapshot.rotate_after = None;
+        Self {
+            window_ns: window.as_nanos() as u64,
+            max_bytes,
+            snapshot,
+            channels,
+            metadata,
+            frame_header,
+            ring: VecDeque::new(),
+            bytes: 0,
+            cut_frame: 0,
+            warned_short: false,
+        }
+    }
+
+    /// Bytes held.
+    pub fn held_bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    /// Keeps `r`; drops what is older than the window or over the bytes bound. Returns the
+    /// record's buffer when one fell out (for reuse).
+    pub(crate) fn push(&mut self, r: Record) -> Vec<Vec<u8>> {
+        let newest = r.log_time_ns;
+        self.bytes += r.data.len() as u64;
+        self.ring.push_back(r);
+        let mut dropped = Vec::new();
+        while let Some(front) = self.ring.front() {
+            let too_old = newest.saturating_sub(front.log_time_ns) > self.window_ns;
+            let too_big = self.bytes > self.max_bytes;
+            if !(too_old || too_big) || self.ring.len() == 1 {
+                break;
+            }
+            if too_big && !too_old && !self.warned_short {
+                self.warned_short = true;
+                let span_s = newest.saturating_sub(front.log_time_ns) as f64 / 1e9;
+                tracing::warn!(
+                    "recorder: the black box's {} MB hold only {span_s:.1} s of the {:.1} s asked (raise --snapshot-mb or lower --snapshot-s)",
+                    self.max_bytes >> 20,
+                    self.window_ns as f64 / 1e9
+                );
+            }
+            let Some(old) = self.ring.pop_front() else {
+                break;
+            };
+            self.bytes -= old.data.len() as u64;
+            if old.frame_seq != 0 {
+                self.cut_frame = old.frame_seq;
+            }
+            dropped.push(old.data);
+        }
+        dropped
+    }
+
+    /// Writes what it holds to the next `snapshot-NNN.mcap`.
+    pub(crate) fn snapshot(&self, ask: &SnapshotAsk) -> Result<SinkEvent, RecordingError> {
+        let mut metadata = self.metadata.clone();
+        let records: Vec<&Record> = self
+            .ring
+            .iter()
+            .filter(|r| r.frame_seq == 0 || r.frame_seq != self.cut_frame)
+            .collect();
+        let first = records.first().map_or(0, |r| r.log_time_ns);
+        let last = records.last().map_or(0, |r| r.log_time_ns);
+        let mut info = BTreeMap::new();
+        info.insert("trigger".to_owned(), ask.trigger.clone());
+        info.insert("reason".to_owned(), ask.reason.clone());
+        info.insert(
+            "window_s".to_owned(),
+            format!("{:.3}", self.window_ns as f64 / 1e9),
+        );
+        info.insert("first_log_time_ns".to_owned(), first.to_string());
+        info.insert("last_log_time_ns".to_owned(), last.to_string());
+        metadata.push((SNAPSHOT_METADATA.to_owned(), info));
+        let mut rec = Recording::create(self.snapshot.clone(), self.channels.clone(), metadata)?;
+        let path = rec.current_path().to_owned();
+        let mut frames = 0;
+        for r in &records {
+            rec.write(
+                r.channel,
+                r.sequence,
+                r.log_time_ns,
+                r.publish_time_ns,
+                &r.data,
+            )?;
+            frames += u64::from(r.channel == self.frame_header);
+        }
+        rec.finish()?;
+        Ok(SinkEvent::SnapshotWritten {
+            path,
+            messages: records.len() as u64,
+            frames,
+            span_ns: (first, last),
+        })
+    }
+}
+
+/// The metadata record a snapshot adds: what asked for it and the window it holds.
+pub const SNAPSHOT_METADATA: &str = "momac.snapshot";
+
+/// Where the writer thread puts what it is handed.
+#[derive(Debug)]
+pub enum Store {
+    /// Every message to the session's files.
+    Continuous(Continuous),
+    /// The last seconds in RAM, to snapshot files on request.
+    BlackBox(BlackBox),
+}
