@@ -11,6 +11,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use common::{Launch, Run, Watcher, binary, kill, launch_files, session, wait_until, workspace};
 use momac_recording_file::{ChannelSpec, Recording, WriterOptions};
+use momac_recording_schema::topics;
 use momac_types::msg::recorder::{SNAPSHOT_FILE_PREFIX, is_complete_mcap, snapshot_files};
 use momac_types::msg::{SnapshotRequest, SnapshotTrigger};
 
@@ -120,7 +121,6 @@ fn epoch_ns_now() -> u64 {
 /// The closed loop under launch with a black-box recorder; `kill -9` of segment: launch asks
 /// for a snapshot (a crash), and the recorder writes the seconds before the kill.
 #[test]
-#[ignore = "enable once the recorder lands: it needs the recorder's --snapshot-s"]
 fn a_kill_9_of_segment_leaves_a_snapshot_of_the_seconds_before_it() {
     let run = Run::new("snap-crash");
     let recorder =
@@ -149,17 +149,24 @@ fn a_kill_9_of_segment_leaves_a_snapshot_of_the_seconds_before_it() {
         launch.log()
     );
     // The seconds before the kill: frames from about 3 s before it up to it.
-    let (mut first, mut last, mut frames) = (u64::MAX, 0, 0u64);
+    let (mut first, mut last, mut frames, mut lefts, mut rights) = (u64::MAX, 0, 0u64, 0u64, 0u64);
     momac_recording_file::McapFile::open(&path)
         .unwrap()
         .for_each_message(|m| {
             first = first.min(m.log_time_ns);
             last = last.max(m.log_time_ns);
-            frames += u64::from(m.topic == "/stereo/frame");
+            frames += u64::from(m.topic == topics::STEREO_FRAME.name);
+            lefts += u64::from(m.topic == topics::LEFT_IMAGE.name);
+            rights += u64::from(m.topic == topics::RIGHT_IMAGE.name);
             Ok(())
         })
         .unwrap();
     assert!(frames > 30, "{frames} stereo frames in {}", path.display());
+    assert_eq!(
+        (lefts, rights),
+        (frames, frames),
+        "whole stereo frames only"
+    );
     assert!(
         first < killed_at - 2_000_000_000 && last + 500_000_000 > killed_at,
         "window {first}..{last} vs the kill at {killed_at}"

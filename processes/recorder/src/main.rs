@@ -199,7 +199,8 @@ fn run(
                 args.flush_ms
             );
             let current = recording.current_path().to_owned();
-            let store = Store::Continuous(Continuous::new(recording, args.min_free_mb << 20));
+            let store =
+                Store::Continuous(Box::new(Continuous::new(recording, args.min_free_mb << 20)));
             (store, current)
         }
         Some(s) => {
@@ -210,14 +211,14 @@ fn run(
                 args.snapshot_mb,
                 out.display()
             );
-            let store = Store::BlackBox(BlackBox::new(
+            let store = Store::BlackBox(Box::new(BlackBox::new(
                 Duration::from_secs(s),
                 args.snapshot_mb << 20,
                 writer,
                 tap::channel_specs(),
                 metadata,
                 frame_header,
-            ));
+            )));
             (store, out.join("snapshot-in-progress"))
         }
     };

@@ -266,7 +266,7 @@ mod tests {
         Recorder::new(
             Tap::new(EpochClock::from_pair(0, 0), &config, 50_000_000),
             Sink::start(
-                Store::Continuous(Continuous::new(recording, 0)),
+                Store::Continuous(Box::new(Continuous::new(recording, 0))),
                 queue_bytes,
                 ChannelId(tap::channel_index(&topics::STEREO_FRAME)),
                 Box::new(|_| {}),

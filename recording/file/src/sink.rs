@@ -482,7 +482,7 @@ mod tests {
 
     fn start(rec: Recording, budget: u64) -> Sink {
         Sink::start(
-            Store::Continuous(Continuous::new(rec, 0)),
+            Store::Continuous(Box::new(Continuous::new(rec, 0))),
             budget,
             ChannelId(99),
             Box::new(|_| {}),

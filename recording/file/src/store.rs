@@ -390,7 +390,7 @@ pub const SNAPSHOT_METADATA: &str = "momac.snapshot";
 #[derive(Debug)]
 pub enum Store {
     /// Every message to the session's files.
-    Continuous(Continuous),
+    Continuous(Box<Continuous>),
     /// The last seconds in RAM, to snapshot files on request.
-    BlackBox(BlackBox),
+    BlackBox(Box<BlackBox>),
 }

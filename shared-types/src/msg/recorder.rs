@@ -34,14 +34,14 @@ pub const SNAPSHOT_CHANNEL: Channel = Channel {
 };
 
 /// QoS of the recorder's progress: only the latest matters, and a reader that connects late
-/// gets it at once.
+/// gets it at once. Several recorders may run (one writing continuously, one a black box).
 pub const PROGRESS_QOS: ChannelQos = ChannelQos {
     history_size: 1,
     subscriber_max_buffer_size: 4,
     subscriber_max_borrowed_samples: 1,
     publisher_max_loaned_samples: 1,
     max_subscribers: 4,
-    max_publishers: 1,
+    max_publishers: 4,
     enable_safe_overflow: true,
 };
 
