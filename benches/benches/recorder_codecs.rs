@@ -28,7 +28,9 @@ use momac_recording_schema::tap;
 use momac_recording_schema::topics;
 use momac_types::config::{Source, parse_camera_profiles};
 use momac_types::geometry::{ArmMount, StereoRig};
+use momac_benches::results::{self, Results, Table};
 use momac_types::msg::{StereoFrameHeader, WorldTruth};
+use momac_types::thesis::VISION_PERIOD_NS;
 
 const W: usize = 640;
 const H: usize = 480;
@@ -172,8 +174,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    // `cargo test --benches` runs bench targets with `--bench` absent: nothing to measure.
-    if !std::env::args().any(|a| a == "--bench") {
+    // `cargo test --benches` runs bench targets without `--bench`: nothing to measure.
+    if results::test_mode() {
         return;
     }
     let mib = 1024 * 1024;
@@ -186,19 +188,25 @@ fn main() {
             v.push((name, o));
         };
         add("none".into(), &|o| o.compression = Compression::None);
-        add("lz4, 4 MiB chunks".into(), &|o| {
-            o.compression = Compression::Lz4
+        add("lz4 (the old default), 4 MiB chunks".into(), &|o| {
+            o.compression = Compression::Lz4;
+            o.compression_level = 0;
         });
-        for level in [1u32, 3, 6] {
-            for chunk_mib in [1u64, 4, 16] {
-                add(format!("zstd {level}, {chunk_mib} MiB chunks"), &|o| {
-                    o.compression = Compression::Zstd;
-                    o.compression_level = level;
-                    o.chunk_bytes = chunk_mib * mib;
-                });
-            }
+        for chunk_mib in [1u64, 4, 16] {
+            let chosen = if chunk_mib == 4 { " (the default)" } else { "" };
+            add(format!("zstd 1, {chunk_mib} MiB chunks{chosen}"), &|o| {
+                o.compression = Compression::Zstd;
+                o.compression_level = 1;
+                o.chunk_bytes = chunk_mib * mib;
+            });
         }
-        add("zstd 1, 4 MiB chunks, 1 helper thread".into(), &|o| {
+        for level in [3u32, 6] {
+            add(format!("zstd {level}, 4 MiB chunks"), &|o| {
+                o.compression = Compression::Zstd;
+                o.compression_level = level;
+            });
+        }
+        add("zstd 1, 4 MiB chunks, 1 compression thread".into(), &|o| {
             o.compression = Compression::Zstd;
             o.compression_level = 1;
             o.compression_threads = 1;
@@ -206,22 +214,49 @@ fn main() {
         v
     };
     let raw_pair = (2 * W * H) as f64;
+    let mut tables = Vec::new();
     for (kind, fresh) in [("simulated", false), ("camera-like", true)] {
         let images = encoded(&frames(fresh));
-        println!("\n{kind} frames: {PAIRS} stereo pairs of {W}×{H} mono8, medians of {RUNS} runs");
-        println!(
-            "| option | ratio | on disk MB/s at 30 fps | writer CPU per pair ms | % of a core at 30 fps |"
-        );
-        println!("|---|---|---|---|---|");
+        let mut rows = Vec::new();
         for (name, o) in &options {
             let r = measure(&images, o);
-            println!(
-                "| {name} | {:.2} | {:.2} | {:.3} | {:.1} |",
-                raw_pair / r.disk_bytes_per_pair,
-                r.disk_bytes_per_pair * FPS / 1e6,
-                r.cpu_per_pair_ms,
-                r.cpu_per_pair_ms * FPS / 10.0,
-            );
+            rows.push(vec![
+                name.clone(),
+                format!("{:.2}", raw_pair / r.disk_bytes_per_pair),
+                format!("{:.1}", r.disk_bytes_per_pair * FPS / 1e6),
+                format!("{:.3}", r.cpu_per_pair_ms),
+                format!("{:.1}", r.cpu_per_pair_ms * FPS / 10.0),
+                results::share_of(r.cpu_per_pair_ms * 1e6, VISION_PERIOD_NS),
+            ]);
         }
+        rows.push(results::thesis_row("thesis: vision period 180 ms", 6, "100 %"));
+        tables.push(Table {
+            title: format!("recorder compression on {kind} frames: 2 × 640×480 mono8 images a pair, written as the recorder writes them"),
+            columns: [
+                "option",
+                "ratio to raw",
+                "on disk MB/s at 30 fps",
+                "CPU per stereo pair ms",
+                "% of a core at 30 fps",
+                "CPU per pair / 180 ms",
+            ]
+            .map(str::to_owned)
+            .to_vec(),
+            rows,
+            notes: vec![
+                format!("{PAIRS} stereo pairs through momac_recording_file::Recording (MCAP chunks, CRCs, the page cache), medians of {RUNS} runs; CPU: the process's user + system time (CLOCK_PROCESS_CPUTIME_ID, the compression threads included)"),
+                if fresh {
+                    "camera-like: the lab profile's scene with fresh triangular noise (±6 grey levels) drawn for every pixel of every frame, as a real sensor's; its entropy bounds any lossless codec to about 2.35×".to_owned()
+                } else {
+                    "simulated: the sim renderer's lab profile (config/sim.toml)".to_owned()
+                },
+            ],
+        });
     }
+    results::write(&Results {
+        benchmark: "recorder_codecs".into(),
+        test_mode: false,
+        tables,
+    })
+    .expect("writing the results");
 }

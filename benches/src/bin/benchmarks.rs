@@ -56,6 +56,11 @@ const BENCHES: &[Bench] = &[
         opencv: false,
     },
     Bench {
+        target: "recorder_codecs",
+        results: &[("recorder_codecs", "5b. Recorder compression")],
+        opencv: false,
+    },
+    Bench {
         target: "triangulate",
         results: &[(
             "triangulate",
@@ -72,6 +77,7 @@ const PAGE_ORDER: &[&str] = &[
     "pipeline",
     "control_jitter",
     "recorder",
+    "recorder_codecs",
     "triangulate",
 ];
 

@@ -15,6 +15,7 @@
 
 use std::collections::VecDeque;
 
+use momac_types::msg::channel::FRAME_QOS;
 use momac_types::msg::{blob, recorder};
 
 use super::{Rate, ReplayOptions, Stamps};
@@ -26,15 +27,15 @@ use crate::source::FrameConsumer;
 /// - Segment: 1. It reads the newest frame and skips older ones, so a second frame in
 ///   flight would go unprocessed; one at a time, it processes every frame, which is what lets
 ///   `--frames processed` reproduce the recorded estimates bit for bit.
-/// - The recorder: 8. Its tap copies each frame out of shared memory as it arrives (within
-///   segment's time for one frame) into its writer's queue, and reports a frame once the
-///   writer has taken it in; 8 stereo frames (about 5 MB at 640×480) are far below that
-///   queue's size (`--queue-mb`, 64 by default), so nothing is refused, while the writer still
-///   takes frames in batches instead of in lock-step with capture.
+/// - The recorder: as many as its frame subscription buffers
+///   (`FRAME_QOS.subscriber_max_buffer_size`). It reports a frame once its writer has taken
+///   it in, and a frame not yet read is not yet taken in, so no more than that many can wait
+///   in the subscription: none is overwritten, however long the recorder's loop is kept from
+///   the CPU. (A wider window lets the buffer overflow on a busy machine.)
 pub const fn window(consumer: FrameConsumer) -> usize {
     match consumer {
         FrameConsumer::Segment => 1,
-        FrameConsumer::Recorder => 8,
+        FrameConsumer::Recorder => FRAME_QOS.subscriber_max_buffer_size,
     }
 }
 
