@@ -21,6 +21,7 @@
 use std::path::Path;
 use std::time::Duration;
 
+use momac_benches::results::{self, Results, Table};
 use momac_capture::sim_source::{SimOptions, SimRenderer, SimSource};
 use momac_recording_file::writer::{ChannelId, Compression, Recording, WriterOptions};
 use momac_recording_schema::foxglove_msgs::{self, Side};
@@ -28,7 +29,6 @@ use momac_recording_schema::tap;
 use momac_recording_schema::topics;
 use momac_types::config::{Source, parse_camera_profiles};
 use momac_types::geometry::{ArmMount, StereoRig};
-use momac_benches::results::{self, Results, Table};
 use momac_types::msg::{StereoFrameHeader, WorldTruth};
 use momac_types::thesis::VISION_PERIOD_NS;
 
@@ -229,7 +229,11 @@ fn main() {
                 results::share_of(r.cpu_per_pair_ms * 1e6, VISION_PERIOD_NS),
             ]);
         }
-        rows.push(results::thesis_row("thesis: vision period 180 ms", 6, "100 %"));
+        rows.push(results::thesis_row(
+            "thesis: vision period 180 ms",
+            6,
+            "100 %",
+        ));
         tables.push(Table {
             title: format!("recorder compression on {kind} frames: 2 × 640×480 mono8 images a pair, written as the recorder writes them"),
             columns: [
