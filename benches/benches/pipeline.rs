@@ -7,15 +7,15 @@
 //!
 //! The runs, one after another:
 //! - **30 fps in simulation** (`capture --source sim`), 12 s each (the first, whose recording
-//!   the max-rate runs replay, 30 s): recorder on (lz4) and off,
+//!   the max-rate runs replay, 30 s): recorder on (zstd, its default) and off,
 //!   pinned as `launch/sim.toml` pins (pipeline on core 0, sim/capture/recorder on core 1) and
 //!   not pinned (same real-time priorities, any core);
 //! - **where the time goes**: pinned, no recorder, control answering each estimate
 //!   (`--trigger estimate`) instead of on its 20 ms tick;
-//! - **the recorder** with `--compression none` and `zstd` (lz4 is the first run);
+//! - **the recorder** with `--compression none` and `lz4` (zstd is the first run);
 //! - **max rate**: the first run's recording replayed (`capture --source replay:… --rate max`:
-//!   the next frame goes out when segment has answered the last), recorder on and off, pinned
-//!   and not.
+//!   the next frame goes out when segment has answered the last and the recorder's writer has
+//!   taken in all but its subscription's buffer), recorder on and off, pinned and not.
 //!
 //! It writes two result files, `pipeline.json` and `recorder.json` (`momac_benches::results`).
 //!
@@ -415,7 +415,7 @@ fn summary_table(title: &str, runs: &[&RunResult]) -> Table {
         vec![
             "e2e = bridge.e2e: from the frame's capture instant (its trace stamp) to the last byte of the command it led to handed to the serial port; percentiles from the merged HdrHistogram interval logs of the whole run (launch's report.json)".into(),
             "frames without an estimate: in flight when the run ended (launch stops the processes in reverse start order, triangulate before segment); frames and estimates: capture's and triangulate's own final counts of samples published (their last stats, sent at shutdown); dropped: what segment and triangulate counted as lost to overflow or skipped as stale; superseded: estimates control skipped because a newer one had arrived by its tick (it acts on the newest); fps: 1 / capture's mean frame interval (its loop period histogram)".into(),
-            "recorder missed: messages on the pipeline's channels that never reached the file, of all it recorded + missed, per channel (its last /recorder/missed report): gaps in each publisher's sequence numbers, and samples read but dropped because the writer's queue was full. Every channel overflows safely (the oldest sample is dropped), so a recorder that falls behind loses samples and counts them; it never slows the pipeline".into(),
+            "recorder missed: messages on the pipeline's channels that never reached the file, of all it recorded + missed, per channel (its last /recorder/missed report): gaps in each publisher's sequence numbers, and samples read but dropped because the writer's queue was full. Every channel overflows safely (the oldest sample is dropped), so a recorder that falls behind loses samples and counts them; it never slows the pipeline, except a --rate max replay, which waits for it (recorder/progress)".into(),
             "ratio: e2e p99 against the thesis's vision period (180 ms)".into(),
         ],
     )
@@ -730,9 +730,9 @@ fn variants(test_mode: bool) -> Vec<Variant> {
     if test_mode {
         return vec![sim(
             "pin_rec",
-            "pinned, recorder lz4",
+            "pinned, recorder zstd",
             true,
-            Some("lz4"),
+            Some("zstd"),
             false,
         )];
     }
@@ -740,16 +740,22 @@ fn variants(test_mode: bool) -> Vec<Variant> {
     // replay's CPU time (10 ms clock ticks) and tail percentiles mean something.
     let source = Variant {
         duration_s: 30,
-        ..sim("pin_rec", "pinned, recorder lz4", true, Some("lz4"), false)
+        ..sim(
+            "pin_rec",
+            "pinned, recorder zstd",
+            true,
+            Some("zstd"),
+            false,
+        )
     };
     vec![
         source,
         sim("pin", "pinned, no recorder", true, None, false),
         sim(
             "unpin_rec",
-            "not pinned, recorder lz4",
+            "not pinned, recorder zstd",
             false,
-            Some("lz4"),
+            Some("zstd"),
             false,
         ),
         sim("unpin", "not pinned, no recorder", false, None, false),
@@ -767,13 +773,7 @@ fn variants(test_mode: bool) -> Vec<Variant> {
             Some("none"),
             false,
         ),
-        sim(
-            "rec_zstd",
-            "pinned, recorder zstd",
-            true,
-            Some("zstd"),
-            false,
-        ),
+        sim("rec_lz4", "pinned, recorder lz4", true, Some("lz4"), false),
     ]
 }
 
@@ -798,16 +798,16 @@ fn replays(source: &Path, test_mode: bool) -> Vec<Variant> {
     vec![
         replay(
             "max_pin_rec",
-            "max rate, pinned, recorder lz4",
+            "max rate, pinned, recorder zstd",
             true,
-            Some("lz4"),
+            Some("zstd"),
         ),
         replay("max_pin", "max rate, pinned, no recorder", true, None),
         replay(
             "max_unpin_rec",
-            "max rate, not pinned, recorder lz4",
+            "max rate, not pinned, recorder zstd",
             false,
-            Some("lz4"),
+            Some("zstd"),
         ),
         replay(
             "max_unpin",
@@ -893,7 +893,7 @@ fn measure(bin: &Path, root: &Path, test_mode: bool) -> Result<()> {
         test_mode,
         tables,
     })?;
-    let recorder_runs = pick(&["rec_none", "pin_rec", "rec_zstd"]);
+    let recorder_runs = pick(&["rec_none", "rec_lz4", "pin_rec"]);
     results::write(&Results {
         benchmark: "recorder".into(),
         test_mode,

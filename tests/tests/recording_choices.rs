@@ -213,3 +213,73 @@ fn a_full_disk_stops_the_recording_not_the_recorder_and_leaves_files_that_read_b
         .unwrap();
     assert!(frames > 10, "{frames} frames before the disk filled");
 }
+
+#[test]
+fn a_max_rate_replay_is_recorded_with_nothing_missed() {
+    // A live session to replay.
+    let live = Run::new("rec-maxsrc");
+    let file = launch_file(&live, "rec-maxsrc", &[]);
+    let mut launch = Launch::start(&live, &file, &["--no-status", "--duration", "5"]);
+    assert_eq!(
+        launch.wait(Duration::from_secs(90)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+    let source = session(&live).join("recording");
+
+    // Replayed as fast as the frame consumers take it, with a recorder, segment and
+    // triangulate: capture waits for the slowest.
+    let run = Run::new("rec-max");
+    let processes = [
+        launch_files::process("recorder", &[], "required = true"),
+        launch_files::process("segment", &[], "required = true"),
+        launch_files::process("triangulate", &[], "required = true"),
+        launch_files::process(
+            "capture",
+            &[
+                "--source",
+                &format!("replay:{}", source.display()),
+                "--rate",
+                "max",
+                "--frames",
+                "all",
+                "--stamps",
+                "replay",
+            ],
+            "required = true",
+        ),
+    ]
+    .concat();
+    let file = launch_files::launch_file(&run, "rec-max", &processes);
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    assert_eq!(
+        launch.wait(Duration::from_secs(120)),
+        Some(0),
+        "{}",
+        launch.log()
+    );
+    let (source_counts, _) = counts_and_last_missed(&source);
+    let (counts, missed) = counts_and_last_missed(&session(&run).join("recording"));
+    let frames = source_counts[topics::STEREO_FRAME.name];
+    assert!(frames > 100, "{frames} frames to replay");
+    for t in [
+        topics::STEREO_FRAME,
+        topics::LEFT_IMAGE,
+        topics::RIGHT_IMAGE,
+        topics::BLOBS,
+        topics::ESTIMATE,
+    ] {
+        assert_eq!(
+            counts.get(t.name).copied(),
+            Some(frames),
+            "{}: every frame's",
+            t.name
+        );
+    }
+    let missed = missed.expect("a final /recorder/missed");
+    assert!(
+        missed.missed.iter().all(|m| m.missed == 0),
+        "nothing missed at max rate: {missed:?}"
+    );
+}

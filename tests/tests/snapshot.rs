@@ -172,3 +172,56 @@ fn a_kill_9_of_segment_leaves_a_snapshot_of_the_seconds_before_it() {
         "window {first}..{last} vs the kill at {killed_at}"
     );
 }
+
+/// SIGUSR1 to a black-box recorder writes a snapshot that says what asked for it, and the
+/// recorder (and the run) go on.
+#[test]
+fn sigusr1_writes_a_snapshot_and_the_recorder_goes_on() {
+    let run = Run::new("snap-usr1");
+    let recorder =
+        launch_files::process("recorder", &["--snapshot-s", "2"], "restart = \"always\"");
+    let closed = launch_files::closed_loop(&run, &launch_files::static_scenario());
+    let file = launch_files::launch_file(&run, "snap-usr1", &(recorder + &closed));
+    let mut launch = Launch::start(&run, &file, &["--no-status"]);
+    let watcher = Watcher::new(&run, &launch);
+    let pid = watcher.ready_pid("recorder");
+    watcher.ready_pid("capture");
+    std::thread::sleep(Duration::from_secs(3));
+    let recording = session(&run).join("recording");
+    let before = snapshot_files(&recording);
+    assert!(
+        momac_recording_file::recording_files(&recording).is_err()
+            || momac_recording_file::recording_files(&recording)
+                .unwrap()
+                .iter()
+                .all(|f| f
+                    .file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .starts_with(SNAPSHOT_FILE_PREFIX)),
+        "a black box writes no recording-NNN.mcap"
+    );
+    kill(pid, libc::SIGUSR1);
+    let path = wait_until(Duration::from_secs(20), "a complete snapshot", || {
+        momac_types::msg::recorder::new_complete_snapshot(&recording, &before)
+    });
+    assert!(common::alive(pid), "the recorder goes on");
+    watcher.close();
+    launch.stop(libc::SIGINT);
+    let meta = momac_recording_file::Session::open(&path)
+        .unwrap()
+        .metadata()
+        .unwrap();
+    let snap = &meta
+        .iter()
+        .find(|(name, _)| name == momac_recording_file::store::SNAPSHOT_METADATA)
+        .expect("the snapshot's metadata")
+        .1;
+    assert_eq!(snap["trigger"], "signal");
+    let span_ns: u64 = snap["last_log_time_ns"].parse::<u64>().unwrap()
+        - snap["first_log_time_ns"].parse::<u64>().unwrap();
+    assert!(
+        (1_500_000_000..=2_100_000_000).contains(&span_ns),
+        "the last 2 s: {span_ns} ns"
+    );
+}
