@@ -394,3 +394,217 @@ pub enum Store {
     /// The last seconds in RAM, to snapshot files on request.
     BlackBox(Box<BlackBox>),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Session;
+
+    const MS: u64 = 1_000_000;
+
+    fn spec(topic: &str) -> ChannelSpec {
+        ChannelSpec {
+            topic: topic.into(),
+            schema_name: String::new(),
+            schema_encoding: String::new(),
+            schema_data: Vec::new(),
+            message_encoding: "json".into(),
+        }
+    }
+
+    /// Channels: 0 left image, 1 right image, 2 frame header, 3 state.
+    fn channels() -> Vec<ChannelSpec> {
+        ["/left", "/right", "/frame", "/state"].map(spec).to_vec()
+    }
+
+    fn record(channel: usize, t_ms: u64, frame_seq: u64, len: usize) -> Record {
+        Record {
+            channel: ChannelId(channel),
+            sequence: t_ms as u32,
+            log_time_ns: t_ms * MS,
+            publish_time_ns: t_ms * MS,
+            frame_seq,
+            data: vec![channel as u8; len],
+        }
+    }
+
+    /// Frame `n` at `n × 33` ms (left, right, header) and a state message beside it.
+    fn frame(b: &mut BlackBox, n: u64, image_bytes: usize) {
+        let t = n * 33;
+        for r in [
+            record(0, t, n, image_bytes),
+            record(1, t, n, image_bytes),
+            record(2, t, n, 16),
+            record(3, t + 1, 0, 16),
+        ] {
+            b.push(r);
+        }
+    }
+
+    fn counts(path: &Path) -> BTreeMap<String, u64> {
+        let mut c = BTreeMap::new();
+        Session::open(path)
+            .unwrap()
+            .for_each_message(|m| {
+                *c.entry(m.topic.to_owned()).or_default() += 1;
+                Ok(())
+            })
+            .unwrap();
+        c
+    }
+
+    fn ask() -> SnapshotAsk {
+        SnapshotAsk {
+            trigger: "terminal".into(),
+            reason: "test".into(),
+        }
+    }
+
+    #[test]
+    fn the_black_box_keeps_its_window_of_whole_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut b = BlackBox::new(
+            Duration::from_millis(500),
+            64 << 20,
+            WriterOptions::new(dir.path()),
+            channels(),
+            Vec::new(),
+            ChannelId(2),
+        );
+        for n in 1..=100 {
+            frame(&mut b, n, 1000);
+        }
+        let SinkEvent::SnapshotWritten {
+            path,
+            frames,
+            span_ns,
+            ..
+        } = b.snapshot(&ask()).unwrap()
+        else {
+            panic!("written");
+        };
+        assert!(
+            path.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .starts_with("snapshot-")
+        );
+        // 500 ms of 33 ms frames: 15 or 16 whole ones, all three records of each.
+        let c = counts(&path);
+        assert!((15..=16).contains(&frames), "{frames}");
+        assert_eq!(
+            (c["/left"], c["/right"], c["/frame"]),
+            (frames, frames, frames)
+        );
+        assert!(span_ns.1 - span_ns.0 <= 500 * MS);
+        assert_eq!(span_ns.1, 100 * 33 * MS + MS, "up to the newest message");
+        let meta = Session::open(&path).unwrap().metadata().unwrap();
+        let snap = &meta.iter().find(|(n, _)| n == SNAPSHOT_METADATA).unwrap().1;
+        assert_eq!(
+            (snap["trigger"].as_str(), snap["reason"].as_str()),
+            ("terminal", "test")
+        );
+        // A second snapshot is a new file.
+        let SinkEvent::SnapshotWritten { path: second, .. } = b.snapshot(&ask()).unwrap() else {
+            panic!("written");
+        };
+        assert_ne!(second, path);
+    }
+
+    #[test]
+    fn the_bytes_bound_shortens_the_window_and_cuts_no_frame_in_half() {
+        let dir = tempfile::tempdir().unwrap();
+        // Room for about 10.5 frames of 2 × 10 kB: the oldest frame is cut part-way.
+        let mut b = BlackBox::new(
+            Duration::from_secs(60),
+            210_000,
+            WriterOptions::new(dir.path()),
+            channels(),
+            Vec::new(),
+            ChannelId(2),
+        );
+        for n in 1..=50 {
+            frame(&mut b, n, 10_000);
+            assert!(b.held_bytes() <= 210_000);
+        }
+        let SinkEvent::SnapshotWritten { path, frames, .. } = b.snapshot(&ask()).unwrap() else {
+            panic!("written");
+        };
+        let c = counts(&path);
+        assert!((9..=10).contains(&frames), "{frames}");
+        assert_eq!(
+            (c["/left"], c["/right"], c["/frame"]),
+            (frames, frames, frames)
+        );
+    }
+
+    #[test]
+    fn a_stopped_recording_resumes_in_a_new_file_and_rotation_goes_on() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut opts = WriterOptions::new(dir.path());
+        opts.rotate_bytes = Some(20_000);
+        let rec = Recording::create(opts, channels(), Vec::new()).unwrap();
+        let mut c = Continuous::new(rec, 0);
+        let mut events = Vec::new();
+        let mut ev = |e: SinkEvent| events.push(e);
+        for n in 0..10 {
+            assert!(c.write(&record(3, n, 0, 5000), &mut ev).unwrap());
+        }
+        c.suspend("low".into(), &mut ev).unwrap();
+        assert!(
+            !c.write(&record(3, 11, 0, 10), &mut ev).unwrap(),
+            "lost while stopped"
+        );
+        // Space back: the guard's own path, without a full disk.
+        let path = c.recording.resume().unwrap().to_owned();
+        c.stopped = None;
+        for n in 12..20 {
+            assert!(c.write(&record(3, n, 0, 5000), &mut ev).unwrap());
+        }
+        let (files, _) = c.finish().unwrap();
+        assert!(files.len() >= 4, "rotated before and after: {files:?}");
+        assert!(files.contains(&path));
+        for f in &files {
+            assert!(crate::is_complete(f).unwrap(), "{}", f.display());
+        }
+        let total: u64 = files
+            .iter()
+            .map(|f| counts(f).get("/state").copied().unwrap_or(0))
+            .sum();
+        assert_eq!(total, 18);
+        assert!(matches!(&events[0], SinkEvent::Stopped { why } if why.starts_with("low; ")));
+    }
+
+    #[test]
+    fn low_space_is_said_once_and_the_file_closed_only_when_the_recorder_suspends() {
+        let dir = tempfile::tempdir().unwrap();
+        let rec =
+            Recording::create(WriterOptions::new(dir.path()), channels(), Vec::new()).unwrap();
+        // A minimum no disk has: low at once.
+        let mut c = Continuous::new(rec, u64::MAX / 4);
+        let mut events = Vec::new();
+        let mut ev = |e: SinkEvent| events.push(e);
+        assert!(
+            c.write(&record(3, 1, 0, 10), &mut ev).unwrap(),
+            "still written"
+        );
+        c.last_check = None;
+        assert!(c.write(&record(3, 2, 0, 10), &mut ev).unwrap());
+        c.suspend("low".into(), &mut ev).unwrap();
+        c.flush(&mut ev).unwrap(); // looks again: no space to resume into
+        let (files, _) = c.finish().unwrap();
+        assert!(crate::is_complete(&files[0]).unwrap(), "closed cleanly");
+        assert_eq!(files.len(), 1, "not resumed");
+        assert!(matches!(events[0], SinkEvent::LowSpace { .. }));
+        assert!(matches!(events[1], SinkEvent::Stopped { .. }));
+        assert_eq!(events.len(), 2, "{events:?}");
+    }
+
+    #[test]
+    fn free_space_is_read_for_a_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(free_bytes(dir.path()).unwrap() > 0);
+        assert!(free_bytes(&dir.path().join("missing")).is_err());
+    }
+}
