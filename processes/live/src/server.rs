@@ -1,6 +1,6 @@
 //! The Foxglove WebSocket server (`foxglove.sdk.v1`): what it advertises, and — with
 //! `--allow-control` only — the parameters and the [`SERVICES`] (stop, resume, snapshot),
-//! whose requests go to the process's loop through [`crate::requests`].
+//! whose requests go to the process's loop through `momac_harness::wake_queue`.
 //!
 //! The snapshot service moves nothing, yet it is offered with the others only: it makes the
 //! robot PC write seconds of images to its disk, and a watch-only server stays one that no

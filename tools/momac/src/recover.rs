@@ -65,7 +65,7 @@ pub(crate) fn run(args: &Args) -> Result<(), Failure> {
 /// How often the progress line looks at the recovered file's size.
 const PROGRESS_POLL: Duration = Duration::from_millis(200);
 
-/// [`recover`], with a progress line on a terminal: the recovered copy's size against the
+/// [`recover()`], with a progress line on a terminal: the recovered copy's size against the
 /// damaged file's (the copy keeps every intact record with the same compression, so it grows
 /// to about that size). A thread sleeps between looks and ends when the recovery does.
 fn recover_showing_progress(file: &Path) -> Result<RecoverReport, RecordingError> {
