@@ -99,7 +99,7 @@ struct Args {
     camera_profile: Option<String>,
     /// `--source replay:…`: the pace. A factor of the recorded timing (`1` the original,
     /// `2` twice as fast, `0.5` half as fast), or `max`: the next frame as soon as segment's
-    /// blob pair for the previous one arrived and the recorder is at most 8 frames behind,
+    /// blob pair for the previous one arrived and the recorder is at most 2 frames behind,
     /// each only if it runs (a consumer silent for `--stall-ms` is not waited on until it
     /// reports again).
     #[arg(long, default_value = "1")]

@@ -371,23 +371,29 @@ mod tests {
 
     #[test]
     fn max_runs_at_most_a_window_ahead_of_the_recorder() {
+        let w = window(FrameConsumer::Recorder) as u64;
         let mut p = pacing(Rate::Max, Stamps::Recorded);
         p.set_present(FrameConsumer::Segment, false);
         p.set_present(FrameConsumer::Recorder, true);
-        send_all(&mut p, 1..=8, 100);
-        assert!(p.is_held(), "8 frames unreported: the window is full");
-        assert_eq!(p.due_ns(9 * MS), 107 * MS + 500 * MS, "or the timeout");
+        send_all(&mut p, 1..=w, 100);
+        assert!(p.is_held(), "{w} frames unreported: the window is full");
+        assert_eq!(
+            p.due_ns((w + 1) * MS),
+            (100 + w - 1) * MS + 500 * MS,
+            "or the timeout"
+        );
         assert!(
-            !p.progress(FrameConsumer::Recorder, 9),
-            "frame 9 is not sent yet"
+            !p.progress(FrameConsumer::Recorder, w + 1),
+            "frame {} is not sent yet",
+            w + 1
         );
         assert!(
             p.progress(FrameConsumer::Recorder, 1),
             "one taken in: one more may go"
         );
-        assert_eq!(p.due_ns(9 * MS), 0);
+        assert_eq!(p.due_ns((w + 1) * MS), 0);
         assert!(!p.progress(FrameConsumer::Recorder, 2), "already free");
-        send_all(&mut p, 9..=10, 200);
+        send_all(&mut p, w + 1..=w + 2, 200);
         assert!(p.is_held());
         assert_eq!(p.stalls(), 0);
         assert_eq!(p.take_warning(), None);
@@ -395,23 +401,29 @@ mod tests {
 
     #[test]
     fn max_waits_for_the_slowest_present_consumer() {
+        let w = window(FrameConsumer::Recorder) as u64;
         let mut p = pacing(Rate::Max, Stamps::Recorded);
         p.set_present(FrameConsumer::Recorder, true);
         // Segment answers every frame at once; the recorder takes nothing in.
-        for seq in 1..=8 {
+        for seq in 1..=w {
             assert_eq!(p.due_ns(0), 0, "frame {seq}");
             p.send(seq, 0, seq * MS);
             assert!(p.is_held(), "segment has frame {seq} to answer");
             let released = p.progress(FrameConsumer::Segment, seq);
-            assert_eq!(released, seq < 8, "frame {seq}: the recorder holds the 9th");
+            assert_eq!(
+                released,
+                seq < w,
+                "frame {seq}: the recorder holds the next"
+            );
         }
-        assert!(p.progress(FrameConsumer::Recorder, 4));
-        p.send(9, 0, 20 * MS);
+        assert!(p.progress(FrameConsumer::Recorder, w / 2));
+        p.send(w + 1, 0, 20 * MS);
         assert!(
-            !p.progress(FrameConsumer::Recorder, 5),
-            "segment still has frame 9 to answer"
+            !p.progress(FrameConsumer::Recorder, w / 2 + 1),
+            "segment still has frame {} to answer",
+            w + 1
         );
-        assert!(p.progress(FrameConsumer::Segment, 9));
+        assert!(p.progress(FrameConsumer::Segment, w + 1));
 
         // Nobody present: nothing to wait for, ever.
         let mut p = pacing(Rate::Max, Stamps::Replay);
@@ -431,40 +443,43 @@ mod tests {
 
     #[test]
     fn a_hung_consumer_is_given_up_until_it_reports_and_a_gone_one_is_not_waited_on() {
+        let w = window(FrameConsumer::Recorder) as u64;
         let mut p = pacing(Rate::Max, Stamps::Recorded);
         p.set_present(FrameConsumer::Segment, false);
         p.set_present(FrameConsumer::Recorder, true);
-        send_all(&mut p, 1..=8, 0);
+        send_all(&mut p, 1..=w, 0);
         p.progress(FrameConsumer::Recorder, 2);
-        send_all(&mut p, 9..=10, 10);
-        // Hung: frame 11 goes at the timeout, a stall, said once.
+        send_all(&mut p, w + 1..=w + 2, 10);
+        // Hung: the next frame goes at the timeout, a stall, said once.
         assert_eq!(p.due_ns(0), 511 * MS);
-        p.send(11, 0, 511 * MS);
+        p.send(w + 3, 0, 511 * MS);
         assert_eq!(p.stalls(), 1);
-        let w = p.take_warning().expect("said once");
+        let warning = p.take_warning().expect("said once");
         assert!(
-            w.contains("the recorder") && w.contains("500 ms of frame 10") && w.contains("frame 2"),
-            "{w}"
+            warning.contains("the recorder")
+                && warning.contains(&format!("500 ms of frame {}", w + 2))
+                && warning.contains("frame 2"),
+            "{warning}"
         );
-        send_all(&mut p, 12..=30, 600);
+        send_all(&mut p, w + 4..=30, 600);
         assert_eq!(
             (p.stalls(), p.take_warning()),
             (1, None),
             "given up: not waited on"
         );
-        // Reporting again: waited on again, 8 frames behind at most.
+        // Reporting again: waited on again, a window behind at most.
         assert!(
             !p.progress(FrameConsumer::Recorder, 2),
             "no newer frame: still given up"
         );
         assert!(!p.is_held());
-        p.progress(FrameConsumer::Recorder, 21);
-        assert!(p.is_held(), "9 frames behind");
+        p.progress(FrameConsumer::Recorder, 30 - w - 1);
+        assert!(p.is_held(), "{} frames behind", w + 1);
         assert!(
-            !p.progress(FrameConsumer::Recorder, 22),
-            "8 behind: the window is full"
+            !p.progress(FrameConsumer::Recorder, 30 - w),
+            "{w} behind: the window is full"
         );
-        assert!(p.progress(FrameConsumer::Recorder, 23));
+        assert!(p.progress(FrameConsumer::Recorder, 30 - w + 1));
 
         // Gone while waited on: the frame is free at once, said once; back: waited on again.
         let mut p = pacing(Rate::Max, Stamps::Recorded);
