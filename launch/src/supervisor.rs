@@ -318,7 +318,9 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
         sup.show_status(momac_harness::monotonic_ns());
     }
     let duration = Duration::from_nanos(momac_harness::monotonic_ns() - sup.run_start_ns);
-    drop((heartbeats, stats));
+    // Every port before the node: a publisher dropped after its node leaves its shared
+    // memory behind.
+    drop((heartbeats, stats, sup.snapshots));
     process.shutdown();
     let removed = momac_harness::remove_dead_nodes(&config).unwrap_or(0);
     if removed > 0 {

@@ -300,7 +300,8 @@ fn a_malformed_launch_file_names_the_line_and_starts_nothing() {
         "a session folder was created"
     );
     assert!(!run.port().exists(), "sim was started");
-    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+    let left = momac_harness::prefix_files(&run.prefix);
+    assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
 
 /// The shipped launch files are valid: values, binaries, config paths, and every process's
@@ -379,7 +380,8 @@ fn assert_refused(run: &Run, launch: &mut Launch, want: &str) {
         "a session folder was created"
     );
     assert!(!run.port().exists(), "sim was started");
-    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+    let left = momac_harness::prefix_files(&run.prefix);
+    assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
 
 /// A bad value in controller.toml (read by every pipeline process): launch checks each
@@ -486,7 +488,8 @@ restart_window_s = 30
         "{json}"
     );
     // The others were stopped, their shared memory removed.
-    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+    let left = momac_harness::prefix_files(&run.prefix);
+    assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
 
 /// A run of fixed duration ends on its own with exit 0 and writes the report; the HDR logs it
@@ -612,7 +615,8 @@ args = ["-c", "trap '' TERM; echo ignoring; sleep 60"]
         "{}",
         launch.log()
     );
-    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+    let left = momac_harness::prefix_files(&run.prefix);
+    assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
 
 /// A second launch in the same iceoryx2 prefix refuses to start (exit 2), names the first, and

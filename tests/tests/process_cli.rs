@@ -122,5 +122,6 @@ fn every_process_binary_checks_its_configuration_and_starts_nothing() {
         .map(|d| d.count())
         .unwrap_or(0);
     assert_eq!(nodes, 0, "something was created in the iceoryx2 root");
-    assert!(momac_harness::prefix_files(&run.prefix).is_empty());
+    let left = momac_harness::prefix_files(&run.prefix);
+    assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
 }
