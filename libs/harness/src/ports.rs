@@ -219,7 +219,7 @@ pub struct Pub<M: Message + 'static> {
     stats: Stats,
     counted: bool,
     count: PublishCount,
-    _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>,
     _event: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
 }
 
@@ -261,9 +261,15 @@ impl<M: Message + 'static> Pub<M> {
             stats,
             counted,
             count: PublishCount::new(),
-            _service: service,
+            service,
             _event: event,
         })
+    }
+
+    /// Subscribers on the channel now: whether anyone reads what is published here (a
+    /// killed one's stays until iceoryx2's dead-node cleanup).
+    pub fn subscriber_count(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
     }
 
     /// Publishes a copy of `msg` (≤ 384 B, so copying into the loaned sample costs less than a

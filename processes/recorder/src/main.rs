@@ -26,6 +26,8 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -252,14 +254,17 @@ fn run(
         .map(|u| lp.watch_fd(u.fd(), Interest::Readable));
     let flush = lp.every(Duration::from_millis(args.flush_ms));
     let report = lp.every(process.stats_period());
-    let sink = Sink::start(
-        store,
-        args.queue_mb << 20,
-        frame_header,
+    // The writer says each frame it took in only while someone reads the progress (a replay
+    // at --rate max): otherwise that would be a wake of this loop per frame for nothing.
+    let want_progress = Arc::new(AtomicBool::new(false));
+    let sink = Sink::start(store, args.queue_mb << 20, frame_header, {
+        let want_progress = want_progress.clone();
         Box::new(move |e| {
-            outbox.send(e);
-        }),
-    );
+            if e.is_some() || want_progress.load(Ordering::Relaxed) {
+                outbox.send(e);
+            }
+        })
+    });
     let mut rec = Recorder::new(
         Tap::new(clock, &config, args.tf_period_ms * 1_000_000),
         sink,
@@ -270,6 +275,9 @@ fn run(
     process.ready()?;
     let exit = lp.run(|lp, wake| {
         let before = monotonic_ns();
+        // Before the frame is handed on, so the writer reports it to a reader that has just
+        // come (a shared-memory read, no system call).
+        want_progress.store(progress.subscriber_count() > 0, Ordering::Relaxed);
         match wake {
             Wake::Message(t) if channels.deliver_woken(&watched, t, &mut rec)? => {}
             Wake::Message(t) if Some(t) == snapshot_token => {
