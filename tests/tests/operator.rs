@@ -164,10 +164,12 @@ fn driving(tag: &str) -> (Run, Proc, Proc, Control, PathBuf) {
     let sim = run.sim(&[]);
     let bridge = run.bridge("bridge", &["--session", session.to_str().unwrap()]);
     let mut c = Control::new(&run);
+    // Near its speed (2.8 rad/s of 50 mm wheels is 140 mm/s of the 150 commanded) before
+    // anyone stops it: what the braking figures are measured from.
     c.drive_until(DRIVE_MM_S, Duration::from_secs(15), |c| {
         c.truths
             .last()
-            .is_some_and(|w| w.wheel_rad_s.iter().all(|v| *v > 2.5))
+            .is_some_and(|w| w.wheel_rad_s.iter().all(|v| *v > 2.8))
     });
     (run, sim, bridge, c, session)
 }
@@ -219,7 +221,7 @@ fn momac_stop_brings_the_wheels_to_rest_and_resume_drives_again() {
     // Control keeps driving for a second: nothing moves.
     c.drive_for(DRIVE_MM_S, Duration::from_secs(1));
     let b = assert_stopped_in_time(&c.truths, req.stamp_ns);
-    assert!(b.speed_mm_s > 140.0, "{b:?}");
+    assert!(b.speed_mm_s > 0.9 * DRIVE_MM_S, "{b:?}");
     let held: Vec<&RobotTelemetry> = c
         .telemetries
         .iter()
