@@ -294,22 +294,20 @@ mod tests {
     #[test]
     fn the_cpu_a_child_used_is_read_before_it_is_reaped() {
         let d = dir("cpu");
-        // A shell loop burns CPU for ~0.3 s of wall time, then exits.
-        let s = spec(
-            &d,
-            "end=$(($(date +%s%N) + 300000000)); while [ $(date +%s%N) -lt $end ]; do :; done",
-        );
+        // A shell loop of builtins only (no `date` to fork, whose CPU would be its children's)
+        // burns its own CPU for a few hundred ms, then exits.
+        let s = spec(&d, "i=0; while [ $i -lt 200000 ]; do i=$((i + 1)); done");
+        let t = std::time::Instant::now();
         let mut c = Child::spawn(&s).unwrap();
         assert_eq!(c.cpu_at_exit(), None);
         wait_readable(&[c.pidfd()], Duration::from_secs(10)).unwrap();
         assert_eq!(c.try_reap().unwrap(), Some(Death::Exited(0)));
         let cpu = c.cpu_at_exit().expect("read before reaping");
-        // The shell itself spends part of the time forking `date`, whose CPU is its
-        // children's (not counted): at least some tens of ms are its own, never more than
-        // the wall time.
+        // All of it the shell's own: at least some tens of ms, never more than the wall time.
         assert!(
-            cpu >= Duration::from_millis(20) && cpu <= Duration::from_millis(1000),
-            "{cpu:?}"
+            cpu >= Duration::from_millis(20) && cpu <= t.elapsed(),
+            "{cpu:?} of {:?}",
+            t.elapsed()
         );
         std::fs::remove_dir_all(d).unwrap();
     }
