@@ -179,17 +179,23 @@ impl Continuous {
         ) {
             Ok(()) => Ok(true),
             Err(e) if e.is_out_of_space() => {
-                let file = self.recording.abandon();
-                let why = format!(
-                    "the disk is full ({e}); {} is readable up to its last whole chunk (`momac recover` finishes it); waiting for free space",
-                    file.map_or_else(|| "no file".to_owned(), |p| p.display().to_string())
-                );
-                self.stopped = Some(why.clone());
-                events(SinkEvent::Stopped { why });
+                self.stop_on_full_disk(&e, events);
                 Ok(false)
             }
             Err(e) => Err(e),
         }
+    }
+
+    /// A write or flush found the disk full: the file is left as it is (readable up to its
+    /// last whole chunk) and nothing is written until there is space.
+    fn stop_on_full_disk(&mut self, e: &RecordingError, events: &mut dyn FnMut(SinkEvent)) {
+        let file = self.recording.abandon();
+        let why = format!(
+            "the disk is full ({e}); {} is readable up to its last whole chunk (`momac recover` finishes it); waiting for free space",
+            file.map_or_else(|| "no file".to_owned(), |p| p.display().to_string())
+        );
+        self.stopped = Some(why.clone());
+        events(SinkEvent::Stopped { why });
     }
 
     /// Flushes (and looks at the free space: a stopped recorder resumes here).
@@ -203,13 +209,7 @@ impl Continuous {
         }
         match self.recording.flush() {
             Err(e) if e.is_out_of_space() => {
-                let file = self.recording.abandon();
-                let why = format!(
-                    "the disk is full ({e}); {} is readable up to its last whole chunk (`momac recover` finishes it); waiting for free space",
-                    file.map_or_else(|| "no file".to_owned(), |p| p.display().to_string())
-                );
-                self.stopped = Some(why.clone());
-                events(SinkEvent::Stopped { why });
+                self.stop_on_full_disk(&e, events);
                 Ok(())
             }
             r => r,
