@@ -25,6 +25,7 @@ use momac_types::msg::OperatorAction;
 
 mod calibrate;
 mod campaign;
+mod domain;
 mod operator;
 mod recover;
 mod replay;

@@ -8,11 +8,10 @@
 //! (re)starts meanwhile gets it too. bridge ignores the repeats of a request it obeyed (not
 //! newer than the one in force).
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::anyhow;
-use momac_harness::{DEFAULT_PREFIX, Failure, Process, ProcessOptions, Wake, monotonic_ns};
+use momac_harness::{Failure, Process, Wake, monotonic_ns};
 use momac_types::display::ns_ms_or_secs;
 use momac_types::msg::{OperatorAction, OperatorRequest, RequestSource, RobotTelemetry};
 
@@ -22,12 +21,8 @@ pub(crate) const REPEAT: Duration = Duration::from_millis(100);
 /// Arguments of `momac stop` and `momac resume`.
 #[derive(Debug, clap::Args)]
 pub(crate) struct Args {
-    /// iceoryx2 prefix of the run (its launch file's `iox_prefix`).
-    #[arg(long = "iox-prefix", env = "MOMAC_IOX_PREFIX", default_value = DEFAULT_PREFIX, value_name = "PREFIX")]
-    iox_prefix: String,
-    /// iceoryx2 root directory of the run, as given to launch (iceoryx2's default when absent).
-    #[arg(long = "iox-root", env = "MOMAC_IOX_ROOT", value_name = "DIR")]
-    iox_root: Option<PathBuf>,
+    #[command(flatten)]
+    domain: crate::domain::Domain,
     /// How long to wait for bridge's telemetry to show the request obeyed, s.
     #[arg(long, default_value = "2", value_name = "S", value_parser = positive_seconds)]
     timeout: Duration,
@@ -89,8 +84,7 @@ pub(crate) fn run(action: OperatorAction, args: &Args) -> Result<(), Failure> {
         OperatorAction::Stop => "momac-stop",
         OperatorAction::Resume => "momac-resume",
     };
-    let mut opts = ProcessOptions::new(name).prefix(&args.iox_prefix);
-    opts.iox_root = args.iox_root.clone();
+    let mut opts = args.domain.process_options(name);
     opts.session = None; // a tool's latency is no part of the run's
     let process = Process::start(opts).map_err(Failure::Runtime)?;
     let telemetry = process
@@ -150,7 +144,7 @@ pub(crate) fn run(action: OperatorAction, args: &Args) -> Result<(), Failure> {
             action,
             seen,
             args.timeout,
-            &args.iox_prefix
+            &args.domain.iox_prefix
         )))),
     }
 }

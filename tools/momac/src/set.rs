@@ -10,13 +10,10 @@
 //! Exit 0 when every update was applied, 2 when one was refused or the command line names a
 //! key that cannot be set, 1 when an owner did not answer within the timeout.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, anyhow};
-use momac_harness::{
-    DEFAULT_PREFIX, Failure, Process, ProcessOptions, Wake, applies_from, monotonic_ns,
-};
+use momac_harness::{Failure, Process, Wake, applies_from, monotonic_ns};
 use momac_types::config::tunable::{Owner, TUNABLE, Tunable, tunable};
 use momac_types::msg::tuning::{KEY_BYTES, REASON_BYTES, VALUE_BYTES};
 use momac_types::msg::{ConfigStatus, ConfigUpdate};
@@ -31,12 +28,8 @@ pub(crate) struct Args {
     /// Print the keys that can be set while running, their owner and kind, and stop.
     #[arg(long)]
     list: bool,
-    /// iceoryx2 prefix of the run (launch's `run.iox_prefix`).
-    #[arg(long, env = "MOMAC_IOX_PREFIX", default_value = DEFAULT_PREFIX, value_name = "PREFIX")]
-    iox_prefix: String,
-    /// iceoryx2 root directory of the run (iceoryx2's default when absent).
-    #[arg(long, env = "MOMAC_IOX_ROOT", value_name = "DIR")]
-    iox_root: Option<PathBuf>,
+    #[command(flatten)]
+    domain: crate::domain::Domain,
     /// How long to wait for the owners' answers, s.
     #[arg(long, default_value_t = 3.0, value_name = "S")]
     timeout_s: f64,
@@ -114,8 +107,7 @@ fn exchange(
     updates: &[(&'static Tunable, ConfigUpdate)],
     timeout: Duration,
 ) -> anyhow::Result<Vec<Option<ConfigStatus>>> {
-    let mut opts = ProcessOptions::new("momac-set").prefix(&args.iox_prefix);
-    opts.iox_root = args.iox_root.clone();
+    let opts = args.domain.process_options("momac-set");
     let process = Process::start(opts)?;
     let statuses = process.subscriber::<ConfigStatus>()?;
     let publisher = process.publisher::<ConfigUpdate>()?;
@@ -196,7 +188,7 @@ pub(crate) fn run(args: &Args) -> Result<(), Failure> {
         return Err(Failure::Runtime(anyhow!(
             "no {silent} answered within {} s: is a run going with --iox-prefix {}?",
             args.timeout_s,
-            args.iox_prefix
+            args.domain.iox_prefix
         )));
     }
     if refused > 0 {

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::anyhow;
-use momac_harness::{DEFAULT_PREFIX, Failure, Process, ProcessOptions, Wake, monotonic_ns};
+use momac_harness::{Failure, Process, Wake, monotonic_ns};
 use momac_types::msg::recorder::{new_complete_snapshot, snapshot_files};
 use momac_types::msg::{SnapshotRequest, SnapshotTrigger};
 
@@ -22,12 +22,8 @@ const LOOK_EVERY: Duration = Duration::from_millis(100);
 /// Arguments of `momac snapshot`.
 #[derive(Debug, clap::Args)]
 pub(crate) struct Args {
-    /// iceoryx2 prefix of the run (its launch file's `iox_prefix`).
-    #[arg(long = "iox-prefix", env = "MOMAC_IOX_PREFIX", default_value = DEFAULT_PREFIX, value_name = "PREFIX")]
-    iox_prefix: String,
-    /// iceoryx2 root directory of the run, as given to launch (iceoryx2's default when absent).
-    #[arg(long = "iox-root", env = "MOMAC_IOX_ROOT", value_name = "DIR")]
-    iox_root: Option<PathBuf>,
+    #[command(flatten)]
+    domain: crate::domain::Domain,
     /// Why, kept in the snapshot's metadata and the recorder's log.
     #[arg(long, default_value = "asked from a terminal", value_name = "TEXT")]
     reason: String,
@@ -58,8 +54,7 @@ pub(crate) fn not_written(recorders: usize, dir: &std::path::Path, timeout: Dura
 }
 
 pub(crate) fn run(args: &Args) -> Result<(), Failure> {
-    let mut opts = ProcessOptions::new("momac-snapshot").prefix(&args.iox_prefix);
-    opts.iox_root = args.iox_root.clone();
+    let mut opts = args.domain.process_options("momac-snapshot");
     opts.session = None; // a tool's latency is no part of the run's
     let process = Process::start(opts).map_err(Failure::Runtime)?;
     let requests = process
@@ -75,7 +70,7 @@ pub(crate) fn run(args: &Args) -> Result<(), Failure> {
     );
     let recorders = requests.publish(&request).map_err(Failure::Runtime)?;
     let outcome = match (recorders, &dir) {
-        (0, _) => Err(anyhow!(nobody_listens(&args.iox_prefix))),
+        (0, _) => Err(anyhow!(nobody_listens(&args.domain.iox_prefix))),
         (n, None) => {
             println!(
                 "asked {n} recorder(s) for a snapshot (request {}); the recorder's log names the file",
