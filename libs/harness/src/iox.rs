@@ -83,6 +83,95 @@ pub fn count_nodes(config: &Config) -> Result<(usize, usize)> {
     Ok((alive, dead))
 }
 
+/// How a service carries its data (iceoryx2's messaging patterns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServicePattern {
+    /// Publish-subscribe: a channel's samples.
+    PublishSubscribe,
+    /// Event: a channel's wake-ups.
+    Event,
+    /// Request-response.
+    RequestResponse,
+    /// Blackboard.
+    Blackboard,
+}
+
+impl ServicePattern {
+    /// Its name, as a person reads it in a listing.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            ServicePattern::PublishSubscribe => "publish-subscribe",
+            ServicePattern::Event => "event",
+            ServicePattern::RequestResponse => "request-response",
+            ServicePattern::Blackboard => "blackboard",
+        }
+    }
+}
+
+/// One service of a domain, as its static configuration describes it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceInfo {
+    /// The service's name (`momac/control/command`).
+    pub name: String,
+    /// Its messaging pattern.
+    pub pattern: ServicePattern,
+    /// Publish-subscribe: the payload's type name (`momac::ActuatorCommand`, `[u8]` for a
+    /// slice); empty
+    /// for other patterns.
+    pub payload_type: String,
+    /// Publish-subscribe: the user header's type name (`()` when it has none).
+    pub user_header_type: String,
+    /// Nodes attached to it now (`None` when this process may not look).
+    pub nodes: Option<usize>,
+}
+
+/// Every service of `config`'s domain, sorted by name. Reads the services' files only: it
+/// opens no service and attaches no port, so it cannot disturb a run.
+///
+/// # Errors
+///
+/// The domain's files cannot be read (permissions).
+pub fn list_services(config: &Config) -> Result<Vec<ServiceInfo>> {
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
+    let mut out = Vec::new();
+    ipc::Service::list(config, |details| {
+        let s = &details.static_details;
+        let (pattern, payload_type, user_header_type) = match s.messaging_pattern() {
+            MessagingPattern::PublishSubscribe(p) => {
+                use iceoryx2::service::static_config::message_type_details::TypeVariant;
+                let t = p.message_type_details();
+                let payload = t.payload.type_name().to_string();
+                (
+                    ServicePattern::PublishSubscribe,
+                    match t.payload.variant() {
+                        TypeVariant::Dynamic => format!("[{payload}]"),
+                        TypeVariant::FixedSize => payload,
+                    },
+                    t.user_header.type_name().to_string(),
+                )
+            }
+            MessagingPattern::Event(_) => (ServicePattern::Event, String::new(), String::new()),
+            MessagingPattern::RequestResponse(_) => (
+                ServicePattern::RequestResponse,
+                String::new(),
+                String::new(),
+            ),
+            _ => (ServicePattern::Blackboard, String::new(), String::new()),
+        };
+        out.push(ServiceInfo {
+            name: s.name().as_str().to_string(),
+            pattern,
+            payload_type,
+            user_header_type,
+            nodes: details.dynamic_details.as_ref().map(|d| d.nodes.len()),
+        });
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow!("listing iceoryx2 services: {e:?}"))?;
+    out.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(out)
+}
+
 /// The files in `/dev/shm` whose name starts with `prefix`.
 pub fn prefix_files(prefix: &str) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir("/dev/shm") else {

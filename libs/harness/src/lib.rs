@@ -80,7 +80,8 @@ pub use hlog::{
     PERIOD_SUFFIX, hlog_tag, read_hlog, sanitize_tag,
 };
 pub use iox::{
-    count_nodes, iox_config, prefix_files, remove_dead_nodes, remove_prefix_files, shm_bytes,
+    ServiceInfo, ServicePattern, count_nodes, iox_config, list_services, prefix_files,
+    remove_dead_nodes, remove_prefix_files, shm_bytes,
 };
 pub use options::{
     ConfigArgs, DEFAULT_PREFIX, MAX_NAME_BYTES, ProcessOptions, SerialArgs, init_logging,

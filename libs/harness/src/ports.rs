@@ -397,6 +397,11 @@ impl<M: Message + 'static> Sub<M> {
     pub fn publisher_count(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()
     }
+
+    /// Subscribers on the channel now, this one included.
+    pub fn subscriber_count(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
 }
 
 type FrameService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
@@ -601,7 +606,7 @@ impl FrameSample {
 pub struct FrameSub {
     subscriber: Subscriber<ipc::Service, [u8], StereoFrameHeader>,
     wake: SubWake,
-    _service: FrameService,
+    service: FrameService,
 }
 
 impl Debug for FrameSub {
@@ -627,7 +632,7 @@ impl FrameSub {
         Ok(Self {
             subscriber,
             wake: SubWake::open(node, &ch, stats)?,
-            _service: service,
+            service,
         })
     }
 
@@ -690,6 +695,16 @@ impl FrameSub {
     /// Frames skipped as stale in [`FrameSub::latest`].
     pub fn dropped(&self) -> u64 {
         self.wake.dropped.get()
+    }
+
+    /// Publishers on the frame channel now (see [`Sub::publisher_count`]).
+    pub fn publisher_count(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+
+    /// Subscribers on the frame channel now, this one included.
+    pub fn subscriber_count(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
     }
 
     /// Deadlines this subscription missed.

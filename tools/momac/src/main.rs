@@ -12,6 +12,9 @@
 //!   bridge (acknowledged by its telemetry).
 //! - `momac snapshot`: asks the recorder's black box to write the seconds it holds (with
 //!   `--session`: waits for the file and prints its path).
+//! - `momac topic list | echo NAME | hz NAME`: a running pipeline's channels (type,
+//!   publishers, subscribers, rate), one channel's messages as the recording's JSON, its
+//!   rate and period jitter;
 //! - `momac set KEY=VALUE …`: changes keys of controller.toml in a running pipeline (the
 //!   owning process checks and applies each, and says so).
 //!
@@ -32,6 +35,7 @@ mod replay;
 mod report;
 mod set;
 mod snapshot;
+mod topic;
 
 /// momac — the supervisory computer of a vision-guided mobile manipulator.
 #[derive(Debug, Parser)]
@@ -70,6 +74,9 @@ enum Command {
     /// Ask the recorder's black box (`--snapshot-s`) to write the last seconds it holds to
     /// snapshot-NNN.mcap; with --session, wait for the file and print its path.
     Snapshot(snapshot::Args),
+    /// Look at a running pipeline's channels: `list` (type, publishers, subscribers, rate),
+    /// `echo NAME` (each message, as the recording's JSON), `hz NAME` (rate and jitter).
+    Topic(topic::Args),
 }
 
 fn main() -> ExitCode {
@@ -84,6 +91,7 @@ fn main() -> ExitCode {
         Command::Resume(args) => operator::run(OperatorAction::Resume, &args),
         Command::Set(args) => set::run(&args),
         Command::Snapshot(args) => snapshot::run(&args),
+        Command::Topic(args) => topic::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }
