@@ -91,7 +91,7 @@ pub use ports::{
     FRAME_MAX_PAYLOAD_BYTES, FramePub, FrameSample, FrameSub, PUBLISHER_LINGER, Pub, Sub, Watchable,
 };
 pub use process::Process;
-pub use sched::{current_policy, monotonic_ns};
+pub use sched::{FIFO_NOT_PERMITTED, current_policy, monotonic_ns, try_fifo};
 pub use signals::{
     drain_termination_fd, install_supervisor, termination_count, termination_fd, termination_signal,
 };

@@ -56,8 +56,7 @@ pub(crate) fn set_fifo(name: &str, priority: i32) -> bool {
     let err = std::io::Error::last_os_error();
     if err.raw_os_error() == Some(libc::EPERM) {
         tracing::warn!(
-            "{name}: --priority {priority}: SCHED_FIFO not permitted (EPERM: needs CAP_SYS_NICE or an \
-             rtprio limit, e.g. `@momac - rtprio 99` in /etc/security/limits.conf); running at normal priority"
+            "{name}: --priority {priority}: SCHED_FIFO not permitted ({FIFO_NOT_PERMITTED}); running at normal priority"
         );
     } else {
         tracing::warn!(
@@ -65,6 +64,32 @@ pub(crate) fn set_fifo(name: &str, priority: i32) -> bool {
         );
     }
     false
+}
+
+/// Why SCHED_FIFO is refused with EPERM, and what grants it.
+pub const FIFO_NOT_PERMITTED: &str = "EPERM: needs CAP_SYS_NICE or an rtprio limit, e.g. `@momac - rtprio 99` in /etc/security/limits.conf";
+
+/// Whether this user may run a thread at SCHED_FIFO `priority`: tried on a thread of its
+/// own that ends at once, so the caller's scheduling is untouched.
+///
+/// # Errors
+///
+/// What `sched_setscheduler` said (EPERM: not permitted; EINVAL: no such priority).
+pub fn try_fifo(priority: i32) -> std::io::Result<()> {
+    std::thread::spawn(move || {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: `param` is a valid sched_param; pid 0 is the calling (throwaway) thread.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    })
+    .join()
+    .unwrap_or_else(|_| Err(std::io::Error::other("the probing thread panicked")))
 }
 
 /// The calling thread's scheduling policy and priority (`SCHED_OTHER` = 0, `SCHED_FIFO` = 1).

@@ -4,6 +4,8 @@
 //!   (needs the `opencv` feature; see `scripts/install-opencv.sh`);
 //! - `momac campaign`: randomized scenarios (or given ones) through `launch`, with the grip
 //!   rate, its confidence interval and the failures' reasons;
+//! - `momac doctor [LAUNCH_FILE]`: checks what a run needs on this machine and says what to
+//!   fix, one line each (exit 0 only when all pass);
 //! - `momac recover`: makes recordings a crash cut short whole again;
 //! - `momac report`: a recorded session's HTML report;
 //! - `momac replay --check`: re-runs the vision stages on a recording and diffs their
@@ -28,6 +30,7 @@ use momac_types::msg::OperatorAction;
 
 mod calibrate;
 mod campaign;
+mod doctor;
 mod domain;
 mod operator;
 mod recover;
@@ -54,6 +57,10 @@ enum Command {
     /// campaign.json and campaign.html: grip rate with its 95 % interval, time to grip,
     /// failures by reason.
     Campaign(campaign::Args),
+    /// Check what a run of a launch file needs on this machine — binaries, configuration,
+    /// calibration, cameras, serial port, cores, priorities, /dev/shm, iceoryx2 — one line
+    /// each, with what to fix; exit 0 only when all pass.
+    Doctor(doctor::Args),
     /// Make recordings a crash cut short (no summary, half a chunk) whole again.
     Recover(recover::Args),
     /// Write a recorded session's HTML report (trajectories, errors, wheels and joints,
@@ -84,6 +91,7 @@ fn main() -> ExitCode {
     let outcome = match cli.command {
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Campaign(args) => campaign::run(&args),
+        Command::Doctor(args) => doctor::run(&args),
         Command::Recover(args) => recover::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Replay(args) => replay::run(&args),
