@@ -26,6 +26,7 @@ use momac_types::msg::OperatorAction;
 mod calibrate;
 mod campaign;
 mod domain;
+mod jog;
 mod operator;
 mod recover;
 mod replay;
@@ -70,6 +71,10 @@ enum Command {
     /// Ask the recorder's black box (`--snapshot-s`) to write the last seconds it holds to
     /// snapshot-NNN.mcap; with --session, wait for the file and print its path.
     Snapshot(snapshot::Args),
+    /// Drive the robot from the keyboard in place of control (arrows: wheels; q/a, w/s: links;
+    /// o/c: fingers; space: stop): nothing moves until a key, the wheels stop 300 ms after the
+    /// last one.
+    Jog(jog::Args),
 }
 
 fn main() -> ExitCode {
@@ -84,6 +89,7 @@ fn main() -> ExitCode {
         Command::Resume(args) => operator::run(OperatorAction::Resume, &args),
         Command::Set(args) => set::run(&args),
         Command::Snapshot(args) => snapshot::run(&args),
+        Command::Jog(args) => jog::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }
