@@ -24,6 +24,26 @@ pub struct SpawnSpec {
     /// Pin before exec (for programs that are not momac processes; momac processes pin
     /// themselves from `--cpu` and report it).
     pub pin_core: Option<usize>,
+    /// Give it launch's terminal: stdin and stdout inherited (stderr still to the log), and
+    /// its process group made the terminal's foreground (so it may read keys and set the
+    /// terminal's modes, and the terminal's Ctrl-C reaches it rather than launch).
+    pub terminal: bool,
+}
+
+/// Makes launch's own process group the foreground of its terminal again, after the child
+/// that had it ended (so the terminal's Ctrl-C reaches launch). Does nothing when stdin is no
+/// terminal. SIGTTOU is ignored meanwhile: launch is a background group until the call.
+pub fn reclaim_terminal() {
+    // SAFETY: isatty, signal, getpgrp and tcsetpgrp take plain values; the previous SIGTTOU
+    // disposition is put back.
+    unsafe {
+        if libc::isatty(libc::STDIN_FILENO) != 1 {
+            return;
+        }
+        let previous = libc::signal(libc::SIGTTOU, libc::SIG_IGN);
+        libc::tcsetpgrp(libc::STDIN_FILENO, libc::getpgrp());
+        libc::signal(libc::SIGTTOU, previous);
+    }
 }
 
 /// A running (or just ended, not yet reaped) child.
@@ -48,22 +68,28 @@ impl Child {
     /// Spawns `spec`: its own process group (Ctrl-C on the terminal reaches launch only,
     /// which stops the children in order), `PR_SET_PDEATHSIG = SIGTERM` (if launch itself is
     /// killed, its children stop instead of running on unsupervised), stdin from /dev/null,
-    /// stdout and stderr appended to the log file.
+    /// stdout and stderr appended to the log file (or, with [`SpawnSpec::terminal`], launch's
+    /// terminal as stdin and stdout).
     pub fn spawn(spec: &SpawnSpec) -> io::Result<Child> {
         let log = File::options().create(true).append(true).open(&spec.log)?;
         let log_err = log.try_clone()?;
         let mut cmd = Command::new(&spec.binary);
         cmd.args(&spec.args)
             .envs(spec.env.iter().map(|(k, v)| (k, v)))
-            .stdin(Stdio::null())
-            .stdout(log)
             .stderr(log_err)
             .process_group(0);
+        if spec.terminal {
+            cmd.stdin(Stdio::inherit()).stdout(Stdio::inherit());
+        } else {
+            cmd.stdin(Stdio::null()).stdout(log);
+        }
+        let terminal = spec.terminal;
         // SAFETY: getpid is async-signal-safe; read in the parent before fork.
         let parent = unsafe { libc::getpid() };
         let core = spec.pin_core;
         // SAFETY: the closure runs between fork and exec and only makes async-signal-safe
-        // system calls (prctl, getppid, sched_setaffinity, sigprocmask) on stack data.
+        // system calls (prctl, getppid, sched_setaffinity, sigprocmask; isatty, signal,
+        // tcsetpgrp for the terminal's child) on stack data.
         unsafe {
             cmd.pre_exec(move || {
                 if libc::prctl(
@@ -87,6 +113,13 @@ impl Child {
                     let mut set: libc::cpu_set_t = std::mem::zeroed();
                     libc::CPU_SET(c, &mut set);
                     libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                }
+                // Its own group (set before this closure runs) becomes the terminal's
+                // foreground; from a background group that takes SIGTTOU ignored.
+                if terminal && libc::isatty(libc::STDIN_FILENO) == 1 {
+                    let previous = libc::signal(libc::SIGTTOU, libc::SIG_IGN);
+                    libc::tcsetpgrp(libc::STDIN_FILENO, libc::getpid());
+                    libc::signal(libc::SIGTTOU, previous);
                 }
                 Ok(())
             });
@@ -265,6 +298,7 @@ mod tests {
             env: vec![("MOMAC_TEST_X".into(), "42".into())],
             log: dir.join("child.log"),
             pin_core: Some(0),
+            terminal: false,
         }
     }
 

@@ -55,6 +55,7 @@ struct RawRun {
 struct RawProcess {
     name: Option<String>,
     binary: Option<String>,
+    subcommand: Option<String>,
     args: Option<Vec<String>>,
     config: Option<PathBuf>,
     timing: Option<PathBuf>,
@@ -71,6 +72,7 @@ struct RawProcess {
     heartbeat: Option<bool>,
     wait_ready: Option<bool>,
     required: Option<bool>,
+    terminal: Option<bool>,
 }
 
 impl RawProcess {
@@ -87,6 +89,7 @@ impl RawProcess {
         RawProcess {
             name: self.name.or_else(|| d.name.clone()),
             binary: self.binary.or_else(|| d.binary.clone()),
+            subcommand: self.subcommand.or_else(|| d.subcommand.clone()),
             args: self.args.or_else(|| d.args.clone()),
             config: self.config.or_else(|| d.config.clone()),
             timing: self.timing.or_else(|| d.timing.clone()),
@@ -103,6 +106,7 @@ impl RawProcess {
             heartbeat: self.heartbeat.or(d.heartbeat),
             wait_ready: self.wait_ready.or(d.wait_ready),
             required: self.required.or(d.required),
+            terminal: self.terminal.or(d.terminal),
         }
     }
 }
@@ -146,6 +150,8 @@ pub struct ProcessSpec {
     pub name: String,
     /// The binary as written (`bridge`, `./x`, `/usr/bin/y`).
     pub binary: String,
+    /// The binary's subcommand, first on its command line, before every flag (`momac jog`).
+    pub subcommand: Option<String>,
     /// Arguments after those launch adds (`--name`, `--config`, `--timing`, core, priority).
     pub args: Vec<String>,
     /// `--config DIR`.
@@ -171,6 +177,10 @@ pub struct ProcessSpec {
     pub wait_ready: bool,
     /// The run cannot do without it: when it is given up, the run ends as a failure.
     pub required: bool,
+    /// It gets launch's terminal (stdin and stdout; stderr still goes to its log) as the
+    /// terminal's foreground process group, launch's status and log lines go to `launch.log`
+    /// only, and its end ends the run. At most one process has it.
+    pub terminal: bool,
 }
 
 impl ProcessSpec {
@@ -197,9 +207,11 @@ impl ProcessSpec {
         args
     }
 
-    /// Its whole command line after the binary: [`ProcessSpec::harness_args`], then `args`.
+    /// Its whole command line after the binary: the subcommand, [`ProcessSpec::harness_args`],
+    /// then `args`.
     pub fn command_args(&self) -> Vec<String> {
-        let mut args = self.harness_args();
+        let mut args: Vec<String> = self.subcommand.iter().cloned().collect();
+        args.extend(self.harness_args());
         args.extend(self.args.iter().cloned());
         args
     }
@@ -367,6 +379,13 @@ impl LaunchFile {
             } else {
                 c.require(!binary.is_empty(), &key("binary"), || "is empty".into());
             }
+            if let Some(sub) = &p.subcommand {
+                c.require(
+                    !sub.is_empty() && !sub.starts_with('-') && !sub.contains(char::is_whitespace),
+                    &key("subcommand"),
+                    || format!("{sub:?}: one word, not a flag (`jog` for `momac jog`)"),
+                );
+            }
             let cpu = match p.cpu {
                 Some(v) if v < 0 => {
                     c.problem(&key("cpu"), format!("must be a core number ≥ 0 (got {v})"));
@@ -420,6 +439,7 @@ impl LaunchFile {
             processes.push(ProcessSpec {
                 name,
                 binary,
+                subcommand: p.subcommand,
                 args: p.args.unwrap_or_default(),
                 config: p.config,
                 timing: p.timing,
@@ -442,7 +462,20 @@ impl LaunchFile {
                 heartbeat,
                 wait_ready: p.wait_ready.unwrap_or(true),
                 required: p.required.unwrap_or(false),
+                terminal: p.terminal.unwrap_or(false),
             });
+        }
+        let terminals: Vec<usize> = (0..processes.len())
+            .filter(|&i| processes[i].terminal)
+            .collect();
+        if let [first, second, ..] = terminals[..] {
+            c.problem(
+                &format!("process[{second}].terminal"),
+                format!(
+                    "only one process can have the terminal, and {:?} has it already",
+                    processes[first].name
+                ),
+            );
         }
         c.finish(source, || LaunchFile {
             path: source.path().to_path_buf(),
@@ -705,6 +738,46 @@ max_restarts = 3
         );
         f.processes[0].heartbeat = false;
         assert_eq!(f.processes[0].command_args(), ["--scenario", "x.toml"]);
+    }
+
+    #[test]
+    fn a_subcommand_comes_before_every_flag() {
+        let mut f = parse(&GOOD.replace("cpu = 1", "cpu = 1\nsubcommand = \"jog\"")).unwrap();
+        f.processes[0].args = vec!["--keys".into(), "k.txt".into()];
+        assert_eq!(
+            f.processes[0].command_args(),
+            ["jog", "--name", "sim", "--cpu", "1", "--keys", "k.txt"]
+        );
+        assert_eq!(f.processes[1].subcommand, None);
+        for bad in ["\"\"", "\"--jog\"", "\"jog now\""] {
+            let e = parse(&GOOD.replace("cpu = 1", &format!("cpu = 1\nsubcommand = {bad}")))
+                .unwrap_err();
+            assert!(e.to_string().contains("process[0].subcommand"), "{e}");
+        }
+    }
+
+    #[test]
+    fn at_most_one_process_has_the_terminal() {
+        let f = parse(GOOD).unwrap();
+        assert!(f.processes.iter().all(|p| !p.terminal));
+        let f =
+            parse(&GOOD.replace("max_restarts = 3", "max_restarts = 3\nterminal = true")).unwrap();
+        assert_eq!(
+            f.processes.iter().map(|p| p.terminal).collect::<Vec<_>>(),
+            [false, true]
+        );
+        let e = parse(&GOOD.replace(
+            "restart = \"always\"",
+            "restart = \"always\"\nterminal = true",
+        ))
+        .unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("process[1].terminal")
+                && text
+                    .contains("only one process can have the terminal, and \"sim\" has it already"),
+            "{text}"
+        );
     }
 
     #[test]

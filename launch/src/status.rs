@@ -567,6 +567,21 @@ impl Console {
         state.stale = false;
     }
 
+    /// From now on the status goes to `out` as plain lines and log lines go nowhere through
+    /// the console (launch's session log has them): for a run one of whose processes has the
+    /// terminal, which launch must not draw over.
+    pub fn divert(&self, out: Box<dyn Write + Send>) {
+        let mut state = lock(&self.shared);
+        state.out = out;
+        state.log = Some(Box::new(io::sink()));
+        state.in_place = false;
+        state.logs_share_terminal = false;
+        state.drawn_rows = 0;
+        state.last_block = None;
+        state.stale = false;
+        state.broken = false;
+    }
+
     /// The `tracing` writer for launch's own logs: cheap to clone (one `Arc`), erases the block
     /// before a log line when both share the terminal.
     pub fn log_writer(&self) -> LogWriter {
@@ -926,6 +941,28 @@ mod tests {
         assert_eq!(sink.take(), "restart bridge\n");
         console.show(&header(), &[full_row()]);
         assert!(!sink.take().contains('\x1b'));
+    }
+
+    #[test]
+    fn diverted_the_terminal_gets_nothing_and_the_status_is_plain_lines() {
+        use tracing_subscriber::fmt::MakeWriter;
+        let terminal = Sink::default();
+        let console = Console::with_sink(true, Box::new(terminal.clone()));
+        console.show(&header(), &[full_row()]);
+        terminal.take();
+        let log = Sink::default();
+        console.divert(Box::new(log.clone()));
+        assert!(!console.is_tty());
+        console.show(&header(), &[full_row()]);
+        console
+            .log_writer()
+            .make_writer()
+            .write_all(b"restart bridge\n")
+            .unwrap();
+        console.redraw();
+        console.finish();
+        assert_eq!(terminal.take(), "", "the terminal is the child's");
+        assert_eq!(log.take(), render_line(&header(), &[full_row()]));
     }
 
     #[test]

@@ -433,6 +433,7 @@ impl Supervisor<'_> {
             env,
             log: slot.log.clone(),
             pin_core: if spec.heartbeat { None } else { spec.cpu },
+            terminal: spec.terminal,
         };
         slot.starts += 1;
         let now = lp.now_ns();
@@ -588,6 +589,10 @@ impl Supervisor<'_> {
             slot.count_ended(&c, lp.now_ns());
         } // dropping it closes the pidfd
         let death = slot.killed_for.take().unwrap_or(death);
+        if slot.spec.terminal {
+            // Launch's Ctrl-C again, until (if) it is restarted.
+            crate::child::reclaim_terminal();
+        }
         let name = slot.spec.name.clone();
         let slot = &mut self.slots[i];
         let ran = Duration::from_nanos(lp.now_ns() - slot.started_ns);
@@ -698,6 +703,15 @@ impl Supervisor<'_> {
             self.ask_snapshot(trigger, &why);
         }
         let slot = &self.slots[i];
+        if slot.spec.terminal && matches!(slot.state, State::Ended | State::GaveUp) {
+            // The operator's terminal program is gone (quit, or it will not come back): the
+            // run was theirs, so it ends, as a Ctrl-C would.
+            let name = slot.spec.name.clone();
+            if !(slot.state == State::GaveUp && slot.spec.required) {
+                self.end(lp, format!("{name}, which had the terminal, ended"));
+                return;
+            }
+        }
         if slot.state == State::GaveUp && slot.spec.required {
             let reason = gave_up_reason(&slot.spec.name, &slot.note, death, last_line(&slot.log));
             let name = slot.spec.name.clone();

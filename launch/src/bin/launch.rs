@@ -219,6 +219,15 @@ fn run(
     let session = supervisor::create_session_dir(&file.run.session_dir, &file.run.name)?;
     session_log.open(&session.join("launch.log"))?;
     supervisor::snapshot_inputs(&file, &session)?;
+    if let Some(p) = file.processes.iter().find(|p| p.terminal) {
+        // The terminal is the child's from its start on: launch draws nothing over it.
+        info!(
+            "launch: {} has the terminal; launch's status and log go to {} until the run ends",
+            p.name,
+            session.join("launch.log").display()
+        );
+        console.divert(Box::new(session_log.clone()));
+    }
     let outcome = supervisor::run(
         supervisor::Options {
             file,
@@ -228,7 +237,10 @@ fn run(
             status: !args.no_status,
         },
         console,
-    )?;
+    );
+    // The terminal child (if any) has ended: the terminal is launch's for the last lines.
+    momac_launch::child::reclaim_terminal();
+    let outcome = outcome?;
     console.finish();
     let report = report::build(&session, &outcome.run)?;
     report.write(&session)?;
