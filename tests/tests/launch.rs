@@ -310,7 +310,13 @@ fn a_malformed_launch_file_names_the_line_and_starts_nothing() {
 #[test]
 fn the_shipped_launch_files_validate() {
     let run = Run::new("launch-files");
-    for f in ["launch/sim.toml", "launch/thesis.toml", "launch/robot.toml"] {
+    for f in [
+        "launch/sim.toml",
+        "launch/thesis.toml",
+        "launch/robot.toml",
+        "launch/jog.toml",
+        "launch/jog-robot.toml",
+    ] {
         let mut launch = Launch::start(&run, Path::new(f), &["--check"]);
         let code = launch.wait(Duration::from_secs(60));
         if f == "launch/robot.toml" && code == Some(2) {
