@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use common::machine::alone;
 use common::stopping::{at_rest, braking, platform_speed_mm_s, rim_mm_s, stop_bound};
-use common::{Proc, Run, workspace};
+use common::{Proc, Run, launch_files, workspace};
 use momac_harness::Sub;
 use momac_types::msg::command::flags;
 use momac_types::msg::{ActuatorCommand, Stage, WorldTruth};
@@ -491,4 +491,111 @@ fn ctrl_c_and_sigterm_restore_the_terminal() {
         );
         assert_eq!(pty.lflag(), cooked, "{how}: the terminal is back as it was");
     }
+}
+
+/// launch with a process that has the terminal: `momac jog` (as launch/jog.toml runs it)
+/// draws its help and status on launch's terminal, which shows no status table or log line of
+/// launch's (they go to launch.log); its keys drive; quitting it ends the run, and launch,
+/// with the terminal back, prints its report and last line there and exits 0.
+#[test]
+fn launch_gives_jog_the_terminal_and_quitting_jog_ends_the_run() {
+    let run = Run::new("joglaunch");
+    let port = run.port().display().to_string();
+    let scenario = workspace().join(SCENARIO).display().to_string();
+    let processes = [
+        launch_files::process("sim", &["--port", &port, "--scenario", &scenario], "required = true"),
+        launch_files::process("bridge", &["--port", &port], "required = true"),
+        "[[process]]\nname = \"jog\"\nbinary = \"momac\"\nsubcommand = \"jog\"\nterminal = true\nrequired = true\nrestart = \"never\"\n".to_string(),
+    ]
+    .concat();
+    let file = launch_files::launch_file(&run, "jog", &processes);
+    let pty = Pty::open();
+    let cooked = pty.lflag();
+    let err = run.dir.join("launch.stderr");
+    let mut cmd = Command::new(common::binary("launch"));
+    for (k, _) in std::env::vars_os() {
+        if k.to_string_lossy().starts_with("CARGO") {
+            cmd.env_remove(k); // not "under cargo run": the binaries are built
+        }
+    }
+    let slave = pty.slave.as_raw_fd();
+    // SAFETY: dup-ing an open fd; each Stdio owns its copy.
+    let stdio = || unsafe { Stdio::from_raw_fd(libc::dup(slave)) };
+    cmd.current_dir(workspace())
+        .arg(&file)
+        .arg("--iox-root")
+        .arg(&run.iox_root)
+        .arg("--no-build")
+        .env("RUST_LOG", "info")
+        .stdin(stdio())
+        .stdout(stdio())
+        .stderr(std::fs::File::create(&err).unwrap());
+    // SAFETY: setsid and ioctl are async-signal-safe; fd 0 is the slave after the dup2s.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::setsid();
+            libc::ioctl(0, libc::TIOCSCTTY, 0);
+            Ok(())
+        });
+    }
+    let mut launch = Proc::new(cmd.spawn().expect("starting launch"), err.clone());
+    let mut screen = Vec::new();
+    let end = Instant::now() + Duration::from_secs(60);
+    while !text(&screen).contains("link up | stopped: press a key") {
+        assert!(
+            Instant::now() < end,
+            "no jog status on launch's terminal: {:?}\n{}",
+            text(&screen),
+            launch.log_text()
+        );
+        pty.read_screen(&mut screen, Duration::from_millis(50));
+    }
+    pty.type_keys(b"\x1b[A");
+    while !text(&screen).contains("fwd +20/100") {
+        assert!(Instant::now() < end, "{:?}", text(&screen));
+        pty.read_screen(&mut screen, Duration::from_millis(50));
+    }
+    let during = text(&screen);
+    assert!(during.contains("keys — up: faster forward"), "{during}");
+    assert!(
+        !during.contains("status:"),
+        "launch's status on the terminal: {during}"
+    );
+    assert!(
+        !during.contains("INFO"),
+        "launch's log on the terminal: {during}"
+    );
+    assert!(
+        launch.log_text().contains("launch: jog has the terminal"),
+        "{}",
+        launch.log_text()
+    );
+
+    pty.type_keys(b"x");
+    let code = loop {
+        pty.read_screen(&mut screen, Duration::from_millis(50));
+        if !launch.is_running() {
+            break launch.wait_exit(Duration::from_secs(1));
+        }
+        assert!(
+            Instant::now() < end + Duration::from_secs(30),
+            "launch did not end"
+        );
+    };
+    pty.read_screen(&mut screen, Duration::from_millis(200));
+    let after = text(&screen);
+    assert_eq!(code, Some(0), "{after}\n{}", launch.log_text());
+    assert!(
+        after.contains("ended: stopped (jog, which had the terminal, ended)"),
+        "the last line on the terminal: {after}"
+    );
+    assert_eq!(pty.lflag(), cooked, "the terminal is back as it was");
+    let session = std::fs::read_dir(run.dir.join("sessions"))
+        .unwrap()
+        .flatten()
+        .next()
+        .unwrap()
+        .path();
+    let log = std::fs::read_to_string(session.join("launch.log")).unwrap();
+    assert!(log.contains("jog, which had the terminal, ended"), "{log}");
 }

@@ -66,7 +66,13 @@ fn main() -> ExitCode {
         .and_then(|(file, binaries)| {
             if args.check {
                 for (p, b) in file.processes.iter().zip(&binaries) {
-                    println!("{}: {} {}", p.name, b.display(), p.args.join(" "));
+                    let words: Vec<&str> = p
+                        .subcommand
+                        .iter()
+                        .chain(&p.args)
+                        .map(String::as_str)
+                        .collect();
+                    println!("{}: {} {}", p.name, b.display(), words.join(" "));
                 }
                 println!("{}: ok", file.path.display());
                 return Ok(());

@@ -6,8 +6,9 @@
 //! Safety, in this order: nothing moves before the first key (every command until then is a
 //! Stop), nor before bridge's telemetry says where the arm and the servos are (a command must
 //! carry servo pulses, and jog sends the ones the robot already outputs rather than make one
-//! up); after [`Limits::dead_man`] without a key the wheels stop and their setpoint returns to
-//! zero (the next key starts from rest), the arm holds its references; space stops everything.
+//! up); after the dead man's time ([`Steps::dead_man`]) without a key the wheels stop and
+//! their setpoint returns to zero (the next key starts from rest), the arm holds its
+//! references; space stops everything.
 
 use std::time::Duration;
 
