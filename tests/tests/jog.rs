@@ -389,7 +389,7 @@ fn on_a_terminal_keys_drive_the_status_shows_and_quitting_restores_the_terminal(
     let mut child = jog_on(&run, &pty, &err);
     let mut screen = Vec::new();
     let end = Instant::now() + Duration::from_secs(20);
-    while !text(&screen).contains("link up | stopped: press a key") {
+    while !text(&screen).contains("stopped: press a key | link up") {
         assert!(
             Instant::now() < end,
             "no status on screen: {:?}\n{}",
@@ -430,6 +430,7 @@ fn on_a_terminal_keys_drive_the_status_shows_and_quitting_restores_the_terminal(
         .iter()
         .filter(|c| c.wheel_rim_mm_s == [40.0, 40.0])
         .count();
+    println!("two up arrows: {driven} commands at 40 mm/s, then the dead man");
     assert!(
         (10..=17).contains(&driven),
         "{driven} commands at 40 mm/s: the dead man's 300 ms of 20 ms periods"
@@ -541,7 +542,7 @@ fn launch_gives_jog_the_terminal_and_quitting_jog_ends_the_run() {
     let mut launch = Proc::new(cmd.spawn().expect("starting launch"), err.clone());
     let mut screen = Vec::new();
     let end = Instant::now() + Duration::from_secs(60);
-    while !text(&screen).contains("link up | stopped: press a key") {
+    while !text(&screen).contains("stopped: press a key | link up") {
         assert!(
             Instant::now() < end,
             "no jog status on launch's terminal: {:?}\n{}",

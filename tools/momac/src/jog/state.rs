@@ -347,8 +347,8 @@ impl Jog {
         cmd
     }
 
-    /// The one-line status at `now_ns`: setpoint, measured wheels, links, fingers, link, dead
-    /// man.
+    /// The one-line status at `now_ns`: the dead man, the link, the setpoint, the measured
+    /// wheels, links and fingers.
     pub(crate) fn status(&self, now_ns: u64) -> String {
         let l = &self.limits;
         let setpoint = format!(
@@ -391,7 +391,8 @@ impl Jog {
             DeadMan::Armed(left) => format!("dead man {} ms", left.as_millis()),
             DeadMan::Tripped => "dead man: wheels stopped".to_string(),
         };
-        format!("{setpoint} | {robot} | {link}{hold} | {dead_man}")
+        // What matters for safety first: a narrow terminal cuts the end of the line.
+        format!("{dead_man} | {link}{hold} | {setpoint} | {robot}")
     }
 }
 
@@ -613,15 +614,18 @@ mod tests {
         let mut j = seen(0);
         assert_eq!(
             j.status(0),
-            "fwd +0/100 turn +0/80 mm/s | wheels L +0 R +0 mm/s | link1 500 (ref 0) link2 400 (ref 0) | fingers open | link up | stopped: press a key"
+            "stopped: press a key | link up | fwd +0/100 turn +0/80 mm/s | wheels L +0 R +0 mm/s | link1 500 (ref 0) link2 400 (ref 0) | fingers open"
         );
         j.key(Action::Faster, 0);
         assert!(
-            j.status(100 * MS).ends_with("| dead man 200 ms"),
+            j.status(100 * MS)
+                .starts_with("dead man 200 ms | link up | fwd +20/100"),
             "{}",
             j.status(100 * MS)
         );
-        assert!(jog().status(0).contains("robot: no telemetry | link DOWN"));
+        let s = jog().status(0);
+        assert!(s.starts_with("stopped: press a key | link DOWN |"), "{s}");
+        assert!(s.ends_with("| robot: no telemetry"), "{s}");
     }
 
     #[test]
