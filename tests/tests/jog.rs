@@ -24,7 +24,7 @@ use momac_types::msg::{ActuatorCommand, Stage, WorldTruth};
 const DEAD_MAN: Duration = Duration::from_millis(300);
 const PERIOD: Duration = Duration::from_millis(20);
 
-const SCENARIO: &str = "config/scenarios/jog.toml";
+const SCENARIO: &str = "config/scenarios/manual/jog.toml";
 
 /// sim on the jogging scenario and a bridge.
 fn robot(run: &Run) -> (Proc, Proc) {

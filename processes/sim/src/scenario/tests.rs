@@ -72,9 +72,7 @@ fn the_required_scenarios_are_all_shipped_and_parse() {
             "{}: name must be the file's stem",
             path.display()
         );
-        // Jogging by hand (launch/jog.toml) has no deadline: the scenario's maximum.
-        let limit_s = if stem == "jog" { 86_400 } else { 60 };
-        assert_eq!(s.time_limit, Duration::from_secs(limit_s), "{stem}");
+        assert_eq!(s.time_limit, Duration::from_secs(60), "{stem}");
         assert!(!s.description.is_empty(), "{stem}");
         // The shipped moving targets move at most 50 mm/s.
         assert!(s.motion.speed_mm_s() <= 50.0, "{stem}");
