@@ -469,6 +469,7 @@ fn ctrl_c_and_sigterm_restore_the_terminal() {
             pty.read_screen(&mut screen, Duration::from_millis(50));
         }
         assert_eq!(pty.lflag() & libc::ICANON, 0, "{how}: raw mode");
+        assert!(text(&screen).contains("link DOWN (no bridge)"), "{how}");
         match how {
             "ctrl-c" => pty.type_keys(b"\x03"),
             // SAFETY: kill(2) on our own child.

@@ -20,7 +20,7 @@ use std::time::Duration;
 use anyhow::{Context, anyhow};
 use momac_harness::{ConfigArgs, Failure, Interest, Process, ProcessOptions, Wake};
 use momac_types::config::{ControllerConfig, RobotConfig, TimingConfig};
-use momac_types::msg::{ActuatorCommand, RobotTelemetry};
+use momac_types::msg::{ActuatorCommand, Heartbeat, RobotTelemetry};
 
 use keys::{Key, KeyDecoder, ScriptedKey};
 use state::{Effect, Jog, Limits, Steps};
@@ -144,6 +144,7 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
     let mut jog = Jog::new(s.limits);
     let process = Process::start(opts)?;
     let telemetry = process.subscriber::<RobotTelemetry>()?;
+    let heartbeats = process.subscriber::<Heartbeat>()?;
     let commands = process.stage_publisher::<ActuatorCommand>()?;
     let raw = match s.input {
         Input::Terminal => Some(terminal::RawTerminal::enter().context("raw mode on stdin")?),
@@ -161,6 +162,7 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
     let mut lp = process.event_loop();
     let tick = lp.every(period);
     let telemetry_token = lp.watch(&telemetry, None);
+    let heartbeat_token = lp.watch(&heartbeats, None);
     let key_token = raw
         .as_ref()
         .map(|r| lp.watch_fd(r.fd(), Interest::Readable));
@@ -193,6 +195,13 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
             Wake::Message(t) if t == telemetry_token => {
                 telemetry.drain(|t| jog.observe(t));
             }
+            Wake::Message(t) if t == heartbeat_token => {
+                heartbeats.drain(|h| {
+                    if h.process.as_str() == state::BRIDGE_NAME {
+                        jog.observe_bridge(h.stamp_ns);
+                    }
+                });
+            }
             Wake::Readable(t) if Some(t) == key_token => {
                 let fd = raw.as_ref().map_or(-1, terminal::RawTerminal::fd);
                 match terminal::read_available(fd, &mut buf).context("reading the terminal")? {
@@ -224,7 +233,7 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
         "momac jog: stopped the robot and ended ({exit:?})"
     ));
     drop(lp);
-    drop((telemetry, commands));
+    drop((telemetry, heartbeats, commands));
     process.shutdown();
     Ok(())
 }

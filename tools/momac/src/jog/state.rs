@@ -31,6 +31,14 @@ pub(crate) const JOINT_LEAD_STEPS: u16 = 4;
 /// telemetry periods).
 pub(crate) const LINK_DOWN_AFTER: Duration = Duration::from_millis(200);
 
+/// How long after bridge's last heartbeat it counts as gone (three heartbeats at the harness's
+/// default stats period of 1 s): the link is down because no bridge runs, not because the
+/// robot is silent.
+pub(crate) const BRIDGE_GONE_AFTER: Duration = Duration::from_secs(3);
+
+/// The name bridge's heartbeats carry (its node name in every shipped launch file).
+pub(crate) const BRIDGE_NAME: &str = "bridge";
+
 /// The steps a key makes, from the command line.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Steps {
@@ -153,6 +161,8 @@ pub(crate) struct Jog {
     hold: Option<Hold>,
     last_key_ns: u64,
     telemetry: Option<RobotTelemetry>,
+    /// When bridge's last heartbeat was sent, monotonic ns.
+    bridge_heartbeat_ns: Option<u64>,
     sequence: u32,
 }
 
@@ -165,6 +175,7 @@ impl Jog {
             hold: None,
             last_key_ns: 0,
             telemetry: None,
+            bridge_heartbeat_ns: None,
             sequence: 0,
         }
     }
@@ -182,6 +193,11 @@ impl Jog {
     /// bridge's latest telemetry: where the links are, what the servos output, the link's life.
     pub(crate) fn observe(&mut self, t: &RobotTelemetry) {
         self.telemetry = Some(*t);
+    }
+
+    /// A heartbeat of bridge's, sent at `stamp_ns`.
+    pub(crate) fn observe_bridge(&mut self, stamp_ns: u64) {
+        self.bridge_heartbeat_ns = Some(stamp_ns);
     }
 
     /// Whether bridge's telemetry arrived within [`LINK_DOWN_AFTER`] of `now_ns`.
@@ -377,10 +393,15 @@ impl Jog {
                 )
             }
         };
+        let bridge_runs = self
+            .bridge_heartbeat_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= BRIDGE_GONE_AFTER.as_nanos() as u64);
         let link = if self.link_up(now_ns) {
             "link up"
+        } else if bridge_runs {
+            "link DOWN (bridge runs, the robot is silent)"
         } else {
-            "link DOWN"
+            "link DOWN (no bridge)"
         };
         let hold = match &self.telemetry {
             Some(t) if t.is_operator_hold() => " | operator hold (momac resume)",
@@ -623,9 +644,22 @@ mod tests {
             "{}",
             j.status(100 * MS)
         );
-        let s = jog().status(0);
-        assert!(s.starts_with("stopped: press a key | link DOWN |"), "{s}");
+        let mut j = jog();
+        let s = j.status(0);
+        assert!(
+            s.starts_with("stopped: press a key | link DOWN (no bridge) |"),
+            "{s}"
+        );
         assert!(s.ends_with("| robot: no telemetry"), "{s}");
+        j.observe_bridge(0);
+        assert!(
+            j.status(BRIDGE_GONE_AFTER.as_nanos() as u64)
+                .contains("| link DOWN (bridge runs, the robot is silent) |")
+        );
+        assert!(
+            j.status(BRIDGE_GONE_AFTER.as_nanos() as u64 + 1)
+                .contains("| link DOWN (no bridge) |")
+        );
     }
 
     #[test]
