@@ -601,3 +601,54 @@ fn launch_gives_jog_the_terminal_and_quitting_jog_ends_the_run() {
     let log = std::fs::read_to_string(session.join("launch.log")).unwrap();
     assert!(log.contains("jog, which had the terminal, ended"), "{log}");
 }
+
+/// Link keys move the link (world truth's joint angle) and only it, the wheels stay at rest,
+/// `c` closes the fingers (robot.toml's closed pulse), and the arm holds once the keys stop.
+#[test]
+fn link_and_finger_keys_move_the_arm_and_the_gripper() {
+    let run = Run::new("jogarm");
+    let (_sim, _bridge) = robot(&run);
+    let mut keys: String = (0..20).map(|i| format!("{} w\n", i * 100)).collect();
+    keys.push_str("2000 c\n3500 x\n");
+    let path = run.dir.join("arm.txt");
+    std::fs::write(&path, keys).unwrap();
+    let mut w = Watcher::new(&run);
+    let out_path = run.dir.join("jog.stdout");
+    let mut child = jog_command(&run, &["--keys", path.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out_path).unwrap())
+        .stderr(std::fs::File::create(run.dir.join("jog.stderr")).unwrap())
+        .spawn()
+        .expect("starting momac jog");
+    let code = w.until_exit(&mut child, Duration::from_secs(30));
+    let out = std::fs::read_to_string(&out_path).unwrap();
+    assert_eq!(code, Some(0), "{out}");
+    let ws = key_commands(&out, "w");
+    let first = *w.truth_at(w.sent_ns(ws[0]));
+    let close_ns = w.sent_ns(key_commands(&out, "c")[0]);
+    let at_close = *w.truth_at(close_ns);
+    let end = *w.truths.last().unwrap();
+    let raised = at_close.joint_rad[1] - first.joint_rad[1];
+    let held = end.joint_rad[1] - at_close.joint_rad[1];
+    println!(
+        "link 2: +{raised:.3} rad for 20 w keys, {held:+.3} rad in the 1.5 s after; link 1 {:+.3} rad; fingers {:.2} → {:.2} rad",
+        end.joint_rad[0] - first.joint_rad[0],
+        at_close.gripper_rad[2],
+        end.gripper_rad[2]
+    );
+    assert!(raised > 0.3, "link 2 rose {raised:.3} rad");
+    assert!(held.abs() < 0.1, "link 2 holds: moved {held:.3} rad");
+    assert!(
+        (end.joint_rad[0] - first.joint_rad[0]).abs() < 0.05,
+        "link 1 stays"
+    );
+    assert!(
+        at_close.gripper_rad[2] > 0.3 && end.gripper_rad[2] < 0.1,
+        "the fingers closed: {:.2} → {:.2} rad",
+        at_close.gripper_rad[2],
+        end.gripper_rad[2]
+    );
+    assert!(w.truths.iter().all(at_rest), "the wheels never turned");
+    let c = w.sent.iter().find(|c| c.sequence == ws[0]).unwrap();
+    assert!(c.has(flags::ARM_ACTIVE), "{c:?}");
+}

@@ -48,6 +48,10 @@ pub(crate) struct Args {
     /// Link reference per link key, pot counts.
     #[arg(long, default_value_t = 8, value_name = "COUNTS")]
     joint_step_counts: u16,
+    /// How far a link's reference may lead the link, pot counts (more than the law's error at
+    /// which the link's gear breaks away, or the link never moves).
+    #[arg(long, default_value_t = 96, value_name = "COUNTS")]
+    joint_lead_counts: u16,
     /// No key this long and the wheels stop, ms.
     #[arg(long, default_value_t = 300, value_name = "MS")]
     dead_man_ms: u64,
@@ -74,6 +78,7 @@ fn load(args: &Args) -> Result<Settings, anyhow::Error> {
         speed_mm_s: args.speed_step_mm_s,
         turn_mm_s: args.turn_step_mm_s,
         joint_counts: args.joint_step_counts,
+        joint_lead_counts: args.joint_lead_counts,
         dead_man: Duration::from_millis(args.dead_man_ms),
     };
     let limits = Limits::new(&robot, &controller, steps).map_err(|e| anyhow!(e))?;

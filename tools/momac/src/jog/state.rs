@@ -22,11 +22,6 @@ use momac_types::msg::{ActuatorCommand, JointLaw, RobotTelemetry, Trace};
 
 use super::keys::Action;
 
-/// How many joint steps a link's reference may lead the link's measured position: a link
-/// held back (an end stop, an obstacle) does not wind its reference up further and further,
-/// and the arm stops within a few steps of where it is when the key is let go.
-pub(crate) const JOINT_LEAD_STEPS: u16 = 4;
-
 /// How long after bridge's last telemetry the link counts as down (ten of the robot's 20 ms
 /// telemetry periods).
 pub(crate) const LINK_DOWN_AFTER: Duration = Duration::from_millis(200);
@@ -48,6 +43,11 @@ pub(crate) struct Steps {
     pub(crate) turn_mm_s: f64,
     /// Link reference per link key, pot counts.
     pub(crate) joint_counts: u16,
+    /// How far a link's reference may lead the link's measured position, pot counts: a link
+    /// held back (an end stop, an obstacle) does not wind its reference up further and
+    /// further, and the arm stops near where it is when the keys stop. It must exceed the
+    /// error a link's law needs to break its gear's static friction, or the link never moves.
+    pub(crate) joint_lead_counts: u16,
     /// No key this long: the wheels stop.
     pub(crate) dead_man: Duration,
 }
@@ -99,11 +99,16 @@ impl Limits {
             max_turn_mm_s,
             "platform.max_turn_mm_s",
         )?;
-        if steps.joint_counts == 0 || steps.joint_counts > ADC_MAX_COUNTS / JOINT_LEAD_STEPS {
+        if !(1..=ADC_MAX_COUNTS).contains(&steps.joint_lead_counts) {
             return Err(format!(
-                "--joint-step-counts {}: must be 1..={} pot counts",
-                steps.joint_counts,
-                ADC_MAX_COUNTS / JOINT_LEAD_STEPS
+                "--joint-lead-counts {}: must be 1..={ADC_MAX_COUNTS} pot counts",
+                steps.joint_lead_counts
+            ));
+        }
+        if !(1..=steps.joint_lead_counts).contains(&steps.joint_counts) {
+            return Err(format!(
+                "--joint-step-counts {}: must be 1..={} pot counts (at most --joint-lead-counts)",
+                steps.joint_counts, steps.joint_lead_counts
             ));
         }
         if steps.dead_man.is_zero() {
@@ -289,7 +294,7 @@ impl Jog {
     }
 
     /// One step of a link's reference: within the pots' range, and at most
-    /// [`JOINT_LEAD_STEPS`] steps ahead of where the link is.
+    /// [`Steps::joint_lead_counts`] ahead of where the link is.
     fn step_link(&mut self, link: usize, up: bool) -> Effect {
         let Some(measured) = self.measured_joints() else {
             return Effect::Ignored("no joint position in the telemetry");
@@ -298,7 +303,7 @@ impl Jog {
         let Some(h) = &mut self.hold else {
             return Effect::Ignored("not engaged");
         };
-        let lead = step * JOINT_LEAD_STEPS;
+        let lead = self.limits.steps.joint_lead_counts;
         let low = measured[link].saturating_sub(lead);
         let high = measured[link].saturating_add(lead).min(ADC_MAX_COUNTS);
         let from = if h.arm_active {
@@ -429,6 +434,7 @@ mod tests {
             speed_mm_s: 20.0,
             turn_mm_s: 30.0,
             joint_counts: 10,
+            joint_lead_counts: 40,
             dead_man: Duration::from_millis(300),
         }
     }
@@ -575,7 +581,7 @@ mod tests {
             assert_eq!(j.key(Action::Link { link: 1, up: false }, 0), Effect::Done);
         }
         assert_eq!(j.command(0).joint_ref_counts[1], 360);
-        // The link has not moved: the fifth step would lead it by more than 4 steps.
+        // The link has not moved: the fifth step would lead it by more than 40 counts.
         assert!(matches!(
             j.key(Action::Link { link: 1, up: false }, 0),
             Effect::Ignored(_)
@@ -687,6 +693,16 @@ mod tests {
             with(|s| s.joint_counts = 0)
                 .unwrap_err()
                 .starts_with("--joint-step-counts")
+        );
+        assert!(
+            with(|s| s.joint_counts = 41)
+                .unwrap_err()
+                .contains("at most --joint-lead-counts")
+        );
+        assert!(
+            with(|s| s.joint_lead_counts = 2000)
+                .unwrap_err()
+                .starts_with("--joint-lead-counts 2000: must be 1..=1023")
         );
         assert!(with(|s| s.dead_man = Duration::ZERO).is_err());
     }
