@@ -652,3 +652,59 @@ fn link_and_finger_keys_move_the_arm_and_the_gripper() {
     let c = w.sent.iter().find(|c| c.sequence == ws[0]).unwrap();
     assert!(c.has(flags::ARM_ACTIVE), "{c:?}");
 }
+
+/// jog will not command the robot beside another publisher of commands (control, a second
+/// jog): it refuses to start beside one, and when one appears while it runs it sends a Stop
+/// and ends (exit 1), saying why.
+#[test]
+fn jog_is_the_only_commander_or_none() {
+    let run = Run::new("jogtwo");
+    let keys = run.dir.join("keys.txt");
+    std::fs::write(&keys, "0 up\n5000 x\n").unwrap();
+    let spawn = |tag: &str| {
+        let err = run.dir.join(format!("jog-{tag}.stderr"));
+        let child = jog_command(&run, &["--keys", keys.to_str().unwrap()])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&err).unwrap())
+            .spawn()
+            .expect("starting momac jog");
+        (child, err)
+    };
+    let said = |err: &Path| std::fs::read_to_string(err).unwrap_or_default();
+    let why = "another process publishes momac/control/command (control, or a second jog)";
+
+    let other = run.process("test-control");
+    let control: momac_harness::Pub<ActuatorCommand> = other.publisher().unwrap();
+    let (mut child, err) = spawn("beside");
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(1), "{}", said(&err));
+    assert!(said(&err).contains(why), "{}", said(&err));
+    drop(control);
+
+    let mut w = Watcher::new(&run);
+    let (mut child, err) = spawn("joined");
+    let started = Instant::now();
+    while w.sent.len() < 20 {
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "jog sends nothing"
+        );
+        w.poll();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let control: momac_harness::Pub<ActuatorCommand> = other.publisher().unwrap();
+    let joined = Instant::now();
+    let code = w.until_exit(&mut child, Duration::from_secs(10));
+    println!(
+        "jog ended {:?} after a second commander appeared",
+        joined.elapsed()
+    );
+    assert_eq!(code, Some(1), "{}", said(&err));
+    assert!(said(&err).contains(why), "{}", said(&err));
+    assert!(
+        w.sent.last().unwrap().has(flags::STOP),
+        "its last command is a Stop"
+    );
+    drop(control);
+}

@@ -150,6 +150,12 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
     let process = Process::start(opts)?;
     let telemetry = process.subscriber::<RobotTelemetry>()?;
     let heartbeats = process.subscriber::<Heartbeat>()?;
+    // Whoever else commands the robot (control, a second jog) would mix its commands with
+    // ours: jog starts only as the one publisher, and ends if another appears.
+    let others = process.subscriber::<ActuatorCommand>()?;
+    if others.publisher_count() > 0 {
+        anyhow::bail!("{}", another_commander());
+    }
     let commands = process.stage_publisher::<ActuatorCommand>()?;
     let raw = match s.input {
         Input::Terminal => Some(terminal::RawTerminal::enter().context("raw mode on stdin")?),
@@ -187,6 +193,10 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
         let now = lp.now_ns();
         match wake {
             Wake::Timer(t) if t == tick => {
+                others.drain(|_| {}); // our own
+                if others.publisher_count() > 1 {
+                    anyhow::bail!("{}", another_commander());
+                }
                 let elapsed = Duration::from_nanos(now - start_ns);
                 while let Some(k) = script.next_if(|k| k.at <= elapsed) {
                     pressed.push(k.key);
@@ -238,9 +248,17 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
         "momac jog: stopped the robot and ended ({exit:?})"
     ));
     drop(lp);
-    drop((telemetry, heartbeats, commands));
+    drop((telemetry, heartbeats, others, commands));
     process.shutdown();
     Ok(())
+}
+
+/// Why jog will not command the robot beside another publisher of commands.
+fn another_commander() -> String {
+    format!(
+        "another process publishes {} (control, or a second jog): jog must be the only one commanding the robot; stop it first",
+        momac_types::msg::command::CHANNEL.service
+    )
 }
 
 /// Applies the keys pressed since the last call, in order; notes each (a line when not on a
