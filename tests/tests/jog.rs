@@ -492,6 +492,13 @@ fn ctrl_c_and_sigterm_restore_the_terminal() {
             std::fs::read_to_string(&err).unwrap_or_default()
         );
         assert_eq!(pty.lflag(), cooked, "{how}: the terminal is back as it was");
+        pty.read_screen(&mut screen, Duration::from_millis(50));
+        let why = if how == "ctrl-c" { "quit" } else { "SIGTERM" };
+        assert!(
+            text(&screen).contains(&format!("momac jog: stopped the robot and ended ({why})")),
+            "{how}: {:?}",
+            text(&screen)
+        );
     }
 }
 

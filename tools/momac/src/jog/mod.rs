@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, anyhow};
-use momac_harness::{ConfigArgs, Failure, Interest, Process, ProcessOptions, Wake};
+use momac_harness::{ConfigArgs, ExitReason, Failure, Interest, Process, ProcessOptions, Wake};
 use momac_types::config::{ControllerConfig, RobotConfig, TimingConfig};
 use momac_types::msg::{ActuatorCommand, Heartbeat, RobotTelemetry};
 
@@ -244,9 +244,15 @@ fn drive(opts: ProcessOptions, s: Settings) -> anyhow::Result<()> {
     drop(raw); // the terminal back as it was, before anything else is printed
     let exit = exit?;
     stopped?;
-    screen.line(&format!(
-        "momac jog: stopped the robot and ended ({exit:?})"
-    ));
+    let why = match exit {
+        ExitReason::Stopped => "quit".to_string(),
+        ExitReason::Signal => match momac_harness::termination_signal() {
+            Some(libc::SIGINT) => "SIGINT".into(),
+            Some(libc::SIGTERM) => "SIGTERM".into(),
+            s => format!("signal {s:?}"),
+        },
+    };
+    screen.line(&format!("momac jog: stopped the robot and ended ({why})"));
     drop(lp);
     drop((telemetry, heartbeats, others, commands));
     process.shutdown();
