@@ -32,10 +32,14 @@ impl RawTerminal {
     /// Raw mode on stdin, which must be a terminal. Output processing stays on, so `\n` still
     /// starts a new line.
     pub(crate) fn enter() -> io::Result<Self> {
-        let fd = libc::STDIN_FILENO;
         if !io::stdin().is_terminal() {
             return Err(io::Error::other("stdin is not a terminal"));
         }
+        Self::enter_on(libc::STDIN_FILENO)
+    }
+
+    /// Raw mode on the terminal `fd`.
+    fn enter_on(fd: RawFd) -> io::Result<Self> {
         // SAFETY: an all-zero termios is a valid value for tcgetattr to overwrite.
         let mut original: libc::termios = unsafe { std::mem::zeroed() };
         // SAFETY: fd is stdin; original is a valid, writable termios.
@@ -99,5 +103,55 @@ pub(crate) fn columns() -> usize {
         usize::from(ws.ws_col)
     } else {
         80
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+
+    fn lflag(fd: RawFd) -> libc::tcflag_t {
+        // SAFETY: an all-zero termios is valid for tcgetattr to overwrite.
+        let mut t: libc::termios = unsafe { std::mem::zeroed() };
+        // SAFETY: fd is open; t is writable.
+        assert_eq!(unsafe { libc::tcgetattr(fd, &mut t) }, 0);
+        t.c_lflag
+    }
+
+    /// A panic while raw (unwinding through the guard, after the panic hook) leaves the
+    /// terminal as it was; so does the guard's drop.
+    #[test]
+    fn a_panic_or_the_guard_puts_the_terminal_back() {
+        let (mut m, mut s) = (-1, -1);
+        // SAFETY: openpty writes two fds; the other arguments may be null.
+        let rc = unsafe {
+            libc::openpty(
+                &mut m,
+                &mut s,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(rc, 0);
+        // SAFETY: fresh fds nobody else owns.
+        let (_master, slave) = unsafe { (OwnedFd::from_raw_fd(m), OwnedFd::from_raw_fd(s)) };
+        let fd = slave.as_raw_fd();
+        let cooked = lflag(fd);
+        assert_ne!(cooked & libc::ICANON, 0);
+
+        let raw = RawTerminal::enter_on(fd).unwrap();
+        assert_eq!(lflag(fd) & (libc::ICANON | libc::ECHO | libc::ISIG), 0);
+        drop(raw);
+        assert_eq!(lflag(fd), cooked, "the guard's drop");
+
+        let panicked = std::panic::catch_unwind(|| {
+            let _raw = RawTerminal::enter_on(fd).unwrap();
+            assert_eq!(lflag(fd) & libc::ICANON, 0);
+            panic!("a bug while raw");
+        });
+        assert!(panicked.is_err());
+        assert_eq!(lflag(fd), cooked, "after the panic");
     }
 }
