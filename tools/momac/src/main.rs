@@ -6,6 +6,8 @@
 //!   rate, its confidence interval and the failures' reasons;
 //! - `momac doctor [LAUNCH_FILE]`: checks what a run needs on this machine and says what to
 //!   fix, one line each (exit 0 only when all pass);
+//! - `momac jog`: drives the robot from the keyboard in place of control (a dead man stops the
+//!   wheels 300 ms after the last key);
 //! - `momac recover`: makes recordings a crash cut short whole again;
 //! - `momac report`: a recorded session's HTML report;
 //! - `momac replay --check`: re-runs the vision stages on a recording and diffs their
@@ -32,6 +34,7 @@ mod calibrate;
 mod campaign;
 mod doctor;
 mod domain;
+mod jog;
 mod operator;
 mod recover;
 mod replay;
@@ -84,6 +87,10 @@ enum Command {
     /// Look at a running pipeline's channels: `list` (type, publishers, subscribers, rate),
     /// `echo NAME` (each message, as the recording's JSON), `hz NAME` (rate and jitter).
     Topic(topic::Args),
+    /// Drive the robot from the keyboard in place of control (arrows: wheels; q/a, w/s: links;
+    /// o/c: fingers; space: stop): nothing moves until a key, the wheels stop 300 ms after the
+    /// last one.
+    Jog(jog::Args),
 }
 
 fn main() -> ExitCode {
@@ -100,6 +107,7 @@ fn main() -> ExitCode {
         Command::Set(args) => set::run(&args),
         Command::Snapshot(args) => snapshot::run(&args),
         Command::Topic(args) => topic::run(&args),
+        Command::Jog(args) => jog::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }
