@@ -414,6 +414,46 @@ impl Link {
         self.counters.commands_sent += 1;
     }
 
+    /// A command already in the wire's units (a tool driving the robot itself, as `momac
+    /// experiment` does: wheel references in back-EMF counts, not rim speeds), fresh at
+    /// `now_ns` for the watchdog. Queued only when the link is up and the operator does not
+    /// hold the robot; returns whether it was.
+    pub fn command_counts(&mut self, cmd: momac_protocol::Command, now_ns: u64) -> bool {
+        if self.state != LinkState::Up || self.hold.is_some() {
+            self.counters.commands_dropped += 1;
+            return false;
+        }
+        let seq = self.last_command.map_or(1, |(s, _)| s.wrapping_add(1));
+        self.last_command = Some((seq, now_ns));
+        self.watchdog_stop_ns = None;
+        self.queue(ToRobot::Command(cmd), FrameKind::Command, Trace::default());
+        self.counters.commands_sent += 1;
+        true
+    }
+
+    /// A node's law and gains of the caller's choosing (an experiment's constant duty or the
+    /// gains under test). Queued only when the link is up; returns whether it was. It holds
+    /// until the next handshake, after which the controller file's laws are sent again — and
+    /// until a [`Link::command`] whose joint law differs from the one in force.
+    pub fn set_law(&mut self, cfg: momac_protocol::LawConfig) -> bool {
+        if self.state != LinkState::Up {
+            return false;
+        }
+        self.queue(ToRobot::SetLaw(cfg), FrameKind::SetLaw, Trace::default());
+        true
+    }
+
+    /// Stop now (wheels zero, arm holding), first in line: commands not yet written are
+    /// dropped. Queued only when the link is up; returns whether it was.
+    pub fn stop_now(&mut self) -> bool {
+        if self.state != LinkState::Up {
+            return false;
+        }
+        self.out.retain(|f| f.kind != FrameKind::Command);
+        self.queue(ToRobot::Stop, FrameKind::Stop, Trace::default());
+        true
+    }
+
     /// Time passed: handshake retries and the watchdog. Call at least every control period.
     pub fn tick(&mut self, now_ns: u64, events: &mut impl FnMut(LinkEvent)) {
         match self.state {

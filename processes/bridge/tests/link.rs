@@ -342,3 +342,78 @@ fn losing_the_port_drops_commands_until_the_handshake_is_redone() {
         )]
     ));
 }
+
+/// A tool driving the robot itself (`momac experiment`): its own laws and commands in wire
+/// units go out only once the link is up, a command keeps the watchdog quiet, and its Stop
+/// overtakes the commands not yet written.
+#[test]
+fn a_tool_sends_its_own_laws_commands_in_counts_and_stops() {
+    let mut down = link();
+    let wire = momac_protocol::Command {
+        wheel_ref_counts: [40, -40],
+        joint_ref_counts: [320, 560],
+        servo_pulse_us: [1500, 1500, 1000],
+        flags: momac_protocol::command_flags::ARM_ACTIVE,
+    };
+    let duty = momac_protocol::LawConfig {
+        node: 2,
+        law: Law::PBias,
+        kp: 0,
+        ki: 0,
+        bias_minus: momac_protocol::BiasQ16 {
+            slope_q16: 0,
+            offset_q16: 40 << 16,
+        },
+        bias_plus: momac_protocol::BiasQ16 {
+            slope_q16: 0,
+            offset_q16: 40 << 16,
+        },
+    };
+    assert!(!down.set_law(duty) && !down.command_counts(wire, 0) && !down.stop_now());
+
+    let mut l = up_link();
+    assert!(l.set_law(duty));
+    assert!(l.command_counts(wire, 20 * MS));
+    let sent = drain(&mut l, 20 * MS);
+    assert!(
+        matches!(
+            sent[..],
+            [
+                (
+                    Packet {
+                        msg: ToRobot::SetLaw(c),
+                        ..
+                    },
+                    FrameKind::SetLaw
+                ),
+                (
+                    Packet {
+                        msg: ToRobot::Command(w),
+                        ..
+                    },
+                    FrameKind::Command
+                )
+            ] if c == duty && w == wire
+        ),
+        "{sent:?}"
+    );
+    // Fresh 20 ms ago with a 60 ms timeout: no watchdog Stop at 70 ms.
+    let mut ev = Vec::new();
+    l.tick(70 * MS, &mut |e| ev.push(e));
+    assert!(ev.is_empty() && drain(&mut l, 70 * MS).is_empty(), "{ev:?}");
+    assert!(l.command_counts(wire, 80 * MS) && l.stop_now());
+    let sent = drain(&mut l, 80 * MS);
+    assert!(
+        matches!(
+            sent[..],
+            [(
+                Packet {
+                    msg: ToRobot::Stop,
+                    ..
+                },
+                FrameKind::Stop
+            )]
+        ),
+        "the Stop drops the command not yet written: {sent:?}"
+    );
+}

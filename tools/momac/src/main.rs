@@ -26,6 +26,7 @@ use momac_types::msg::OperatorAction;
 mod calibrate;
 mod campaign;
 mod domain;
+mod experiment;
 mod operator;
 mod recover;
 mod replay;
@@ -70,6 +71,10 @@ enum Command {
     /// Ask the recorder's black box (`--snapshot-s`) to write the last seconds it holds to
     /// snapshot-NNN.mcap; with --session, wait for the file and print its path.
     Snapshot(snapshot::Args),
+    /// The thesis's tuning experiments against the sim (default) or the robot (--port):
+    /// `pots` (Table 6.1), `bias` (fig 7.17–7.18), `step` (fig 6.3–6.5); each writes a
+    /// session folder with its data, table, plot and the config lines it identified.
+    Experiment(experiment::Args),
 }
 
 fn main() -> ExitCode {
@@ -84,6 +89,7 @@ fn main() -> ExitCode {
         Command::Resume(args) => operator::run(OperatorAction::Resume, &args),
         Command::Set(args) => set::run(&args),
         Command::Snapshot(args) => snapshot::run(&args),
+        Command::Experiment(args) => experiment::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }

@@ -248,8 +248,11 @@ fn breakaway(
     Ok(Ramp::Stalled)
 }
 
-/// Least-squares line `y = slope·x + offset` and its RMS residual.
-fn fit_line(pts: &[(f64, f64)]) -> (BiasLine, f64) {
+/// Least-squares line `y = slope·x + offset` and its RMS residual, over at least two points
+/// with two distinct `x` (the caller's check: with fewer the slope is not finite). The one fit
+/// of the identification experiments: this one in process, `momac experiment bias` and `pots`
+/// through the serial line.
+pub fn fit_line(pts: &[(f64, f64)]) -> (BiasLine, f64) {
     let n = pts.len() as f64;
     let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
     let my = pts.iter().map(|p| p.1).sum::<f64>() / n;

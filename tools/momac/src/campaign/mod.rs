@@ -513,7 +513,7 @@ fn check_launch(
 }
 
 /// The UTC time now in a `strftime` format.
-fn utc_stamp(format: &str) -> String {
+pub(crate) fn utc_stamp(format: &str) -> String {
     let fmt = std::ffi::CString::new(format).unwrap_or_default();
     let mut buf = [0u8; 64];
     // SAFETY: time(NULL), gmtime_r into a zeroed tm, strftime into a buffer of the length
