@@ -16,14 +16,11 @@ pub(crate) struct PotFit {
 /// Least-squares `θ = rad_per_count·V + offset_rad` through `points` (V counts, θ rad). Needs
 /// two distinct finite readings.
 pub(crate) fn fit_pot(link: usize, points: &[(f64, f64)]) -> Result<PotFit> {
-    let mut xs: Vec<f64> = points.iter().map(|p| p.0).collect();
-    xs.sort_by(f64::total_cmp);
-    xs.dedup();
-    if xs.len() < 2 || points.iter().any(|p| !(p.0.is_finite() && p.1.is_finite())) {
+    let n = distinct(points);
+    if n < 2 || points.iter().any(|p| !(p.0.is_finite() && p.1.is_finite())) {
         bail!(
-            "link {}: a potentiometer line needs two distinct finite readings ({} given)",
-            link + 1,
-            xs.len()
+            "link {}: a potentiometer line needs two distinct finite readings ({n} given)",
+            link + 1
         );
     }
     let (l, rms_rad) = fit_line(points);
@@ -34,6 +31,14 @@ pub(crate) fn fit_pot(link: usize, points: &[(f64, f64)]) -> Result<PotFit> {
         },
         rms_rad,
     })
+}
+
+/// How many distinct `x` the points have: a line through them needs two.
+pub(crate) fn distinct(points: &[(f64, f64)]) -> usize {
+    let mut xs: Vec<f64> = points.iter().map(|p| p.0).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    xs.len()
 }
 
 /// Positions spread evenly over `lo..=hi` (both ends included), `n ≥ 2` of them, counts.

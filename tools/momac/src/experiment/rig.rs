@@ -33,6 +33,8 @@ const TELEMETRY_SILENCE: Duration = Duration::from_millis(500);
 /// [`MOTION_CHECK_AFTER`] is not moving as it should: the experiment stops.
 const MOTION_CHECK_COUNTS: i32 = 3;
 const MOTION_CHECK_AFTER: Duration = Duration::from_secs(4);
+/// A link asked to move fewer counts than this is not motion-checked.
+const MOTION_CHECK_MIN_COUNTS: i32 = 10;
 
 /// One telemetry frame as logged.
 #[derive(Debug, Clone, Copy)]
@@ -282,8 +284,13 @@ impl Rig {
             if !checked && start.elapsed() >= MOTION_CHECK_AFTER {
                 checked = true;
                 for i in 0..2 {
-                    let needed = MOTION_CHECK_COUNTS.min(d0[i] / 2);
-                    if d[i] > band && d0[i] - d[i] < needed {
+                    // Only a link asked to move: one held where it was may sag a little
+                    // while its PI's integral builds up.
+                    // The last counts the integral does slowly: the timeout's business.
+                    if d0[i] >= MOTION_CHECK_MIN_COUNTS
+                        && d[i] > band
+                        && d0[i] - d[i] < MOTION_CHECK_COUNTS
+                    {
                         bail!(
                             "motion check: link {} was {} counts from its reference {} and is \
                              still {} after {:.1} s (at {} counts, PWM {}): it does not move as \
