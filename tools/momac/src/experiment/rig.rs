@@ -515,7 +515,7 @@ fn wait_readable(fd: i32, timeout: Duration) {
 
 /// The links' references inside the end stops, counts: physics.toml's `min_rad`..`max_rad`
 /// less [`END_STOP_MARGIN_RAD`], through robot.toml's pot lines.
-fn joint_range(files: &Files) -> [(u16, u16); 2] {
+pub(crate) fn joint_range(files: &Files) -> [(u16, u16); 2] {
     let pots = files.robot.pots();
     std::array::from_fn(|i| {
         let l = &files.physics.links[i];
