@@ -28,7 +28,7 @@ use momac_types::config::{
 use super::fit::{distinct, pick};
 use super::output::{self, Mark, Panel, Series};
 use super::rig::Rig;
-use super::{Common, Files, progress, session_dir};
+use super::{Common, Files, finish, progress, session_dir};
 
 /// Brought to rest by the PI within this many counts of the position, still …
 const AT_REST_BAND_COUNTS: i32 = 2;
@@ -126,12 +126,7 @@ pub(crate) fn run(args: &Args, files: &Files) -> Result<()> {
     let plan = plan(args);
     let mut rig = Rig::open(&args.common, files, &dir)?;
     let result = sweep(args, files, &plan, &mut rig);
-    let stop = rig.stop();
-    let ramps = result?;
-    stop?;
-    let samples = output::samples_csv(rig.samples());
-    drop(rig);
-    output::write(&dir, "samples.csv", &samples)?;
+    let ramps = finish(rig, &dir, result)?;
     let lines = [fit(0, &ramps[0])?, fit(1, &ramps[1])?];
     report(args, files, &plan, &dir, &lines)
 }

@@ -150,6 +150,20 @@ fn session_dir(common: &Common, kind: &str) -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// Ends an experiment's run on the robot, however it went: the robot stopped (first), the
+/// sim ended, and every telemetry frame written to `samples.csv` — on a failure too, where
+/// the record shows what happened. Then the run's own outcome.
+fn finish<T>(mut rig: rig::Rig, dir: &std::path::Path, result: Result<T>) -> Result<T> {
+    let stop = rig.stop();
+    let samples = output::samples_csv(rig.samples());
+    drop(rig);
+    let written = output::write(dir, "samples.csv", &samples);
+    let value = result?;
+    stop?;
+    written?;
+    Ok(value)
+}
+
 /// One line of progress on stderr (the terminal's, and a test's log).
 fn progress(kind: &str, line: &str) {
     eprintln!("experiment {kind}: {line}");

@@ -15,7 +15,7 @@ use momac_types::geometry::PotCalibration;
 use super::fit::{PotFit, fit_pot, spread};
 use super::output::{self, Mark, Panel, Series};
 use super::rig::Rig;
-use super::{Common, Files, progress, session_dir};
+use super::{Common, Files, finish, progress, session_dir};
 
 /// At rest: both links within this many counts of their references, still …
 const AT_REST_BAND_COUNTS: i32 = 6;
@@ -149,12 +149,7 @@ pub(crate) fn run(args: &Args, files: &Files) -> Result<()> {
     let mut rig = Rig::open(&args.common, files, &dir)?;
     let mut angles = Angles::open(args, rig.has_world())?;
     let result = sweep(args, &mut rig, &mut angles);
-    let stop = rig.stop();
-    let points = result?;
-    stop?;
-    let samples = output::samples_csv(rig.samples());
-    drop(rig);
-    output::write(&dir, "samples.csv", &samples)?;
+    let points = finish(rig, &dir, result)?;
     report(args, files, &dir, &points)
 }
 

@@ -4,6 +4,7 @@
 //! publishes. Dropping the rig stops the robot and ends the sim, whatever ended the
 //! experiment.
 
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command as ProcessCommand, Stdio};
 use std::time::{Duration, Instant};
@@ -547,8 +548,8 @@ fn start_sim(common: &Common, prefix: &str, iox_root: &Path, session: &Path) -> 
     let log_path = session.join("sim.log");
     let log = std::fs::File::create(&log_path)
         .with_context(|| format!("creating {}", log_path.display()))?;
-    let child = ProcessCommand::new(&bin)
-        .arg("--port")
+    let mut cmd = ProcessCommand::new(&bin);
+    cmd.arg("--port")
         .arg(pty_dir.join("robot.tty"))
         .arg("--config")
         .arg(&config)
@@ -561,6 +562,18 @@ fn start_sim(common: &Common, prefix: &str, iox_root: &Path, session: &Path) -> 
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(log)
+        // Its own process group: a Ctrl-C at the terminal reaches momac only, which stops
+        // the robot through the sim before ending it.
+        .process_group(0);
+    // SAFETY: prctl(2) is async-signal-safe; between fork and exec it only sets the child's
+    // parent-death signal (a momac killed outright takes its sim with it).
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    let child = cmd
         .spawn()
         .with_context(|| format!("starting {}", bin.display()))?;
     let mut sim = Sim { child, pty_dir };

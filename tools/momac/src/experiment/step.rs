@@ -20,7 +20,7 @@ use momac_types::msg::JointLaw;
 use super::fit::{StepMetrics, step_metrics};
 use super::output::{self, Mark, Panel, Series};
 use super::rig::Rig;
-use super::{Common, Files, progress, session_dir};
+use super::{Common, Files, finish, progress, session_dir};
 
 /// Settled at the start: within this many counts, still …
 const AT_REST_BAND_COUNTS: i32 = 2;
@@ -244,12 +244,7 @@ pub(crate) fn run(args: &Args, files: &Files) -> Result<()> {
     let dir = session_dir(&args.common, "step")?;
     let mut rig = Rig::open(&args.common, files, &dir)?;
     let result = respond(files, &plan, &mut rig);
-    let stop = rig.stop();
-    let (t0, trace) = result?;
-    stop?;
-    let samples = output::samples_csv(rig.samples());
-    drop(rig);
-    output::write(&dir, "samples.csv", &samples)?;
+    let (t0, trace) = finish(rig, &dir, result)?;
     report(args, &plan, &dir, t0, &trace)
 }
 
