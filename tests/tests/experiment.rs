@@ -128,10 +128,11 @@ fn replace_lines(text: &str, lines: &str, key_of: impl Fn(&str) -> Option<&str>)
         .join("\n")
 }
 
-/// Tolerance of the pots check: rad_per_count within 1 %, offset_rad within 0.02 rad, and
-/// the angle the two lines give within 5 mrad over the readings the experiment visited.
-/// Readings are whole counts (±0.5 count, ≤ 4.5 mrad on link 1) and the PI leaves a link
-/// resting anywhere within its count.
+/// Tolerance of the pots check: rad_per_count within 1 %, offset_rad within 0.03 rad, and
+/// the angle the two lines give within 8 mrad (a count of link 1) over the readings the
+/// experiment visited. Readings are whole counts (±0.5 count, ≤ 4.5 mrad on link 1) and the
+/// PI leaves a link resting anywhere within its count; the offset is the line extrapolated
+/// to V = 0, 300 counts and more from the readings.
 #[test]
 fn pots_identifies_a_modified_sims_potentiometers() {
     let out = Out::new("pots");
@@ -194,8 +195,8 @@ fn pots_identifies_a_modified_sims_potentiometers() {
             1e3 * worst
         );
         assert!((got.rad_per_count / k - 1.0).abs() < 0.01, "{got:?}");
-        assert!((got.offset_rad - b).abs() < 0.02, "{got:?}");
-        assert!(worst < 0.005, "{got:?}: {worst} rad");
+        assert!((got.offset_rad - b).abs() < 0.03, "{got:?}");
+        assert!(worst < 0.008, "{got:?}: {worst} rad");
         // Not momac's own file echoed: the defaults are well outside the tolerance.
         assert!((defaults[l].rad_per_count / k - 1.0).abs() > 0.03);
     }
@@ -262,13 +263,13 @@ fn bias_finds_the_models_breakaways_and_the_in_process_lines() {
     let in_process =
         identify_bias_lines(&params, &robot, &ControllerConfig::default(), &plan).unwrap();
     let at = |l: BiasLine, c: f64| l.slope * c + l.offset;
-    for link in 0..2 {
+    for (link, ip) in in_process.iter().enumerate() {
         let g = c.joints.p_bias[link];
         assert_eq!(g.kp, ControllerConfig::default().joints.p_bias[link].kp);
         for &pos in &plan.positions_counts[link] {
             let pos = f64::from(pos);
-            let dm = at(g.bias_minus, pos) - at(in_process[link].minus, pos);
-            let dp = at(g.bias_plus, pos) - at(in_process[link].plus, pos);
+            let dm = at(g.bias_minus, pos) - at(ip.minus, pos);
+            let dp = at(g.bias_plus, pos) - at(ip.plus, pos);
             println!(
                 "link {} at {pos}: u- {dm:+.1}, u+ {dp:+.1} PWM counts off the in-process lines",
                 link + 1

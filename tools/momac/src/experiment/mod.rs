@@ -69,7 +69,7 @@ pub(crate) struct Common {
     /// scenarios/static-1500-ahead.toml).
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
-    /// The session folder (default: sessions/<date>-<time>-experiment-<kind>).
+    /// The session folder (default: sessions/DATE-TIME-experiment-KIND).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
 }
