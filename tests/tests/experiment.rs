@@ -424,3 +424,96 @@ fn a_bad_flag_is_refused_and_ctrl_c_stops_and_cleans_up() {
     assert!(sim_log.contains("sim: ready"), "{sim_log}");
     assert!(out.session_file("samples.csv").lines().count() > 10);
 }
+
+/// `--port`: momac talks to a robot it did not start (here a sim the test runs, as a real
+/// robot would be) and has no world truth, so it asks for each angle on stdin; the test
+/// answers like the person with the protractor, reading the angle off the sim's world truth.
+/// The line comes back as the sim's robot.toml has it (the pots tolerance above).
+#[test]
+fn pots_on_a_port_asks_for_the_angles_on_stdin() {
+    use std::io::{Read, Write};
+    use std::sync::{Arc, Mutex};
+
+    let out = Out::new("pots-port");
+    let run = common::Run::new("exp-port");
+    let _sim = run.sim(&[]);
+    let watcher = run.process("test-protractor");
+    let world = watcher
+        .subscriber::<momac_types::msg::WorldTruth>()
+        .unwrap();
+    let mut child = Command::new(binary("momac"))
+        .current_dir(workspace())
+        .args(["experiment", "pots", "--positions", "2", "--port"])
+        .arg(run.port())
+        .arg("--out")
+        .arg(out.session())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = Arc::new(Mutex::new(String::new()));
+    let mut pipe = child.stderr.take().unwrap();
+    let sink = stderr.clone();
+    let reader = std::thread::spawn(move || {
+        let mut buf = [0u8; 256];
+        while let Ok(n) = pipe.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            sink.lock()
+                .unwrap()
+                .push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+    });
+    let mut stdin = child.stdin.take().unwrap();
+    let prompt = ": its angle in degrees";
+    let mut answered = 0;
+    let end = Instant::now() + Duration::from_secs(90);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < end, "{}", stderr.lock().unwrap());
+        let text = stderr.lock().unwrap().clone();
+        if text.matches(prompt).count() > answered && text.trim_end().ends_with('?') {
+            // "… link N is at rest at C counts: its angle in degrees (…)? "
+            let (before, _) = text.rsplit_once(" is at rest at").unwrap();
+            let link: usize = before[before.len() - 1..].parse::<usize>().unwrap() - 1;
+            let truth = world.latest().expect("world truth");
+            writeln!(stdin, "{:.4}", truth.joint_rad[link].to_degrees()).unwrap();
+            answered += 1;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    reader.join().unwrap();
+    let mut stdout = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut stdout)
+        .unwrap();
+    let text = stderr.lock().unwrap().clone();
+    println!("{stdout}\n{text}");
+    assert!(status.success(), "{text}");
+    assert_eq!(answered, 4, "two positions per link");
+    assert_session(&out, stdout.as_bytes());
+    assert!(!out.session().join("sim.log").exists(), "no sim of its own");
+    let shipped = out_of_workspace("config/robot.toml");
+    let lines = out.session_file("robot-pots.toml");
+    let pasted = replace_lines(&shipped, &lines, |l| {
+        ["link1 = {", "link2 = {"]
+            .into_iter()
+            .find(|k| l.starts_with(k))
+    });
+    let robot = parse_robot(&Source::from_text("pasted robot.toml", pasted)).unwrap();
+    for (l, want) in RobotConfig::default().pots().into_iter().enumerate() {
+        let got = robot.pots()[l];
+        assert!(
+            (got.rad_per_count / want.rad_per_count - 1.0).abs() < 0.01,
+            "{got:?}"
+        );
+        assert!((got.offset_rad - want.offset_rad).abs() < 0.03, "{got:?}");
+    }
+}
