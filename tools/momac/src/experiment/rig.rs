@@ -59,8 +59,6 @@ pub(crate) struct Rig {
     port: Port,
     link: Link,
     sim: Option<Sim>,
-    prefix: String,
-    iox_root: PathBuf,
     world: Option<Sub<WorldTruth>>,
     /// Kept for the signal handling it installed and as the world subscription's node
     /// (`None` only while dropping).
@@ -74,6 +72,21 @@ pub(crate) struct Rig {
     joint_range: [(u16, u16); 2],
     controller: ControllerConfig,
     stopped: bool,
+    /// Dropped last: the domain's files go once nothing uses them.
+    _domain: Domain,
+}
+
+/// The rig's own iceoryx2 domain (prefix and root): removed when dropped, on every path.
+struct Domain {
+    prefix: String,
+    root: PathBuf,
+}
+
+impl Drop for Domain {
+    fn drop(&mut self) {
+        momac_harness::remove_prefix_files(&self.prefix);
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
 }
 
 impl Rig {
@@ -81,19 +94,21 @@ impl Rig {
     /// `<session>/sim.log`) and does the handshake.
     pub(crate) fn open(common: &Common, files: &Files, session: &Path) -> Result<Self> {
         let pid = std::process::id();
-        let prefix = format!("exp{pid}_");
-        let iox_root = Path::new("/dev/shm").join(format!("momac-experiment-{pid}"));
-        std::fs::create_dir_all(&iox_root)
-            .with_context(|| format!("creating {}", iox_root.display()))?;
+        let domain = Domain {
+            prefix: format!("exp{pid}_"),
+            root: Path::new("/dev/shm").join(format!("momac-experiment-{pid}")),
+        };
+        std::fs::create_dir_all(&domain.root)
+            .with_context(|| format!("creating {}", domain.root.display()))?;
         let process = Process::start(
             ProcessOptions::new("experiment")
-                .prefix(&prefix)
-                .root(&iox_root),
+                .prefix(&domain.prefix)
+                .root(&domain.root),
         )?;
         let (sim, port_path, world) = match &common.port {
             Some(p) => (None, p.clone(), None),
             None => {
-                let sim = start_sim(common, &prefix, &iox_root, session)?;
+                let sim = start_sim(common, &domain.prefix, &domain.root, session)?;
                 let port = sim.pty_dir.join("robot.tty");
                 let world = process.subscriber::<WorldTruth>()?;
                 (Some(sim), port, Some(world))
@@ -112,8 +127,6 @@ impl Rig {
             port,
             link,
             sim,
-            prefix,
-            iox_root,
             world,
             process: Some(process),
             period_ns: files.timing.control_period().as_nanos() as u64,
@@ -130,6 +143,7 @@ impl Rig {
             joint_range: joint_range(files),
             controller: files.controller.clone(),
             stopped: false,
+            _domain: domain,
         };
         rig.handshake()?;
         Ok(rig)
@@ -468,12 +482,11 @@ impl Drop for Rig {
         if let Err(e) = self.stop() {
             eprintln!("experiment: stopping the robot: {e:#}");
         }
-        // The sim and our own node first: their shared memory goes with them.
+        // The sim and our own node before the domain's files (the `_domain` field, dropped
+        // after this).
         drop(self.sim.take());
         self.world = None;
         drop(self.process.take());
-        momac_harness::remove_prefix_files(&self.prefix);
-        let _ = std::fs::remove_dir_all(&self.iox_root);
     }
 }
 
