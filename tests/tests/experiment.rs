@@ -368,7 +368,7 @@ fn step_figures_match_the_body_and_a_hot_integral_overshoots() {
 }
 
 /// A step outside the end stops is refused before anything moves (exit 2, naming the flag);
-/// Ctrl-C stops the robot, ends the sim and leaves no shared memory or pty behind (exit 1),
+/// a momac without a sim beside it says how to get one; Ctrl-C stops the robot, ends the sim and leaves no shared memory or pty behind (exit 1),
 /// and the telemetry up to then is written.
 #[test]
 fn a_bad_flag_is_refused_and_ctrl_c_stops_and_cleans_up() {
@@ -376,6 +376,26 @@ fn a_bad_flag_is_refused_and_ctrl_c_stops_and_cleans_up() {
     let o = experiment(&out, &["step", "--from", "1000"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--from 1000 is outside link 1's"));
+
+    // A momac with no sim beside it says so (and that --port is the other way).
+    let alone = out.0.join("bin");
+    std::fs::create_dir_all(&alone).unwrap();
+    let exe = alone.join("momac");
+    if std::fs::hard_link(binary("momac"), &exe).is_err() {
+        std::fs::copy(binary("momac"), &exe).unwrap();
+    }
+    let o = Command::new(&exe)
+        .current_dir(workspace())
+        .args(["experiment", "step", "--out"])
+        .arg(out.0.join("no-sim"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no `sim` binary next to") && err.contains("--port"),
+        "{err}"
+    );
 
     let log = out.0.join("stderr");
     let mut child = Command::new(binary("momac"))
