@@ -360,10 +360,12 @@ fn at(line: BiasLine, counts: f64) -> f64 {
 struct SimTruth {
     robot: RobotConfig,
     physics: momac_sim::body::BodyParams,
+    /// The plan as the sim's body saw it (the other link's true angle).
+    plan: IdentificationPlan,
     in_process: [IdentifiedLines; 2],
 }
 
-fn sim_truth(args: &Args, plan: &IdentificationPlan) -> Result<Option<SimTruth>> {
+fn sim_truth(args: &Args, files: &Files, plan: &IdentificationPlan) -> Result<Option<SimTruth>> {
     if args.common.port.is_some() {
         return Ok(None);
     }
@@ -371,11 +373,22 @@ fn sim_truth(args: &Args, plan: &IdentificationPlan) -> Result<Option<SimTruth>>
     let robot = momac_types::config::load_robot(dir.join("robot.toml"))?;
     let controller = momac_types::config::load_controller(dir.join("controller.toml"))?;
     let physics = momac_sim::body::load_physics(dir.join("physics.toml"))?;
-    let in_process = identify_bias_lines(&physics, &robot, &controller, plan)
+    // The other link was held at the reading momac's pot line gives the plan's angle; its
+    // true angle is what the sim's line makes of that reading (the same unless --sim-config
+    // gave the sim other pots).
+    let mut sim_plan = plan.clone();
+    for l in 0..2 {
+        let o = 1 - l;
+        if let Some(c) = files.robot.pots()[o].counts(plan.other_link_rad[l]) {
+            sim_plan.other_link_rad[l] = robot.pots()[o].angle_rad(f64::from(c));
+        }
+    }
+    let in_process = identify_bias_lines(&physics, &robot, &controller, &sim_plan)
         .context("the in-process identification on the sim's files")?;
     Ok(Some(SimTruth {
         robot,
         physics,
+        plan: sim_plan,
         in_process,
     }))
 }
@@ -391,10 +404,10 @@ fn report(
     let gains = [lines[0].gains(kp[0]), lines[1].gains(kp[1])];
     let toml_lines = p_bias_lines(&gains);
     check_p_bias_lines(&files.controller_text, &toml_lines)?;
-    let truth = sim_truth(args, plan)?;
+    let truth = sim_truth(args, files, plan)?;
     let predicted = |link: usize, counts: u16| {
         truth.as_ref().map(|t| {
-            let mut joint_rad = [plan.other_link_rad[link]; 2];
+            let mut joint_rad = [t.plan.other_link_rad[link]; 2];
             joint_rad[link] = t.robot.pots()[link].angle_rad(f64::from(counts));
             predicted_breakaway(&t.physics, &t.robot, link, joint_rad)
         })
