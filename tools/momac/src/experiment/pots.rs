@@ -114,18 +114,9 @@ impl Angles {
                      zero: link 1 level, link 2 in line with link 1)? ",
                     link + 1
                 );
-                let Some(line) = lines.next() else {
-                    bail!("no angle given for link {} at {counts:.1} counts", link + 1);
-                };
-                let (place, text) = line?;
-                let text = text.split('#').next().unwrap_or("").trim().to_owned();
-                match text.parse::<f64>() {
-                    Ok(deg) if deg.is_finite() && deg.abs() <= 360.0 => {
-                        eprintln!("{deg}");
-                        Ok(deg.to_radians())
-                    }
-                    _ => bail!("{place}: {text:?} is not an angle in degrees (-360..=360)"),
-                }
+                let deg = typed_angle(lines.next(), link, counts)?;
+                eprintln!("{deg}");
+                Ok(deg.to_radians())
             }
         }
     }
@@ -140,6 +131,20 @@ impl Args {
             bail!("--angles-file is for a real robot (--port): the sim's angles are known");
         }
         Ok(())
+    }
+}
+
+/// The angle of one typed (or filed) line, degrees: `(where, text)` as [`Angles`] reads them,
+/// `#` starting a comment.
+fn typed_angle(line: Option<Result<(String, String)>>, link: usize, counts: f64) -> Result<f64> {
+    let Some(line) = line else {
+        bail!("no angle given for link {} at {counts:.1} counts", link + 1);
+    };
+    let (place, text) = line?;
+    let text = text.split('#').next().unwrap_or("").trim().to_owned();
+    match text.parse::<f64>() {
+        Ok(deg) if deg.is_finite() && deg.abs() <= 360.0 => Ok(deg),
+        _ => bail!("{place}: {text:?} is not an angle in degrees (-360..=360)"),
     }
 }
 
@@ -369,6 +374,23 @@ fn span(points: &[Point], link: usize) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn typed_angles_are_degrees_with_comments_and_bad_ones_name_their_line() {
+        let line = |t: &str| Some(Ok(("angles.txt:3".to_owned(), t.to_owned())));
+        assert_eq!(
+            typed_angle(line(" -12.5  # link 1, first"), 0, 300.0).unwrap(),
+            -12.5
+        );
+        let err = typed_angle(line("twelve"), 0, 300.0)
+            .unwrap_err()
+            .to_string();
+        assert!(err.starts_with("angles.txt:3: \"twelve\""), "{err}");
+        assert!(typed_angle(line("400"), 0, 300.0).is_err());
+        assert!(typed_angle(line("NaN"), 0, 300.0).is_err());
+        let err = typed_angle(None, 1, 512.0).unwrap_err().to_string();
+        assert_eq!(err, "no angle given for link 2 at 512.0 counts");
+    }
 
     #[test]
     fn the_pots_lines_replace_robot_tomls_and_validate() {
