@@ -206,10 +206,11 @@ fn out_of_workspace(path: &str) -> String {
     std::fs::read_to_string(workspace().join(path)).unwrap()
 }
 
-/// Tolerance of the bias check: every breakaway found within −2..=+15 PWM counts of the
+/// Tolerance of the bias check: every breakaway found within −2..=+20 PWM counts of the
 /// body model's (`predicted_breakaway`, in the duty's direction: a ramp finds it late, the
 /// duty rising while the link covers the fraction of a count the reading needs, from wherever
-/// in its count it rests; identify.rs in process is −1..=+8 from a count's centre), and both
+/// in its count it rests — slowest where the breakaway duty is small, link 2 near 625 counts;
+/// identify.rs in process is −1..=+8 from a count's centre), and both
 /// lines within 15 PWM counts of identify.rs's in-process lines on the same plan at its
 /// positions.
 #[test]
@@ -237,7 +238,7 @@ fn bias_finds_the_models_breakaways_and_the_in_process_lines() {
         let predicted = if f[2] == "up" { up } else { um };
         let late = (effort - predicted) * effort.signum();
         assert!(
-            (-2.0..=15.0).contains(&late),
+            (-2.0..=20.0).contains(&late),
             "link {} at {position}: {effort} vs the model's {predicted:.1}",
             link + 1
         );
