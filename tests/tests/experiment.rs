@@ -501,6 +501,9 @@ fn pots_on_a_port_asks_for_the_angles_on_stdin() {
             // "… link N is at rest at C counts: its angle in degrees (…)? "
             let (before, _) = text.rsplit_once(" is at rest at").unwrap();
             let link: usize = before[before.len() - 1..].parse::<usize>().unwrap() - 1;
+            // The person takes a while to read the protractor: longer than the robot's
+            // 250 ms watchdog, which momac keeps fed meanwhile.
+            std::thread::sleep(Duration::from_millis(600));
             let truth = world.latest().expect("world truth");
             writeln!(stdin, "{:.4}", truth.joint_rad[link].to_degrees()).unwrap();
             answered += 1;

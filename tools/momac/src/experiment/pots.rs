@@ -6,6 +6,7 @@
 
 use std::io::BufRead;
 use std::path::PathBuf;
+use std::sync::mpsc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -52,12 +53,18 @@ struct Point {
     angle_rad: f64,
 }
 
+/// One typed (or filed) line: where it came from, and its text.
+type Line = Result<(String, String)>;
+
 /// Where the known angles come from.
 enum Angles {
     /// World truth (sim).
     Truth,
-    /// Typed by the person measuring the arm, or read from a file, in degrees.
-    Typed(Box<dyn Iterator<Item = Result<(String, String)>>>),
+    /// Typed by the person measuring the arm, or read from a file, in degrees. Lines arrive
+    /// through a channel (stdin is read on a thread of its own): while the person measures,
+    /// the experiment keeps commanding the robot, or its 250 ms watchdog would end the
+    /// session.
+    Typed(mpsc::Receiver<Line>),
 }
 
 impl Angles {
@@ -65,33 +72,38 @@ impl Angles {
         if world {
             return Ok(Self::Truth);
         }
-        let lines: Box<dyn Iterator<Item = Result<(String, String)>>> = match &args.angles_file {
+        let (tx, rx) = mpsc::channel::<Line>();
+        match &args.angles_file {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("reading {}", path.display()))?;
                 let name = path.display().to_string();
-                let rows: Vec<_> = text
-                    .lines()
-                    .enumerate()
-                    .map(|(i, l)| (format!("{name}:{}", i + 1), l.to_owned()))
-                    .filter(|(_, l)| {
-                        let l = l.split('#').next().unwrap_or("").trim();
-                        !l.is_empty()
-                    })
-                    .map(Ok)
-                    .collect();
-                Box::new(rows.into_iter())
+                for (i, l) in text.lines().enumerate() {
+                    if !l.split('#').next().unwrap_or("").trim().is_empty() {
+                        // The receiver is ours, alive: a send cannot fail here.
+                        let _ = tx.send(Ok((format!("{name}:{}", i + 1), l.to_owned())));
+                    }
+                }
             }
-            None => Box::new(std::io::stdin().lock().lines().enumerate().map(|(i, l)| {
-                l.map(|l| (format!("stdin line {}", i + 1), l))
-                    .context("reading the angle from stdin")
-            })),
-        };
-        Ok(Self::Typed(lines))
+            None => {
+                // Ends with stdin (EOF: no more angles) or with momac.
+                std::thread::spawn(move || {
+                    for (i, l) in std::io::stdin().lock().lines().enumerate() {
+                        let line = l
+                            .map(|l| (format!("stdin line {}", i + 1), l))
+                            .context("reading the angle from stdin");
+                        if tx.send(line).is_err() {
+                            break;
+                        }
+                    }
+                });
+            }
+        }
+        Ok(Self::Typed(rx))
     }
 
     /// The angle of `link` at rest at `counts`, rad.
-    fn at(&mut self, rig: &Rig, link: usize, counts: f64, from: usize) -> Result<f64> {
+    fn at(&mut self, rig: &mut Rig, link: usize, counts: f64, from: usize) -> Result<f64> {
         match self {
             Self::Truth => {
                 let s = &rig.samples()[from..];
@@ -114,7 +126,15 @@ impl Angles {
                      zero: link 1 level, link 2 in line with link 1)? ",
                     link + 1
                 );
-                let deg = typed_angle(lines.next(), link, counts)?;
+                let line = loop {
+                    match lines.try_recv() {
+                        Ok(l) => break Some(l),
+                        Err(mpsc::TryRecvError::Disconnected) => break None,
+                        // The link held where it is, the robot's watchdog fed.
+                        Err(mpsc::TryRecvError::Empty) => rig.run_for(Duration::from_millis(50))?,
+                    }
+                };
+                let deg = typed_angle(line, link, counts)?;
                 eprintln!("{deg}");
                 Ok(deg.to_radians())
             }
@@ -136,7 +156,7 @@ impl Args {
 
 /// The angle of one typed (or filed) line, degrees: `(where, text)` as [`Angles`] reads them,
 /// `#` starting a comment.
-fn typed_angle(line: Option<Result<(String, String)>>, link: usize, counts: f64) -> Result<f64> {
+fn typed_angle(line: Option<Line>, link: usize, counts: f64) -> Result<f64> {
     let Some(line) = line else {
         bail!("no angle given for link {} at {counts:.1} counts", link + 1);
     };
