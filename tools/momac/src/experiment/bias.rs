@@ -60,12 +60,24 @@ pub(crate) struct Args {
     /// The coarse ramp's step, PWM counts a frame (1: no coarse ramp, one from zero).
     #[arg(long, default_value_t = 8, value_name = "COUNTS")]
     coarse_step: i16,
+    /// The largest duty a ramp applies, PWM counts (default: robot.toml's pwm_limit); a
+    /// position where it does not move the link is reported as stalled.
+    #[arg(long, value_name = "COUNTS")]
+    max_duty: Option<i16>,
 }
 
 impl Args {
     pub(crate) fn check(&self, files: &Files) -> Result<()> {
         if !(1..=64).contains(&self.coarse_step) {
             bail!("--coarse-step must be 1..=64 PWM counts");
+        }
+        if let Some(d) = self.max_duty
+            && !(1..=files.robot.pwm_limit()).contains(&d)
+        {
+            bail!(
+                "--max-duty must be 1..={} PWM counts (robot.toml's pwm_limit)",
+                files.robot.pwm_limit()
+            );
         }
         if self.positions == 1 {
             bail!("--positions must be 0 (all) or at least 2 (a line needs two)");
@@ -148,7 +160,7 @@ fn sweep(
     rig.set_links_pi()?;
     let pots = files.robot.pots();
     let mut out: [LinkRamps; 2] = Default::default();
-    let limit = files.robot.pwm_limit();
+    let limit = args.max_duty.unwrap_or(files.robot.pwm_limit());
     for link in 0..2 {
         let other = 1 - link;
         let mut refs = [0u16; 2];
@@ -163,7 +175,7 @@ fn sweep(
                     match ramp(rig, plan, link, refs, direction, 0, args.coarse_step, limit)? {
                         Ramp::Moved(s) => start = fine_start(s.effort_counts),
                         other => {
-                            record(&mut out[link], c, other);
+                            record(&mut out[link], link, c, other, direction * limit);
                             continue;
                         }
                     }
@@ -191,7 +203,7 @@ fn sweep(
                         ),
                     );
                 }
-                record(&mut out[link], c, r);
+                record(&mut out[link], link, c, r, direction * limit);
             }
         }
     }
@@ -199,20 +211,27 @@ fn sweep(
     Ok(out)
 }
 
-fn record(r: &mut LinkRamps, position: u16, ramp: Ramp) {
+/// Files a ramp's outcome; `last_duty` is where a stalled ramp gave up.
+fn record(r: &mut LinkRamps, link: usize, position: u16, ramp: Ramp, last_duty: i16) {
     match ramp {
         Ramp::Moved(s) => r.samples.push(s),
         Ramp::Stalled => {
             progress(
                 "bias",
-                &format!("at {position} counts: the PWM limit did not move it"),
+                &format!(
+                    "link {} at {position} counts: {last_duty} PWM (the limit) did not move it",
+                    link + 1
+                ),
             );
             r.stalled.push(position);
         }
         Ramp::Unheld => {
             progress(
                 "bias",
-                &format!("at {position} counts: it moved at zero duty"),
+                &format!(
+                    "link {} at {position} counts: it moved at zero duty",
+                    link + 1
+                ),
             );
             r.unheld.push(position);
         }
