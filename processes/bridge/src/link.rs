@@ -419,7 +419,11 @@ impl Link {
     /// `now_ns` for the watchdog. Queued only when the link is up and the operator does not
     /// hold the robot; returns whether it was.
     pub fn command_counts(&mut self, cmd: momac_protocol::Command, now_ns: u64) -> bool {
-        if self.state != LinkState::Up || self.hold.is_some() {
+        if self.hold.is_some() {
+            self.counters.commands_held += 1;
+            return false;
+        }
+        if self.state != LinkState::Up {
             self.counters.commands_dropped += 1;
             return false;
         }
