@@ -134,6 +134,7 @@ pub mod identify;
 mod params;
 mod platform;
 mod sensing;
+pub mod step_response;
 mod stick;
 
 #[cfg(test)]

@@ -2,7 +2,8 @@
 //! the experiment's choosing. A link is brought to `--from` by its PI, switched to the law
 //! under test, held there, then its reference steps to `--to`; a wheel (both wheels get the
 //! reference, so the platform drives straight) steps its velocity reference. The figures are
-//! [`step_metrics`]'s: rise 10–90 %, overshoot, settling into a band, steady-state error.
+//! [`step_metrics`]'s — the body's own step tests' — rise 10–90 %, overshoot, settling into
+//! a band, steady-state error.
 //!
 //! On the sim a link's step is also run in process on the body built from the sim's files
 //! (the body tests' `link_step`: at rest at `from`, the other link where the experiment held
@@ -17,10 +18,10 @@ use momac_sim::body::{Body, BodyStart};
 use momac_types::geometry::Pose2;
 use momac_types::msg::JointLaw;
 
-use super::fit::{StepMetrics, step_metrics};
 use super::output::{self, Mark, Panel, Series};
 use super::rig::Rig;
 use super::{Common, Files, finish, progress, session_dir};
+use momac_sim::body::step_response::{StepMetrics, step_metrics};
 
 /// Settled at the start: within this many counts, still …
 const AT_REST_BAND_COUNTS: i32 = 2;

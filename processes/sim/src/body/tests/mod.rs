@@ -13,6 +13,7 @@ use momac_types::geometry::Pose2;
 use momac_types::msg::JointLaw;
 use momac_types::msg::telemetry::node;
 
+use super::step_response::step_metrics;
 use super::{Body, BodyParams, BodyStart};
 
 /// A body with the shipped parameters at rest at joint angles `q`.
@@ -73,30 +74,26 @@ pub struct Response {
 }
 
 pub fn response(trace: &[Sample], from: i16, to: i16, band: i32) -> Response {
-    let span = f64::from(to - from);
-    let frac = |s: &Sample| f64::from(s.measured - from) / span;
-    let t10 = trace.iter().find(|s| frac(s) >= 0.1).map(|s| s.t_s);
-    let t90 = trace.iter().find(|s| frac(s) >= 0.9).map(|s| s.t_s);
+    // Rise, overshoot and settling as `momac experiment step` measures them.
     let t0 = trace.first().map_or(0.0, |s| s.t_s - 0.001);
-    let overshoot = trace
+    let pts: Vec<(f64, f64)> = trace
         .iter()
-        .map(|s| (f64::from(s.measured - to) * span.signum()).max(0.0))
-        .fold(0.0, f64::max);
+        .map(|s| (s.t_s, f64::from(s.measured)))
+        .collect();
+    let m = step_metrics(
+        &pts,
+        t0,
+        f64::from(from),
+        f64::from(to),
+        Some(f64::from(band)),
+    )
+    .expect("a step to measure");
     let last = trace.last().unwrap();
-    let outside = trace
-        .iter()
-        .rev()
-        .find(|s| (i32::from(to) - i32::from(s.measured)).abs() > band);
-    let settle_s = match outside {
-        None => Some(0.0),
-        Some(s) if (s.t_s - last.t_s).abs() < 1e-9 => None,
-        Some(s) => Some(s.t_s - t0),
-    };
     Response {
-        rise_s: t10.zip(t90).map(|(a, b)| b - a),
-        overshoot_counts: overshoot,
+        rise_s: m.rise_s,
+        overshoot_counts: m.overshoot_counts,
         final_error_counts: i32::from(to) - i32::from(last.measured),
-        settle_s,
+        settle_s: m.settle_s,
         peak_effort: trace.iter().map(|s| s.effort.abs()).max().unwrap_or(0),
     }
 }
