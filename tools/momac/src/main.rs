@@ -6,6 +6,8 @@
 //!   rate, its confidence interval and the failures' reasons;
 //! - `momac doctor [LAUNCH_FILE]`: checks what a run needs on this machine and says what to
 //!   fix, one line each (exit 0 only when all pass);
+//! - `momac experiment pots|bias|step`: the thesis's tuning experiments through the serial
+//!   line, against the sim or the robot, with the config lines they identify;
 //! - `momac jog`: drives the robot from the keyboard in place of control (a dead man stops the
 //!   wheels 300 ms after the last key);
 //! - `momac recover`: makes recordings a crash cut short whole again;
@@ -34,6 +36,7 @@ mod calibrate;
 mod campaign;
 mod doctor;
 mod domain;
+mod experiment;
 mod jog;
 mod operator;
 mod recover;
@@ -91,6 +94,10 @@ enum Command {
     /// o/c: fingers; space: stop): nothing moves until a key, the wheels stop 300 ms after the
     /// last one.
     Jog(jog::Args),
+    /// The thesis's tuning experiments against the sim (default) or the robot (--port):
+    /// `pots` (Table 6.1), `bias` (fig 7.17–7.18), `step` (fig 6.3–6.5); each writes a
+    /// session folder with its data, table, plot and the config lines it identified.
+    Experiment(experiment::Args),
 }
 
 fn main() -> ExitCode {
@@ -108,6 +115,7 @@ fn main() -> ExitCode {
         Command::Snapshot(args) => snapshot::run(&args),
         Command::Topic(args) => topic::run(&args),
         Command::Jog(args) => jog::run(&args),
+        Command::Experiment(args) => experiment::run(&args),
     };
     momac_harness::exit("momac", outcome)
 }
