@@ -546,4 +546,42 @@ mod tests {
         let hd = shm_budget_bytes(1280, 960, 8);
         assert!(hd > 3 * vga && hd < 4 * vga, "{hd} vs {vga}");
     }
+
+    /// Two image sequences stand in for the cameras (OpenCV's image backend): the size they
+    /// deliver is checked against the configured one, as a camera's would be.
+    #[cfg(feature = "opencv")]
+    #[test]
+    fn cameras_open_at_the_configured_size_or_say_what_they_deliver() {
+        use momac_capture::camera::{CameraConfig, Device, Pacing};
+        let dir = std::env::temp_dir().join(format!("momac-doctor-cams-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        for side in ["left", "right"] {
+            for k in 0..3 {
+                let mut pgm = b"P5\n64 48\n255\n".to_vec();
+                pgm.extend((0..64 * 48).map(|i| ((i + k) % 200) as u8));
+                std::fs::write(dir.join(format!("{side}_{k:04}.pgm")), pgm).unwrap();
+            }
+        }
+        let config = |w, h| CameraConfig {
+            left: Device::ImageSequence(dir.join("left_%04d.pgm").display().to_string()),
+            right: Device::ImageSequence(dir.join("right_%04d.pgm").display().to_string()),
+            width_px: w,
+            height_px: h,
+            rate_hz: 30.0,
+            pacing: Pacing::AsFastAsPossible,
+        };
+        match check_cameras(config(64, 48)).verdict {
+            Verdict::Pass(d) => assert!(d.contains("a frame from each"), "{d}"),
+            Verdict::Fail(d) => panic!("{d}"),
+        }
+        match check_cameras(config(80, 60)).verdict {
+            Verdict::Fail(d) => {
+                eprintln!("{d}");
+                assert!(d.contains("80x60"), "{d}");
+            }
+            Verdict::Pass(d) => panic!("a 64x48 sequence passed as 80x60: {d}"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
