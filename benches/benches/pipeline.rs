@@ -15,7 +15,9 @@
 //! - **the recorder** with `--compression none` and `lz4` (zstd is the first run);
 //! - **max rate**: the first run's recording replayed (`capture --source replay:… --rate max`:
 //!   the next frame goes out when segment has answered the last and the recorder's writer has
-//!   taken in all but its subscription's buffer), recorder on and off, pinned and not.
+//!   taken in all but its subscription's buffer), recorder on and off, pinned and not;
+//! - **as shipped**: `launch/sim.toml` unchanged (the live view and the recorder on, its
+//!   pinning and priorities), what `cargo run --release` gives a new user, 12 s.
 //!
 //! It writes two result files, `pipeline.json` and `recorder.json` (`momac_benches::results`).
 //!
@@ -45,8 +47,9 @@ const STAGES: [(&str, &str); 6] = [
 ];
 
 /// The processes whose CPU the tables show, in launch order.
-const PROCESSES: [&str; 7] = [
+const PROCESSES: [&str; 8] = [
     "recorder",
+    "live",
     "sim",
     "bridge",
     "segment",
@@ -83,7 +86,9 @@ fn build() -> Result<PathBuf> {
         cmd.arg("--release");
     }
     for p in PROCESSES {
-        cmd.args(["-p", p, "--bin", p]);
+        // Each process binary is its package's name, but the live view's (`momac-live`).
+        let package = if p == "live" { "momac-live" } else { p };
+        cmd.args(["-p", package, "--bin", p]);
     }
     cmd.args(["-p", "momac-launch", "--bin", "launch"]);
     let status = cmd.status().context("running cargo build")?;
@@ -119,6 +124,9 @@ struct Variant {
     on_estimate: bool,
     /// Run length (sim source; a replay ends when the recording does).
     duration_s: u32,
+    /// `launch/sim.toml` as shipped — what `cargo run --release` runs — instead of a file of
+    /// the bench's own (the other fields only label it).
+    shipped: bool,
 }
 
 /// What one run gave.
@@ -192,6 +200,16 @@ impl RunResult {
     }
 }
 
+/// A new run's iceoryx2 prefix. Short: the iceoryx2 event sockets' paths (root + prefix +
+/// name) must fit sun_path.
+fn run_prefix() -> String {
+    format!(
+        "mb{}_{}_",
+        std::process::id(),
+        RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+    )
+}
+
 fn launch_file(v: &Variant, dir: &Path, timing: &Path) -> String {
     let port = dir.join("robot.tty");
     let cpu = |core: u32| {
@@ -201,12 +219,7 @@ fn launch_file(v: &Variant, dir: &Path, timing: &Path) -> String {
             String::new()
         }
     };
-    // Short: the iceoryx2 event sockets' paths (root + prefix + name) must fit sun_path.
-    let prefix = format!(
-        "mb{}_{}_",
-        std::process::id(),
-        RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
-    );
+    let prefix = run_prefix();
     let duration_s = match v.source {
         Source::Sim => v.duration_s,
         Source::ReplayMax(_) => 120,
@@ -298,12 +311,24 @@ fn run(bin: &Path, root: &Path, v: &Variant) -> Result<RunResult> {
         base
     };
     std::fs::write(&timing, text)?;
-    let file = dir.join(format!("{}.toml", v.name));
-    std::fs::write(&file, launch_file(v, &dir, &timing))?;
+    let mut launch = Command::new(bin.join("launch"));
+    if v.shipped {
+        // Only what keeps runs apart: its own prefix, root and session folder, and the
+        // run's length.
+        launch
+            .arg(workspace().join("launch/sim.toml"))
+            .args(["--duration", &v.duration_s.to_string(), "--iox-prefix"])
+            .arg(run_prefix())
+            .arg("--session-dir")
+            .arg(dir.join("sessions"));
+    } else {
+        let file = dir.join(format!("{}.toml", v.name));
+        std::fs::write(&file, launch_file(v, &dir, &timing))?;
+        launch.arg(&file);
+    }
     eprintln!("pipeline: {} ({})", v.label, v.name);
-    let status = Command::new(bin.join("launch"))
+    let status = launch
         .current_dir(workspace())
-        .arg(&file)
         .args(["--no-status", "--no-build", "--iox-root"])
         .arg(dir.join("iox"))
         .env("RUST_LOG", "warn")
@@ -726,15 +751,29 @@ fn variants(test_mode: bool) -> Vec<Variant> {
         recorder,
         on_estimate,
         duration_s: d,
+        shipped: false,
     };
-    if test_mode {
-        return vec![sim(
-            "pin_rec",
-            "pinned, recorder zstd",
+    let shipped = Variant {
+        shipped: true,
+        ..sim(
+            "shipped",
+            "as shipped: launch/sim.toml (live view and recorder zstd on)",
             true,
             Some("zstd"),
             false,
-        )];
+        )
+    };
+    if test_mode {
+        return vec![
+            sim(
+                "pin_rec",
+                "pinned, recorder zstd",
+                true,
+                Some("zstd"),
+                false,
+            ),
+            shipped,
+        ];
     }
     // The first run's recording is what the max-rate runs replay: long enough that the
     // replay's CPU time (10 ms clock ticks) and tail percentiles mean something.
@@ -774,6 +813,7 @@ fn variants(test_mode: bool) -> Vec<Variant> {
             false,
         ),
         sim("rec_lz4", "pinned, recorder lz4", true, Some("lz4"), false),
+        shipped,
     ]
 }
 
@@ -786,6 +826,7 @@ fn replays(source: &Path, test_mode: bool) -> Vec<Variant> {
         recorder,
         on_estimate: false,
         duration_s: 0,
+        shipped: false,
     };
     if test_mode {
         return vec![replay(
@@ -858,6 +899,7 @@ fn measure(bin: &Path, root: &Path, test_mode: bool) -> Result<()> {
             .collect()
     };
     let fps30 = pick(&["pin_rec", "pin", "unpin_rec", "unpin", "pin_on_estimate"]);
+    let shipped = pick(&["shipped"]);
     let max: Vec<&RunResult> = max_runs.iter().collect();
     let mut tables = vec![
         summary_table(
@@ -884,6 +926,15 @@ fn measure(bin: &Path, root: &Path, test_mode: bool) -> Result<()> {
             "over the span of the replayed frames (capture's figure includes its indexing pass over the whole recording before the first frame: one more decompression of every chunk)",
         ),
     ];
+    tables.push(summary_table(
+        "as shipped: `cargo run --release` (launch/sim.toml unchanged, its first seconds): end to end, throughput, losses",
+        &shipped,
+    ));
+    tables.push(cpu_table(
+        "as shipped: CPU per process",
+        &shipped,
+        "over its life",
+    ));
     if let (Some(period), Some(on_estimate)) = (by_name.get("pin"), by_name.get("pin_on_estimate"))
     {
         tables.push(budget_table(period, on_estimate));
