@@ -27,9 +27,9 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use anyhow::{Context, Result, bail, ensure};
+use momac_benches::launch_run::{Report, build_binaries, run_launch, run_prefix, workspace};
 use momac_benches::results::{self, Results, Table, share_of, thesis_row};
 use momac_recording_file::Session;
 use momac_types::display::{ms_2dp, ms_2dp_or_dash};
@@ -58,46 +58,8 @@ const PROCESSES: [&str; 8] = [
     "capture",
 ];
 
-/// Runs started so far: each gets its own iceoryx2 prefix.
-static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-
 /// Bytes of one stereo pair at 640×480 mono8: what the recorder's MB/s is compared with.
 const PAIR_BYTES: f64 = 2.0 * 640.0 * 480.0;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// Builds launch and the process binaries in this bench's own profile (release under
-/// `cargo bench`, debug under `cargo test --benches`); returns their folder.
-fn build() -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("bench path")?;
-    let profile_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .context("target/<profile>")?;
-    let target_dir = profile_dir.parent().context("target dir")?;
-    let release = profile_dir.file_name().is_some_and(|n| n == "release");
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.current_dir(workspace())
-        .args(["build", "--quiet"])
-        .env("CARGO_TARGET_DIR", target_dir);
-    if release {
-        cmd.arg("--release");
-    }
-    for p in PROCESSES {
-        // Each process binary is its package's name, but the live view's (`momac-live`).
-        let package = if p == "live" { "momac-live" } else { p };
-        cmd.args(["-p", package, "--bin", p]);
-    }
-    cmd.args(["-p", "momac-launch", "--bin", "launch"]);
-    let status = cmd.status().context("running cargo build")?;
-    ensure!(
-        status.success(),
-        "cargo build of the process binaries failed"
-    );
-    Ok(profile_dir.to_path_buf())
-}
 
 /// Where the frames come from.
 #[derive(Clone)]
@@ -132,53 +94,25 @@ struct Variant {
 /// What one run gave.
 struct RunResult {
     variant: Variant,
-    report: Value,
+    report: Report,
     session: PathBuf,
 }
 
 impl RunResult {
     fn latency(&self, tag: &str) -> Option<&Value> {
-        ["stages", "end_to_end"]
-            .iter()
-            .filter_map(|g| self.report[*g].as_array())
-            .flatten()
-            .find(|r| r["tag"] == tag)
+        self.report.latency(tag)
     }
 
     fn usage(&self, process: &str) -> Option<&Value> {
-        self.report["run"]["processes"]
-            .as_array()
-            .or_else(|| self.report["processes"].as_array())?
-            .iter()
-            .find(|p| p["name"] == process)
-            .map(|p| &p["usage"])
+        self.report.usage(process)
     }
 
     fn count(&self, process: &str, field: &str) -> Option<u64> {
-        self.usage(process)?[field].as_u64()
+        self.report.count(process, field)
     }
 
-    /// Capture's frame interval (its loop period): count and mean, ns.
-    fn frame_interval(&self) -> Option<(u64, f64)> {
-        let row = self.report["loop_periods"]
-            .as_array()?
-            .iter()
-            .find(|r| r["tag"] == "capture.period")?;
-        Some((row["count"].as_u64()?, row["mean_ns"].as_f64()?))
-    }
-
-    /// Frames per second the capture sustained: 1 / its mean frame interval.
     fn fps(&self) -> Option<f64> {
-        let (_, mean_ns) = self.frame_interval()?;
-        (mean_ns > 0.0).then(|| 1e9 / mean_ns)
-    }
-
-    /// The wall time the frames took (first to last frame): what a replay's CPU share is
-    /// measured over (the processes are idle, at ~0 CPU, before the first frame and after the
-    /// last).
-    fn frame_span_s(&self) -> Option<f64> {
-        let (count, mean_ns) = self.frame_interval()?;
-        Some(count as f64 * mean_ns / 1e9).filter(|s| *s > 0.0)
+        self.report.fps()
     }
 
     /// CPU of `process` in % of one core: over its life for a sim run, over the frames'
@@ -187,7 +121,9 @@ impl RunResult {
         let u = self.usage(process)?;
         match self.variant.source {
             Source::Sim => u["cpu_percent"].as_f64(),
-            Source::ReplayMax(_) => Some(100.0 * u["cpu_s"].as_f64()? / self.frame_span_s()?),
+            Source::ReplayMax(_) => {
+                Some(100.0 * u["cpu_s"].as_f64()? / self.report.frame_span_s()?)
+            }
         }
     }
 
@@ -198,16 +134,6 @@ impl RunResult {
             .filter_map(|p| self.count(p, "dropped"))
             .sum()
     }
-}
-
-/// A new run's iceoryx2 prefix. Short: the iceoryx2 event sockets' paths (root + prefix +
-/// name) must fit sun_path.
-fn run_prefix() -> String {
-    format!(
-        "mb{}_{}_",
-        std::process::id(),
-        RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
-    )
 }
 
 fn launch_file(v: &Variant, dir: &Path, timing: &Path) -> String {
@@ -311,47 +237,22 @@ fn run(bin: &Path, root: &Path, v: &Variant) -> Result<RunResult> {
         base
     };
     std::fs::write(&timing, text)?;
-    let mut launch = Command::new(bin.join("launch"));
+    let mut args: Vec<std::ffi::OsString> = Vec::new();
     if v.shipped {
         // Only what keeps runs apart: its own prefix, root and session folder, and the
         // run's length.
-        launch
-            .arg(workspace().join("launch/sim.toml"))
-            .args(["--duration", &v.duration_s.to_string(), "--iox-prefix"])
-            .arg(run_prefix())
-            .arg("--session-dir")
-            .arg(dir.join("sessions"));
+        args.push(workspace().join("launch/sim.toml").into());
+        args.extend(["--duration".into(), v.duration_s.to_string().into()]);
+        args.extend(["--iox-prefix".into(), run_prefix().into()]);
+        args.extend(["--session-dir".into(), dir.join("sessions").into()]);
     } else {
         let file = dir.join(format!("{}.toml", v.name));
         std::fs::write(&file, launch_file(v, &dir, &timing))?;
-        launch.arg(&file);
+        args.push(file.into());
     }
     eprintln!("pipeline: {} ({})", v.label, v.name);
-    let status = launch
-        .current_dir(workspace())
-        .args(["--no-status", "--no-build", "--iox-root"])
-        .arg(dir.join("iox"))
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::null())
-        .status()
-        .context("running launch")?;
-    let session = std::fs::read_dir(dir.join("sessions"))
-        .context("no session folder")?
-        .flatten()
-        .next()
-        .context("no session")?
-        .path();
-    ensure!(
-        status.success(),
-        "{}: launch failed ({status}); logs in {}",
-        v.name,
-        session.join("logs").display()
-    );
-    let path = session.join("report.json");
-    let report: Value = serde_json::from_str(
-        &std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?,
-    )
-    .with_context(|| format!("{}: not JSON", path.display()))?;
+    let (report, session) =
+        run_launch(bin, &args, &dir.join("iox"), &dir.join("sessions")).with_context(|| v.name)?;
     Ok(RunResult {
         variant: v.clone(),
         report,
@@ -861,7 +762,7 @@ fn replays(source: &Path, test_mode: bool) -> Vec<Variant> {
 
 fn main() -> Result<()> {
     let test_mode = results::test_mode();
-    let bin = build()?;
+    let bin = build_binaries(&PROCESSES)?;
     // Short (`/tmp/mbp-<pid>/<run>/iox` is iceoryx2's root): see the prefix in `launch_file`.
     let root = std::env::temp_dir().join(format!("mbp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);

@@ -68,6 +68,14 @@ const BENCHES: &[Bench] = &[
         )],
         opencv: false,
     },
+    Bench {
+        target: "scaling",
+        results: &[(
+            "scaling",
+            "7. How cost grows with the work: image size × frame rate",
+        )],
+        opencv: false,
+    },
 ];
 
 /// The sections in page order (they run in [`BENCHES`] order).
@@ -79,6 +87,7 @@ const PAGE_ORDER: &[&str] = &[
     "recorder",
     "recorder_codecs",
     "triangulate",
+    "scaling",
 ];
 
 /// Whether the `opencv` feature can be built here: OpenCV 4 found by pkg-config and a
@@ -186,6 +195,9 @@ fn markdown(results: &[(String, serde_json::Value)], run_notes: &[String]) -> Re
     };
     for (title, r) in results {
         md += &format!("\n## {title}\n");
+        if let Some(plot) = r["plot"].as_str() {
+            md += &format!("\n![{title}]({plot})\n");
+        }
         let test_mode = r["test_mode"].as_bool().unwrap_or(false);
         for t in r["tables"].as_array().into_iter().flatten() {
             let table = t["title"].as_str().unwrap_or("");
@@ -279,8 +291,22 @@ fn main() -> Result<()> {
             let text = std::fs::read_to_string(&path).with_context(|| {
                 format!("{} wrote no results ({})", bench.target, path.display())
             })?;
-            let value: serde_json::Value = serde_json::from_str(&text)
+            let mut value: serde_json::Value = serde_json::from_str(&text)
                 .with_context(|| format!("{}: not valid JSON", path.display()))?;
+            // A bench's plot (`<name>.svg` beside its tables) goes to docs/benchmarks/, and
+            // the page shows it above the tables.
+            let svg = dir.join(format!("{name}.svg"));
+            if svg.is_file() {
+                let rel = format!("docs/benchmarks/{name}.svg");
+                let dest = out_file.parent().unwrap_or(Path::new(".")).join(&rel);
+                if let Some(parent) = dest.parent() {
+                    std::fs::create_dir_all(parent)
+                        .with_context(|| format!("creating {}", parent.display()))?;
+                }
+                std::fs::copy(&svg, &dest)
+                    .with_context(|| format!("copying {} to {}", svg.display(), dest.display()))?;
+                value["plot"] = serde_json::Value::String(rel);
+            }
             results.insert(*name, ((*title).to_owned(), value));
         }
     }

@@ -19,7 +19,7 @@
 //! ```
 
 mod analysis;
-mod chart;
+pub mod chart;
 mod figures;
 mod html;
 mod load;

@@ -7,7 +7,7 @@ use plotters::prelude::*;
 
 /// How a series is drawn.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum Mark {
+pub enum Mark {
     /// A solid line.
     Line,
     /// A dashed line (the thesis's "-- reference").
@@ -28,7 +28,7 @@ pub(crate) enum Mark {
 
 /// One series of a panel.
 #[derive(Debug, Clone)]
-pub(crate) struct Series {
+pub struct Series {
     /// Legend text.
     pub label: String,
     /// How it is drawn.
@@ -97,7 +97,7 @@ impl LegendAt {
 
 /// One chart: axes, series, legend.
 #[derive(Debug, Clone)]
-pub(crate) struct Panel {
+pub struct Panel {
     /// A caption above the chart (for panels of a multi-panel figure).
     pub title: Option<String>,
     /// X axis name with unit.
@@ -146,7 +146,7 @@ impl Panel {
 }
 
 /// Colours that stay apart for the colour-blind and on paper (Okabe–Ito).
-pub(crate) mod palette {
+pub mod palette {
     use plotters::style::RGBColor;
     /// Blue.
     pub const BLUE: RGBColor = RGBColor(0, 114, 178);
@@ -174,7 +174,7 @@ const DESC_SIZE: f64 = 19.0;
 const LABEL_SIZE: f64 = 17.0;
 
 /// Draws `panels` in a grid of `cols` columns into one SVG of `size` pixels.
-pub(crate) fn render(panels: &[Panel], cols: usize, size: (u32, u32)) -> Result<String, String> {
+pub fn render(panels: &[Panel], cols: usize, size: (u32, u32)) -> Result<String, String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();

@@ -1,0 +1,517 @@
+//! How cost grows with the work: momac's pipeline at 320×240, 640×480, 1280×720 and
+//! 1920×1080, at 30, 60, 120 and 240 stereo frames/s.
+//!
+//! For each size, the simulated rig is scaled to it (focal lengths and principal point times
+//! `width / 640`, the height cropped about the middle, so the scene is the same and only the
+//! pixels grow), 3 s of the default scenario are rendered and recorded at 30 fps (sim and
+//! capture only), and that recording is replayed, looped, at 1×, 2×, 4× and 8× its rate
+//! (`capture --source replay:… --rate K --loop --stamps replay`) through segment, triangulate
+//! and control (`--trigger estimate`) with sim and bridge, pinned as `launch/sim.toml` pins.
+//! A recorder keeps only `/control/command`, whose traces give capture instant → command
+//! published for every command (e2e at control, the figure the peers' runtimes are compared
+//! on; the first second left out). CPU per stereo pair per stage is the difference of two
+//! runs' CPU time (4 s and 10 s) over the difference of their frames, so start-up drops out.
+//! Beside each size, the floor: the time to read a stereo pair of that size once (a byte sum
+//! over both images, median of many), measured in the same run.
+//!
+//! Writes `scaling.json` (the table) and `scaling.svg` (the plot) in the results folder.
+//! `cargo bench -p momac-benches --bench scaling` (about 8 minutes); `cargo test -p
+//! momac-benches --benches` runs one size at two rates, shortly, to check that it works.
+
+use std::collections::BTreeMap;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use momac_benches::launch_run::{Report, build_binaries, run_launch, run_prefix, workspace};
+use momac_benches::results::{self, Results, Table, percentile, share_of};
+use momac_offline::report::chart::{Mark, Panel, Series, palette, render};
+use momac_recording_file::Session;
+use momac_recording_schema::json::ActuatorCommandJson;
+use momac_types::thesis::VISION_PERIOD_NS;
+
+/// The image sizes, px.
+const SIZES: [(u32, u32); 4] = [(320, 240), (640, 480), (1280, 720), (1920, 1080)];
+/// The replay rates, stereo frames/s (multiples of the recorded 30).
+const RATES_HZ: [u32; 4] = [30, 60, 120, 240];
+/// The recording's own rate (timing.toml's frame rate).
+const RECORDED_HZ: u32 = 30;
+/// The stages whose CPU per pair is tabled and plotted.
+const STAGES: [&str; 4] = ["capture", "segment", "triangulate", "control"];
+/// Every process a run builds.
+const PROCESSES: [&str; 7] = [
+    "recorder",
+    "sim",
+    "bridge",
+    "capture",
+    "segment",
+    "triangulate",
+    "control",
+];
+const SCENARIO: &str = "config/scenarios/static-1500-ahead.toml";
+
+/// `config/rig.toml` scaled to `width × height`: the same cameras with `width / 640` times the
+/// pixels, cropped to `height` about the middle.
+fn scaled_rig(text: &str, width: u32, height: u32) -> Result<String> {
+    let s = f64::from(width) / 640.0;
+    let crop_v = (480.0 * s - f64::from(height)) / 2.0;
+    let pair = |line: &str| -> Result<(f64, f64)> {
+        let inside = line
+            .split_once('[')
+            .and_then(|(_, r)| r.split_once(']'))
+            .map(|(v, _)| v)
+            .with_context(|| format!("rig.toml: no [a, b] in {line:?}"))?;
+        let mut it = inside.split(',').map(|v| v.trim().parse::<f64>());
+        match (it.next(), it.next()) {
+            (Some(Ok(a)), Some(Ok(b))) => Ok((a, b)),
+            _ => bail!("rig.toml: not two numbers in {line:?}"),
+        }
+    };
+    let mut out = String::new();
+    for line in text.lines() {
+        let key = line.split('=').next().unwrap_or_default().trim();
+        let new = match key {
+            "width_px" => format!("width_px = {width}"),
+            "height_px" => format!("height_px = {height}"),
+            "fc_px" => {
+                let (fx, fy) = pair(line)?;
+                format!("fc_px = [{:.5}, {:.5}]", fx * s, fy * s)
+            }
+            "cc_px" => {
+                let (cx, cy) = pair(line)?;
+                format!("cc_px = [{:.5}, {:.5}]", cx * s, cy * s - crop_v)
+            }
+            _ => line.to_owned(),
+        };
+        out.push_str(&new);
+        out.push('\n');
+    }
+    Ok(out)
+}
+
+/// The workspace's `config/` files in `dir`, with the rig scaled to `width × height`.
+fn config_for(dir: &Path, width: u32, height: u32) -> Result<PathBuf> {
+    let config = dir.join("config");
+    std::fs::create_dir_all(&config)?;
+    for e in std::fs::read_dir(workspace().join("config"))?.flatten() {
+        if e.path().is_file() {
+            std::fs::copy(e.path(), config.join(e.file_name()))?;
+        }
+    }
+    let rig = std::fs::read_to_string(config.join("rig.toml"))?;
+    std::fs::write(config.join("rig.toml"), scaled_rig(&rig, width, height)?)?;
+    Ok(config)
+}
+
+fn process(name: &str, args: &[String], cpu: u32, extra: &str) -> String {
+    let args = args
+        .iter()
+        .map(|a| format!("{a:?}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!(
+        "\n[[process]]\nname = \"{name}\"\nbinary = \"{name}\"\nargs = [{args}]\ncpu = {cpu}\n{extra}"
+    )
+}
+
+fn header(name: &str, dir: &Path, config: &Path, duration_s: u32) -> String {
+    format!(
+        "[run]\nname = \"{name}\"\nsession_dir = \"{}\"\niox_prefix = \"{}\"\nheartbeat_period_ms = 250\nend_on_done = false\nduration_s = {duration_s}\n\n[defaults]\nconfig = \"{}\"\nrestart = \"never\"\n",
+        dir.join("sessions").display(),
+        run_prefix(),
+        config.display()
+    )
+}
+
+fn strings(a: &[&str]) -> Vec<String> {
+    a.iter().map(|s| (*s).to_owned()).collect()
+}
+
+/// Runs the launch file `text` in `dir`.
+fn run(bin: &Path, dir: &Path, text: &str) -> Result<(Report, PathBuf)> {
+    std::fs::create_dir_all(dir)?;
+    let file = dir.join("run.toml");
+    std::fs::write(&file, text)?;
+    run_launch(
+        bin,
+        &[OsString::from(&file)],
+        &dir.join("iox"),
+        &dir.join("sessions"),
+    )
+    .with_context(|| format!("{}", dir.display()))
+}
+
+/// Renders and records `seconds` of the default scenario at this size (sim and capture).
+fn record(bin: &Path, dir: &Path, config: &Path, seconds: u32) -> Result<PathBuf> {
+    let port = dir.join("robot.tty").display().to_string();
+    let mut text = header("record", dir, config, seconds);
+    text += &process(
+        "recorder",
+        &strings(&[
+            "--topics",
+            "/camera/left/image,/camera/right/image,/stereo/frame",
+        ]),
+        1,
+        "",
+    );
+    text += &process(
+        "sim",
+        &strings(&["--port", &port, "--scenario", SCENARIO]),
+        1,
+        "",
+    );
+    text += &process(
+        "capture",
+        &strings(&["--source", "sim", "--scenario", SCENARIO]),
+        1,
+        "",
+    );
+    let (_, session) = run(bin, dir, &text)?;
+    Ok(session.join("recording"))
+}
+
+/// One size at one rate.
+struct Point {
+    size: (u32, u32),
+    rate_hz: u32,
+    fps: Option<f64>,
+    frames: u64,
+    /// Capture instant → command published, ns, sorted.
+    e2e_ns: Vec<u64>,
+    /// CPU time per stereo pair sent, ns, per stage.
+    cpu_per_pair_ns: BTreeMap<&'static str, f64>,
+    /// The stereo pair read once, ns.
+    floor_ns: f64,
+}
+
+/// Commands from the first frames are left out of e2e.
+const WARM_UP_NS: u64 = 1_000_000_000;
+
+/// Capture instant → command published for every command of the recording in `dir` after
+/// the first [`WARM_UP_NS`] of frames.
+fn command_e2e(dir: &Path) -> Result<Vec<u64>> {
+    let mut out = Vec::new();
+    let mut first_capture_ns = None;
+    let mut bad = 0usize;
+    Session::open(dir)?.for_each_message(|m| {
+        if m.topic == momac_recording_schema::topics::COMMAND.name {
+            match serde_json::from_slice::<ActuatorCommandJson>(m.data) {
+                Ok(c) => {
+                    let (capture, control) = (c.trace.stamps.capture_ns, c.trace.stamps.control_ns);
+                    let first = *first_capture_ns.get_or_insert(capture);
+                    // The first second is the pipeline warming up (caches, the first
+                    // allocations), not its steady state.
+                    if capture >= first + WARM_UP_NS && control >= capture {
+                        out.push(control - capture);
+                    }
+                }
+                Err(_) => bad += 1,
+            }
+        }
+        Ok(())
+    })?;
+    if bad > 0 {
+        bail!(
+            "{}: {bad} /control/command records do not read back",
+            dir.display()
+        );
+    }
+    out.sort_unstable();
+    Ok(out)
+}
+
+/// Replays `recording` at `rate_hz` for `seconds` through the pipeline.
+fn replay_once(
+    bin: &Path,
+    dir: &Path,
+    config: &Path,
+    recording: &Path,
+    rate_hz: u32,
+    seconds: u32,
+) -> Result<(Report, PathBuf)> {
+    let port = dir.join("robot.tty").display().to_string();
+    let factor = (rate_hz / RECORDED_HZ).to_string();
+    let source = format!("replay:{}", recording.display());
+    let mut text = header("replay", dir, config, seconds);
+    text += &process(
+        "recorder",
+        &strings(&["--topics", "/control/command", "--compression", "none"]),
+        1,
+        "",
+    );
+    text += &process(
+        "sim",
+        &strings(&["--port", &port, "--scenario", SCENARIO]),
+        1,
+        "",
+    );
+    text += &process("bridge", &strings(&["--port", &port]), 0, "priority = 80\n");
+    text += &process("segment", &[], 0, "");
+    text += &process("triangulate", &[], 0, "");
+    text += &process(
+        "control",
+        &strings(&["--trigger", "estimate"]),
+        0,
+        "priority = 70\n",
+    );
+    // Capture last: every stage is subscribed before the first frame.
+    text += &process(
+        "capture",
+        &strings(&[
+            "--source", &source, "--rate", &factor, "--loop", "--frames", "all", "--stamps",
+            "replay",
+        ]),
+        1,
+        "",
+    );
+    run(bin, dir, &text)
+}
+
+/// The run lengths each point is measured at: CPU per pair is the difference of the two
+/// runs' CPU time over the difference of their frames, so what a process spends once (start
+/// up, the replay's indexing pass, shutdown) drops out.
+struct Lengths {
+    short_s: u32,
+    long_s: u32,
+}
+
+/// One size at one rate: two replays of `recording`, `lengths` apart.
+fn replay(
+    bin: &Path,
+    dir: &Path,
+    config: &Path,
+    recording: &Path,
+    (size, rate_hz): ((u32, u32), u32),
+    lengths: &Lengths,
+    floor_ns: f64,
+) -> Result<Point> {
+    eprintln!("scaling: {}x{} at {rate_hz} fps", size.0, size.1);
+    let (short, _) = replay_once(
+        bin,
+        &dir.join("short"),
+        config,
+        recording,
+        rate_hz,
+        lengths.short_s,
+    )?;
+    let (long, session) = replay_once(
+        bin,
+        &dir.join("long"),
+        config,
+        recording,
+        rate_hz,
+        lengths.long_s,
+    )?;
+    let frames = |r: &Report| r.count("capture", "messages_published").unwrap_or(0);
+    let extra_frames = frames(&long).saturating_sub(frames(&short));
+    let cpu_per_pair_ns = STAGES
+        .iter()
+        .filter_map(|p| {
+            let cpu = |r: &Report| r.usage(p)?["cpu_s"].as_f64();
+            let extra_s = cpu(&long)? - cpu(&short)?;
+            (extra_frames > 0).then(|| (*p, extra_s.max(0.0) / extra_frames as f64 * 1e9))
+        })
+        .collect();
+    Ok(Point {
+        size,
+        rate_hz,
+        fps: long.fps(),
+        frames: frames(&long),
+        e2e_ns: command_e2e(&session.join("recording"))?,
+        cpu_per_pair_ns,
+        floor_ns,
+    })
+}
+
+/// The time to read a `width × height` stereo pair once: a byte sum over both images, the
+/// median of many, ns.
+fn read_floor_ns(width: u32, height: u32) -> f64 {
+    let pair = vec![1u8; 2 * width as usize * height as usize];
+    let mut times: Vec<f64> = (0..41)
+        .map(|_| {
+            let t = Instant::now();
+            let sum: u64 = std::hint::black_box(&pair)
+                .chunks(8)
+                .map(|c| c.iter().map(|&b| u64::from(b)).sum::<u64>())
+                .sum();
+            std::hint::black_box(sum);
+            t.elapsed().as_nanos() as f64
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+fn us(ns: f64) -> String {
+    format!("{:.0}", ns / 1e3)
+}
+
+fn table(points: &[Point]) -> Table {
+    let mut columns = strings(&[
+        "size",
+        "rate asked, fps",
+        "fps sustained",
+        "frames",
+        "e2e p50 ms",
+        "e2e p99 ms",
+    ]);
+    columns.extend(STAGES.iter().map(|s| format!("{s} CPU µs / pair")));
+    columns.push("floor: one read of the pair, µs".into());
+    columns.push("segment / floor".into());
+    columns.push("e2e p99 / 180 ms".into());
+    let rows = points
+        .iter()
+        .map(|p| {
+            let mut row = vec![
+                format!("{}×{}", p.size.0, p.size.1),
+                p.rate_hz.to_string(),
+                p.fps.map_or("–".into(), |f| format!("{f:.1}")),
+                p.frames.to_string(),
+                format!("{:.2}", percentile(&p.e2e_ns, 0.5) as f64 / 1e6),
+                format!("{:.2}", percentile(&p.e2e_ns, 0.99) as f64 / 1e6),
+            ];
+            row.extend(
+                STAGES
+                    .iter()
+                    .map(|s| p.cpu_per_pair_ns.get(s).map_or("–".into(), |ns| us(*ns))),
+            );
+            row.push(format!("{:.0}", p.floor_ns / 1e3));
+            row.push(
+                p.cpu_per_pair_ns
+                    .get("segment")
+                    .map_or("–".into(), |ns| format!("{:.1}×", ns / p.floor_ns)),
+            );
+            row.push(share_of(
+                percentile(&p.e2e_ns, 0.99) as f64,
+                VISION_PERIOD_NS,
+            ));
+            row
+        })
+        .collect();
+    Table {
+        title: "how cost grows with the work: image size × frame rate".into(),
+        columns,
+        rows,
+        notes: vec![
+            "each row: the size's 3 s recording (sim and capture at 30 fps, the rig scaled to the size) replayed looped at the rate through segment, triangulate and control (--trigger estimate) with sim and bridge, pinned as launch/sim.toml; e2e: capture instant → command published (control's stamp), every command, from the recorded /control/command traces".into(),
+            "CPU µs / pair: the difference of two runs' CPU time (user + system, 4 s and 10 s of replay; what a process spends once drops out) ÷ the difference of the stereo pairs capture sent (capture's includes decompressing the recording); e2e leaves out the first second of frames; floor: one read of both images (a byte sum), median of 41, in this process".into(),
+            "ratio: e2e p99 against the thesis's vision period (180 ms)".into(),
+        ],
+    }
+}
+
+/// The plot: CPU per pair of each stage against the pixels of a pair at 30 fps, with the
+/// floor; e2e p99 against the rate, one line per size.
+fn plot(points: &[Point]) -> Result<String> {
+    let at30: Vec<&Point> = points.iter().filter(|p| p.rate_hz == 30).collect();
+    let mpx = |p: &Point| 2.0 * f64::from(p.size.0) * f64::from(p.size.1) / 1e6;
+    let colours = [palette::BLUE, palette::RED, palette::GREEN, palette::ORANGE];
+    let mut cpu = Panel::new("megapixels per stereo pair", "CPU per pair, µs (at 30 fps)");
+    cpu.title = Some("cost per stereo pair against its size".into());
+    cpu.y_from_zero = true;
+    for (s, colour) in STAGES.iter().zip(colours) {
+        let pts = at30
+            .iter()
+            .filter_map(|p| Some((mpx(p), p.cpu_per_pair_ns.get(s)? / 1e3)))
+            .collect();
+        cpu = cpu.with(Series::new(*s, Mark::Line, colour, pts));
+    }
+    let floor = at30.iter().map(|p| (mpx(p), p.floor_ns / 1e3)).collect();
+    cpu = cpu.with(Series::new(
+        "floor: one read of the pair",
+        Mark::Dashed,
+        palette::INK,
+        floor,
+    ));
+    let mut e2e = Panel::new("frames per second asked", "e2e p99, ms (capture → command)");
+    e2e.title = Some("end to end against the rate".into());
+    e2e.y_from_zero = true;
+    for (size, colour) in SIZES.iter().zip(colours) {
+        let pts = points
+            .iter()
+            .filter(|p| p.size == *size)
+            .map(|p| {
+                (
+                    f64::from(p.rate_hz),
+                    percentile(&p.e2e_ns, 0.99) as f64 / 1e6,
+                )
+            })
+            .collect();
+        e2e = e2e.with(Series::new(
+            format!("{}×{}", size.0, size.1),
+            Mark::Line,
+            colour,
+            pts,
+        ));
+    }
+    render(&[cpu, e2e], 2, (1400, 560)).map_err(|e| anyhow::anyhow!("the plot: {e}"))
+}
+
+fn main() -> Result<()> {
+    let test_mode = results::test_mode();
+    let bin = build_binaries(&PROCESSES)?;
+    let root = std::env::temp_dir().join(format!("mbs-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root)?;
+    let (sizes, rates, record_s, lengths): (&[(u32, u32)], &[u32], u32, Lengths) = if test_mode {
+        (
+            &SIZES[..1],
+            &RATES_HZ[..2],
+            2,
+            Lengths {
+                short_s: 2,
+                long_s: 3,
+            },
+        )
+    } else {
+        (
+            &SIZES,
+            &RATES_HZ,
+            3,
+            Lengths {
+                short_s: 4,
+                long_s: 10,
+            },
+        )
+    };
+    let outcome = (|| -> Result<()> {
+        let mut points = Vec::new();
+        for &(w, h) in sizes {
+            let dir = root.join(format!("{w}x{h}"));
+            let config = config_for(&dir, w, h)?;
+            let recording = record(&bin, &dir.join("record"), &config, record_s)?;
+            let floor_ns = read_floor_ns(w, h);
+            for &rate in rates {
+                points.push(replay(
+                    &bin,
+                    &dir.join(format!("{rate}fps")),
+                    &config,
+                    &recording,
+                    ((w, h), rate),
+                    &lengths,
+                    floor_ns,
+                )?);
+            }
+        }
+        if points.iter().any(|p| p.e2e_ns.is_empty()) {
+            bail!("a run recorded no command with a capture instant");
+        }
+        let svg = plot(&points)?;
+        let path = results::write(&Results {
+            benchmark: "scaling".into(),
+            test_mode,
+            tables: vec![table(&points)],
+        })?;
+        let svg_path = path.with_file_name("scaling.svg");
+        std::fs::write(&svg_path, svg).with_context(|| format!("{}", svg_path.display()))?;
+        eprintln!("scaling: plot {}", svg_path.display());
+        Ok(())
+    })();
+    if outcome.is_ok() {
+        let _ = std::fs::remove_dir_all(&root);
+    } else {
+        eprintln!("scaling: sessions kept in {}", root.display());
+    }
+    outcome
+}
