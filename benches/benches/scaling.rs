@@ -110,8 +110,10 @@ fn process(name: &str, args: &[String], cpu: u32, extra: &str) -> String {
         .map(|a| format!("{a:?}"))
         .collect::<Vec<_>>()
         .join(", ");
+    // Required: a process that fails ends the run as a failure, so no row is measured
+    // without it.
     format!(
-        "\n[[process]]\nname = \"{name}\"\nbinary = \"{name}\"\nargs = [{args}]\ncpu = {cpu}\n{extra}"
+        "\n[[process]]\nname = \"{name}\"\nbinary = \"{name}\"\nargs = [{args}]\ncpu = {cpu}\nrequired = true\n{extra}"
     )
 }
 

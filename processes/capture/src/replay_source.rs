@@ -663,7 +663,6 @@ impl StereoSource for ReplaySource {
     fn needs(&self) -> SourceNeeds {
         SourceNeeds {
             consumer_progress: self.options.rate == Rate::Max,
-            payload_beyond_default: true,
             ..SourceNeeds::default()
         }
     }

@@ -141,9 +141,6 @@ pub struct SourceNeeds {
     /// [`StereoSource::progress`], and whether each has a publisher, through
     /// [`StereoSource::consumer_present`] (a replay paced by its frame consumers).
     pub consumer_progress: bool,
-    /// A frame service sized to this source's payload even beyond the default capacity (a
-    /// recording's frames may be larger than any configured camera's).
-    pub payload_beyond_default: bool,
 }
 
 /// A producer of stereo frames (lifecycle: construct = validate, [`start`] = open

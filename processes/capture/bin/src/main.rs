@@ -225,11 +225,10 @@ fn run(opts: ProcessOptions, mut source: Box<dyn StereoSource>) -> Result<()> {
     let process = Process::start(opts)?;
     let geometry: FrameGeometry = source.geometry();
     let needs = source.needs();
-    let frames = if needs.payload_beyond_default {
-        process.frame_publisher_with_max(geometry.payload_len().max(FRAME_MAX_PAYLOAD_BYTES))?
-    } else {
-        process.frame_publisher()?
-    };
+    // Sized to the source's frames (a camera or a rig beyond 640×480, a recording of one),
+    // and never below the default, whose ring every consumer's budget counts on.
+    let frames =
+        process.frame_publisher_with_max(geometry.payload_len().max(FRAME_MAX_PAYLOAD_BYTES))?;
     let truth = needs
         .world_truth
         .then(|| process.subscriber::<WorldTruth>())
