@@ -33,7 +33,12 @@ nodes:
   - id: triangulate
     path: target/release/triangulate
     inputs:
-      blobs: segment/blobs
+      # Every pair, in order (the velocity filter needs each measurement): lossless. With
+      # the default drop_oldest, dora lost about 1 % of the small messages at max rate here.
+      blobs:
+        source: segment/blobs
+        queue_size: 10
+        queue_policy: backpressure
     outputs:
       - estimate
     restart_policy: on-failure
@@ -41,7 +46,11 @@ nodes:
   - id: control
     path: target/release/control
     inputs:
-      estimate: triangulate/estimate
+      # The newest estimate wins, as momac's control takes the latest.
+      estimate:
+        source: triangulate/estimate
+        queue_size: 1
+        queue_policy: drop_oldest
     outputs:
       - command
     restart_policy: on-failure
@@ -51,5 +60,7 @@ nodes:
     inputs:
       command:
         source: control/command
+        # The measurement: every command.
         queue_size: 100
+        queue_policy: backpressure
     restart_policy: on-failure

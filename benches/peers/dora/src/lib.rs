@@ -149,16 +149,29 @@ pub struct SourceReport {
     pub first_send_ms: f64,
 }
 
-/// What segment did, written when it stops.
+/// What a stage node received, written when it stops (`<node>.json`).
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct SegmentReport {
-    /// Frames received.
-    pub frames_received: u64,
-    /// Frames never received: gaps in the sequence numbers (dora dropped them at segment's
-    /// input, whose queue holds one frame: the newest wins, as in momac's segment).
-    pub frames_skipped: u64,
-    /// Frames the segmenter refused.
+pub struct StageReport {
+    /// Messages received.
+    pub received: u64,
+    /// Frames never received: gaps in the frame sequence numbers of its input (dora dropped
+    /// them at this node's input, or upstream dropped or refused them).
+    pub skipped: u64,
+    /// Messages the stage refused.
     pub errors: u64,
+    #[serde(skip)]
+    last_seq: Option<u64>,
+}
+
+impl StageReport {
+    /// A message of frame `frame_seq` arrived.
+    pub fn observe(&mut self, frame_seq: u64) {
+        self.received += 1;
+        if let Some(last) = self.last_seq {
+            self.skipped += frame_seq.saturating_sub(last + 1);
+        }
+        self.last_seq = Some(self.last_seq.map_or(frame_seq, |l| l.max(frame_seq)));
+    }
 }
 
 /// What the sink measured, written when it stops.
@@ -257,6 +270,15 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gaps_in_the_frame_numbers_count_as_skipped() {
+        let mut r = StageReport::default();
+        for seq in [1, 2, 5, 6, 6, 9] {
+            r.observe(seq);
+        }
+        assert_eq!((r.received, r.skipped), (6, 4));
+    }
 
     #[test]
     fn rates_parse_and_print() {

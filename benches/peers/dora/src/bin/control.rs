@@ -12,13 +12,14 @@ use dora_node_api::dora_core::config::DataId;
 use dora_node_api::{DoraNode, Event};
 use momac_control::Controller;
 use momac_control::prediction::extrapolate;
-use momac_dora_peer::{input_message, load_config, monotonic_ns, send_message};
+use momac_dora_peer::{StageReport, input_message, load_config, monotonic_ns, send_message};
 use momac_types::msg::{Stage, TargetEstimate};
 
 fn main() -> Result<()> {
     let cfg = load_config()?;
     let mut controller = Controller::new(&cfg.robot, &cfg.rig, &cfg.controller);
     let max_extrapolation = cfg.controller.prediction.max_extrapolation();
+    let mut report = StageReport::default();
     let (mut node, mut events) = DoraNode::init_from_env()?;
     let output = DataId::from("command".to_owned());
     while let Some(event) = events.recv() {
@@ -28,11 +29,12 @@ fn main() -> Result<()> {
             _ => continue,
         };
         let estimate: TargetEstimate = input_message(&data)?;
+        report.observe(estimate.trace.frame_seq);
         let now_ns = monotonic_ns();
         let predicted = extrapolate(&estimate, &cfg.rig, now_ns, max_extrapolation);
         let mut command = controller.step(now_ns, Some(&predicted));
         command.trace.stamp(Stage::Control, monotonic_ns());
         send_message(&mut node, &output, &command)?;
     }
-    Ok(())
+    momac_dora_peer::write_report("control", &report)
 }

@@ -28,7 +28,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
-use momac_dora_peer::{Rate, SegmentReport, SinkReport, SinkTimeline, SourceReport, monotonic_ns};
+use momac_dora_peer::{Rate, SinkReport, SinkTimeline, SourceReport, StageReport, monotonic_ns};
 use serde::Serialize;
 use serde_json::json;
 
@@ -394,7 +394,20 @@ fn measure(args: &Args, dora: &Dora, dataflow: &Path) -> Result<String> {
         read_fault(f, &t);
     }
     let source: SourceReport = read_json(&dora.out.join("source.json")).unwrap_or_default();
-    let segment: SegmentReport = read_json(&dora.out.join("segment.json")).unwrap_or_default();
+    // Where frames went missing: gaps in the frame numbers each node's input saw.
+    let skipped: BTreeMap<&str, u64> = [
+        ("segment", "segment"),
+        ("triangulate", "triangulate"),
+        ("control", "control"),
+        ("sink", "sink-input"),
+    ]
+    .into_iter()
+    .map(|(node, file)| {
+        let r: StageReport = read_json(&dora.out.join(format!("{file}.json"))).unwrap_or_default();
+        (node, r.skipped)
+    })
+    .collect();
+    let segment: StageReport = read_json(&dora.out.join("segment.json")).unwrap_or_default();
     let sink = dora.sink().unwrap_or_default();
     let startup_ms = sink.first_command_ns.saturating_sub(t_start) as f64 / 1e6;
     let line = json!({
@@ -409,7 +422,7 @@ fn measure(args: &Args, dora: &Dora, dataflow: &Path) -> Result<String> {
         // still in flight when the run stopped are not losses.
         "dropped": sink.last_frame_seq.saturating_sub(sink.frames_with_command),
         "in_flight_at_stop": source.frames_emitted.saturating_sub(sink.last_frame_seq),
-        "dropped_at_segment_input": segment.frames_skipped,
+        "frames_missing_at_input": skipped,
         "segment_errors": segment.errors,
         "commands": sink.commands,
         "e2e_us": sink.e2e_us,

@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use dora_node_api::dora_core::config::DataId;
 use dora_node_api::{DoraNode, Event};
 use momac_dora_peer::{
-    SegmentReport, input_bytes, load_config, monotonic_ns, send_message, split_frame,
+    StageReport, input_bytes, load_config, monotonic_ns, send_message, split_frame,
 };
 use momac_segment::StereoSegmenter;
 use momac_triangulate::Triangulate;
@@ -22,8 +22,7 @@ fn main() -> Result<()> {
         .context("segment: rig.toml / controller.toml")?;
     let seg_cfg = cfg.controller.segment;
     let mut segmenter: Option<StereoSegmenter> = None;
-    let mut report = SegmentReport::default();
-    let mut last_seq: Option<u64> = None;
+    let mut report = StageReport::default();
 
     let (mut node, mut events) = DoraNode::init_from_env()?;
     let output = DataId::from("blobs".to_owned());
@@ -35,11 +34,7 @@ fn main() -> Result<()> {
         };
         let (header, payload) = split_frame(input_bytes(&data)?)?;
         let seq = header.sequence();
-        report.frames_received += 1;
-        if let Some(last) = last_seq {
-            report.frames_skipped += seq.saturating_sub(last + 1);
-        }
-        last_seq = Some(seq);
+        report.observe(seq);
         if segmenter.is_none() {
             segmenter = Some(
                 StereoSegmenter::configured(&seg_cfg, &header)

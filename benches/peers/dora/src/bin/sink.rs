@@ -6,7 +6,9 @@
 use anyhow::Result;
 use dora_node_api::{DoraNode, Event};
 use hdrhistogram::Histogram;
-use momac_dora_peer::{Percentiles, SinkReport, SinkTimeline, input_message, monotonic_ns};
+use momac_dora_peer::{
+    Percentiles, SinkReport, SinkTimeline, StageReport, input_message, monotonic_ns,
+};
 use momac_types::msg::{ActuatorCommand, FirstOfFrame, Stage};
 
 fn main() -> Result<()> {
@@ -21,6 +23,7 @@ fn main() -> Result<()> {
     let mut first = FirstOfFrame::default();
     let mut report = SinkReport::default();
     let mut timeline = SinkTimeline::default();
+    let mut stage = StageReport::default();
     let (_node, mut events) = DoraNode::init_from_env()?;
     while let Some(event) = events.recv() {
         let data = match event {
@@ -29,6 +32,7 @@ fn main() -> Result<()> {
             _ => continue,
         };
         let command: ActuatorCommand = input_message(&data)?;
+        stage.observe(command.trace.frame_seq);
         let now = monotonic_ns();
         if report.commands == 0 {
             report.first_command_ns = now;
@@ -68,5 +72,6 @@ fn main() -> Result<()> {
     report.e2e_us = Percentiles::of_ns(&e2e);
     report.hops_us = hops.each_ref().map(Percentiles::of_ns);
     momac_dora_peer::write_report("sink-timeline", &timeline)?;
+    momac_dora_peer::write_report("sink-input", &stage)?;
     momac_dora_peer::write_report("sink", &report)
 }

@@ -6,7 +6,7 @@
 use anyhow::{Context, Result};
 use dora_node_api::dora_core::config::DataId;
 use dora_node_api::{DoraNode, Event};
-use momac_dora_peer::{input_message, load_config, monotonic_ns, send_message};
+use momac_dora_peer::{StageReport, input_message, load_config, monotonic_ns, send_message};
 use momac_triangulate::Triangulate;
 use momac_types::msg::{BlobPair, Stage};
 
@@ -14,6 +14,7 @@ fn main() -> Result<()> {
     let cfg = load_config()?;
     let mut stage = Triangulate::new(cfg.rig.clone(), &cfg.controller, cfg.robot.mount())
         .context("triangulate: rig.toml / controller.toml")?;
+    let mut report = StageReport::default();
     let (mut node, mut events) = DoraNode::init_from_env()?;
     let output = DataId::from("estimate".to_owned());
     while let Some(event) = events.recv() {
@@ -23,9 +24,10 @@ fn main() -> Result<()> {
             _ => continue,
         };
         let pair: BlobPair = input_message(&data)?;
+        report.observe(pair.trace.frame_seq);
         let mut estimate = stage.step(&pair);
         estimate.trace.stamp(Stage::Triangulate, monotonic_ns());
         send_message(&mut node, &output, &estimate)?;
     }
-    Ok(())
+    momac_dora_peer::write_report("triangulate", &report)
 }
