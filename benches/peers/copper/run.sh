@@ -9,4 +9,5 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$here/target}"
 cargo build --release --quiet --manifest-path "$here/Cargo.toml" >&2
-exec "$CARGO_TARGET_DIR/release/momac-copper-peer" "$@"
+# Not exec: the peer measures its start-up from its own process start, not the build's.
+"$CARGO_TARGET_DIR/release/momac-copper-peer" "$@"
