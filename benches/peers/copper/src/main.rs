@@ -6,6 +6,7 @@
 //! ```text
 //! momac-copper-peer [--rate 30|max] [--seconds 10] [--config DIR] [--frames 64]
 //!                   [--profile lab] [--scenario FILE] [--log-dir DIR] [--keep-log]
+//!                   [--copper-log on|off]
 //! ```
 //!
 //! The run is stopped as a copper user stops one: Ctrl-C (SIGINT, raised by a timer thread
@@ -41,6 +42,19 @@ use momac_types::config::{Config, ConfigPaths};
 #[copper_runtime(config = "copperconfig.ron")]
 struct MomacCopperApp {}
 
+/// The same graph without copper's CopperList log (`--copper-log off`): a second runtime (in
+/// copper the log is compiled in), in its own module as copper's generated items require.
+mod nolog {
+    use crate::{msgs, tasks};
+    use cu29::prelude::*;
+
+    #[copper_runtime(config = "copperconfig-nolog.ron")]
+    struct MomacCopperAppNoLog {}
+
+    /// The generated application (the macro imports it into this module privately).
+    pub type App = MomacCopperAppNoLog;
+}
+
 /// The command line.
 struct Args {
     rate: Rate,
@@ -48,16 +62,18 @@ struct Args {
     spec: FrameSpec,
     log_dir: PathBuf,
     keep_log: bool,
+    /// Copper's CopperList log (`logging.enable_task_logging`): on as copper ships it.
+    copper_log: bool,
 }
 
 const USAGE: &str = "momac-copper-peer [--rate 30|max] [--seconds S] [--config DIR] \
-[--frames N] [--profile NAME] [--scenario FILE] [--log-dir DIR] [--keep-log]";
+[--frames N] [--profile NAME] [--scenario FILE] [--log-dir DIR] [--keep-log] [--copper-log on|off]";
 
 fn parse_args() -> Result<Args> {
     let default_config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config");
     let (mut rate, mut seconds) = (Rate::Hz(30.0), 10.0);
     let (mut config, mut frames, mut profile, mut scenario) = (default_config, None, None, None);
-    let (mut log_dir, mut keep_log) = (std::env::temp_dir(), false);
+    let (mut log_dir, mut keep_log, mut copper_log) = (std::env::temp_dir(), false, true);
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         if flag == "--keep-log" {
@@ -93,6 +109,13 @@ fn parse_args() -> Result<Args> {
             "--profile" => profile = Some(value),
             "--scenario" => scenario = Some(PathBuf::from(value)),
             "--log-dir" => log_dir = value.into(),
+            "--copper-log" => {
+                copper_log = match value.as_str() {
+                    "on" => true,
+                    "off" => false,
+                    _ => bail!("--copper-log {value}: `on` or `off`"),
+                }
+            }
             _ => bail!("unknown flag {flag} ({USAGE})"),
         }
     }
@@ -117,14 +140,16 @@ fn parse_args() -> Result<Args> {
         spec,
         log_dir,
         keep_log,
+        copper_log,
     })
 }
 
-/// copperconfig.ron with the rate asked: copper's own loop limiter at `HZ`, none at `max`.
-fn copper_config(rate: Rate) -> Result<CuConfig> {
-    let text = include_str!("../copperconfig.ron").to_owned();
-    let mut config = cu29::config::read_configuration_str(text, Some("copperconfig.ron"))
-        .map_err(|e| anyhow::anyhow!("copperconfig.ron: {e}"))?;
+/// The application's RON (`file`, in this crate's folder, as the macro read it) with the rate
+/// asked: copper's own loop limiter at `HZ`, none at `max`.
+fn copper_config(file: &str, rate: Rate) -> Result<CuConfig> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+    let mut config = cu29::config::read_configuration(&path.to_string_lossy())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let runtime = config.runtime.get_or_insert_with(Default::default);
     runtime.rate_target_hz = match rate {
         Rate::Hz(hz) => Some(hz as u64),
@@ -146,25 +171,35 @@ fn run(args: &Args) -> Result<PeerReport> {
         .join(format!("momac-copper-peer-{}", std::process::id()));
     std::fs::create_dir_all(&log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
     let log_path = log_dir.join("momac.copper");
-    let app = MomacCopperApp::builder()
-        .with_config(copper_config(args.rate)?)
-        .with_log_path(&log_path, Some(LOG_SLAB_BYTES))
-        .map_err(|e| anyhow::anyhow!("copper log {}: {e}", log_path.display()))?
-        .build()
-        .map_err(|e| anyhow::anyhow!("building the copper application: {e}"))?;
-
-    let mut window = RunWindow::begin()?;
-    let seconds = args.seconds;
-    std::thread::spawn(move || {
-        std::thread::sleep(Duration::from_secs_f64(seconds));
-        // SAFETY: kill(2) on our own pid with SIGINT: copper's Ctrl-C handler takes it.
-        unsafe { libc::kill(libc::getpid(), libc::SIGINT) };
-    });
-    let stopped = app
-        .run_until_shutdown()
-        .map_err(|e| anyhow::anyhow!("copper run: {e}"))?;
-    window.end()?;
-    drop(stopped);
+    // The run: copper starts every task, iterates until Ctrl-C, stops every task.
+    macro_rules! run_copper {
+        ($app:ty, $ron:literal) => {{
+            let app = <$app>::builder()
+                .with_config(copper_config($ron, args.rate)?)
+                .with_log_path(&log_path, Some(LOG_SLAB_BYTES))
+                .map_err(|e| anyhow::anyhow!("copper log {}: {e}", log_path.display()))?
+                .build()
+                .map_err(|e| anyhow::anyhow!("building the copper application: {e}"))?;
+            let mut window = RunWindow::begin()?;
+            let seconds = args.seconds;
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_secs_f64(seconds));
+                // SAFETY: kill(2) on our own pid with SIGINT: copper's Ctrl-C handler takes it.
+                unsafe { libc::kill(libc::getpid(), libc::SIGINT) };
+            });
+            let stopped = app
+                .run_until_shutdown()
+                .map_err(|e| anyhow::anyhow!("copper run: {e}"))?;
+            window.end()?;
+            drop(stopped);
+            window
+        }};
+    }
+    let window = if args.copper_log {
+        run_copper!(MomacCopperApp, "copperconfig.ron")
+    } else {
+        run_copper!(nolog::App, "copperconfig-nolog.ron")
+    };
     let e2e = setup::take_e2e().context("the sink never stopped")?;
     let (valid, estimates) = setup::estimates();
     let report = PeerReport::new(
@@ -181,7 +216,11 @@ fn run(args: &Args) -> Result<PeerReport> {
                 args.spec.profile,
                 args.spec.scenario.display()
             ),
-            "copper log on (copperlists of blobs, estimates, commands; not the frames)".into(),
+            if args.copper_log {
+                "copper log on (copperlists of blobs, estimates, commands; not the frames)".into()
+            } else {
+                "copper log off (--copper-log off)".into()
+            },
             format!("{valid} of {estimates} estimates valid (target seen and triangulated)"),
         ],
     )?;
