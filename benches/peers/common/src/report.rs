@@ -3,6 +3,8 @@
 //! the chain as far as a peer goes: the frame's capture stamp (`Trace` `Capture`, stamped
 //! when the source emits it) to the command's `Control` stamp, ns, both `CLOCK_MONOTONIC`.
 
+use std::collections::BTreeMap;
+
 use anyhow::{Context, Result};
 use hdrhistogram::Histogram;
 use momac_types::msg::{ActuatorCommand, Stage};
@@ -10,10 +12,24 @@ use serde::Serialize;
 
 use crate::frames::Rate;
 
-/// The end-to-end latencies of the commands, and when the first came.
+/// The hops of a command's trace, each one stage's stamp minus the previous one's (as
+/// momac's "where the e2e time goes" table): name, from, to.
+pub const HOPS: [(&str, Stage, Stage); 3] = [
+    ("capture_to_segment", Stage::Capture, Stage::Segment),
+    ("segment_to_triangulate", Stage::Segment, Stage::Triangulate),
+    ("triangulate_to_control", Stage::Triangulate, Stage::Control),
+];
+
+/// 1 ns to 60 s at 3 significant digits (a longer one saturates at 60 s).
+fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
+}
+
+/// The end-to-end latencies of the commands, their hops, and when the first came.
 #[derive(Debug, Clone)]
 pub struct E2eRecorder {
     histogram: Histogram<u64>,
+    hops: [Histogram<u64>; 3],
     commanded: u64,
     first_command_ns: Option<u64>,
 }
@@ -21,9 +37,8 @@ pub struct E2eRecorder {
 impl Default for E2eRecorder {
     fn default() -> Self {
         Self {
-            // 1 ns to 60 s at 3 significant digits (a longer one saturates at 60 s).
-            histogram: Histogram::new_with_bounds(1, 60_000_000_000, 3)
-                .expect("valid histogram bounds"),
+            histogram: histogram(),
+            hops: [histogram(), histogram(), histogram()],
             commanded: 0,
             first_command_ns: None,
         }
@@ -42,6 +57,11 @@ impl E2eRecorder {
         if let Some(ns) = trace.latency_ns(Stage::Capture, Stage::Control) {
             self.histogram.saturating_record(ns.max(1));
         }
+        for ((_, from, to), h) in HOPS.iter().zip(&mut self.hops) {
+            if let Some(ns) = trace.latency_ns(*from, *to) {
+                h.saturating_record(ns.max(1));
+            }
+        }
     }
 
     /// Commands recorded.
@@ -54,13 +74,18 @@ impl E2eRecorder {
         self.first_command_ns
     }
 
-    /// Quantile `q` (0–1), µs (0 without samples).
+    /// Quantile `q` (0–1) of end to end, µs (0 without samples).
     fn quantile_us(&self, q: f64) -> f64 {
-        if self.histogram.is_empty() {
-            return 0.0;
-        }
-        self.histogram.value_at_quantile(q) as f64 / 1_000.0
+        quantile_us(&self.histogram, q)
     }
+}
+
+/// Quantile `q` (0–1) of `h`, µs (0 without samples).
+fn quantile_us(h: &Histogram<u64>, q: f64) -> f64 {
+    if h.is_empty() {
+        return 0.0;
+    }
+    h.value_at_quantile(q) as f64 / 1_000.0
 }
 
 /// The one JSON line of a peer run.
@@ -85,6 +110,8 @@ pub struct PeerReport {
     pub e2e_max_us: f64,
     /// Samples in the end-to-end histogram.
     pub e2e_samples: u64,
+    /// The median of each hop of the trace ([`HOPS`]), µs: where the end to end goes.
+    pub hop_p50_us: BTreeMap<String, f64>,
     /// CPU of the whole process over the run (utime + stime ÷ wall; 100 = one core).
     pub cpu_percent: f64,
     /// Peak resident set (VmHWM), KiB.
@@ -174,6 +201,11 @@ impl PeerReport {
                 h.max() as f64 / 1e3
             },
             e2e_samples: h.len(),
+            hop_p50_us: HOPS
+                .iter()
+                .zip(&e2e.hops)
+                .map(|((name, _, _), h)| ((*name).to_owned(), quantile_us(h, 0.5)))
+                .collect(),
             cpu_percent: if seconds > 0.0 {
                 100.0 * cpu / seconds
             } else {
@@ -274,6 +306,8 @@ mod tests {
                 trace: Trace::for_frame(1, capture),
                 ..ActuatorCommand::default()
             };
+            c.trace.stamp(Stage::Segment, capture + 500);
+            c.trace.stamp(Stage::Triangulate, capture + 700);
             c.trace.stamp(Stage::Control, control);
             e2e.record(&c);
         }
@@ -287,6 +321,8 @@ mod tests {
         assert!((r.e2e_max_us - 10.0).abs() < 0.01, "{}", r.e2e_max_us);
         assert!((r.e2e_p50_us - 2.0).abs() < 0.01, "{}", r.e2e_p50_us);
         assert!(r.peak_rss_kib > 0);
+        assert!((r.hop_p50_us["capture_to_segment"] - 0.5).abs() < 0.01);
+        assert!((r.hop_p50_us["segment_to_triangulate"] - 0.2).abs() < 0.01);
         assert!(r.to_json_line().starts_with("{\"runtime\":\"test\""));
     }
 
