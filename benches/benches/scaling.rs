@@ -8,8 +8,8 @@
 //! (`capture --source replay:… --rate K --loop --stamps replay`) through segment, triangulate
 //! and control (`--trigger estimate`) with sim and bridge, pinned as `launch/sim.toml` pins.
 //! A recorder keeps only `/control/command`, whose traces give capture instant → command
-//! published for every command (e2e at control, the figure the peers' runtimes are compared
-//! on; the first second left out). CPU per stereo pair per stage is the difference of two
+//! published for the first command of every frame (e2e per frame at control, the figure the
+//! peers' runtimes are compared on; the first second left out). CPU per stereo pair per stage is the difference of two
 //! runs' CPU time (4 s and 10 s) over the difference of their frames, so start-up drops out.
 //! Beside each size, the floor: the time to read a stereo pair of that size once (a byte sum
 //! over both images, median of many), measured in the same run.
@@ -29,6 +29,7 @@ use momac_benches::results::{self, Results, Table, percentile, share_of};
 use momac_offline::report::chart::{Mark, Panel, Series, palette, render};
 use momac_recording_file::Session;
 use momac_recording_schema::json::ActuatorCommandJson;
+use momac_types::msg::trace::FirstOfFrame;
 use momac_types::thesis::VISION_PERIOD_NS;
 
 /// The image sizes, px.
@@ -190,11 +191,13 @@ struct Point {
 /// Commands from the first frames are left out of e2e.
 const WARM_UP_NS: u64 = 1_000_000_000;
 
-/// Capture instant → command published for every command of the recording in `dir` after
-/// the first [`WARM_UP_NS`] of frames.
+/// Capture instant → command published per frame (the first command of each frame:
+/// `E2E_PER_FRAME`, so control's re-issues of a held estimate do not count) in the recording
+/// in `dir`, after the first [`WARM_UP_NS`] of frames.
 fn command_e2e(dir: &Path) -> Result<Vec<u64>> {
     let mut out = Vec::new();
     let mut first_capture_ns = None;
+    let mut first_of_frame = FirstOfFrame::default();
     let mut bad = 0usize;
     Session::open(dir)?.for_each_message(|m| {
         if m.topic == momac_recording_schema::topics::COMMAND.name {
@@ -204,7 +207,10 @@ fn command_e2e(dir: &Path) -> Result<Vec<u64>> {
                     let first = *first_capture_ns.get_or_insert(capture);
                     // The first second is the pipeline warming up (caches, the first
                     // allocations), not its steady state.
-                    if capture >= first + WARM_UP_NS && control >= capture {
+                    if first_of_frame.is_first(capture)
+                        && capture >= first + WARM_UP_NS
+                        && control >= capture
+                    {
                         out.push(control - capture);
                     }
                 }
@@ -355,8 +361,8 @@ fn table(points: &[Point]) -> Table {
         "rate asked, fps",
         "fps sustained",
         "frames",
-        "e2e p50 ms",
-        "e2e p99 ms",
+        "e2e per frame p50 ms",
+        "e2e per frame p99 ms",
     ]);
     columns.extend(STAGES.iter().map(|s| format!("{s} CPU µs / pair")));
     columns.push("floor: one read of the pair, µs".into());
@@ -396,7 +402,7 @@ fn table(points: &[Point]) -> Table {
         columns,
         rows,
         notes: vec![
-            "each row: the size's 3 s recording (sim and capture at 30 fps, the rig scaled to the size) replayed looped at the rate through segment, triangulate and control (--trigger estimate) with sim and bridge, pinned as launch/sim.toml; e2e: capture instant → command published (control's stamp), every command, from the recorded /control/command traces".into(),
+            "each row: the size's 3 s recording (sim and capture at 30 fps, the rig scaled to the size) replayed looped at the rate through segment, triangulate and control (--trigger estimate) with sim and bridge, pinned as launch/sim.toml; e2e per frame: capture instant → the first command derived from the frame published (control's stamp), from the recorded /control/command traces".into(),
             "CPU µs / pair: the difference of two runs' CPU time (user + system, 4 s and 10 s of replay; what a process spends once drops out) ÷ the difference of the stereo pairs capture sent (capture's includes decompressing the recording); e2e leaves out the first second of frames; floor: one read of both images (a byte sum), median of 41, in this process".into(),
             "ratio: e2e p99 against the thesis's vision period (180 ms)".into(),
         ],
@@ -426,7 +432,7 @@ fn plot(points: &[Point]) -> Result<String> {
         palette::INK,
         floor,
     ));
-    let mut e2e = Panel::new("frames per second asked", "e2e p99, ms (capture → command)");
+    let mut e2e = Panel::new("frames per second asked", "e2e per frame p99, ms (capture → command)");
     e2e.title = Some("end to end against the rate".into());
     e2e.y_from_zero = true;
     for (size, colour) in SIZES.iter().zip(colours) {
