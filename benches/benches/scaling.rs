@@ -432,7 +432,10 @@ fn plot(points: &[Point]) -> Result<String> {
         palette::INK,
         floor,
     ));
-    let mut e2e = Panel::new("frames per second asked", "e2e per frame p99, ms (capture → command)");
+    let mut e2e = Panel::new(
+        "frames per second asked",
+        "e2e per frame p99, ms (capture → command)",
+    );
     e2e.title = Some("end to end against the rate".into());
     e2e.y_from_zero = true;
     for (size, colour) in SIZES.iter().zip(colours) {

@@ -331,6 +331,10 @@ fn main() -> Result<()> {
         .iter()
         .filter_map(|n| results.remove(n))
         .collect();
+    if let Some(parent) = out_file.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
+    }
     std::fs::write(&out_file, markdown(&ordered, &run_notes)?)
         .with_context(|| format!("writing {}", out_file.display()))?;
     let _ = std::fs::remove_dir_all(&dir);
