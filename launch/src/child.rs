@@ -7,6 +7,7 @@ use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::time::Duration;
 
 use crate::policy::Death;
 
@@ -51,7 +52,18 @@ pub fn reclaim_terminal() {
 pub struct Child {
     child: std::process::Child,
     pidfd: OwnedFd,
-    cpu_at_exit: Option<std::time::Duration>,
+    usage_at_exit: Option<ExitUsage>,
+    /// How it ended, once reaped (std's `Child` never sees the reaping `wait4` did).
+    death: Option<Death>,
+}
+
+/// What a reaped child used over its life, from `wait4`'s resource usage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ExitUsage {
+    /// User + system CPU time, every thread (µs resolution).
+    pub cpu: Duration,
+    /// Peak resident set size, KiB (`ru_maxrss`).
+    pub peak_rss_kib: u64,
 }
 
 fn pidfd_open(pid: u32) -> io::Result<OwnedFd> {
@@ -137,7 +149,8 @@ impl Child {
         Ok(Child {
             child,
             pidfd,
-            cpu_at_exit: None,
+            usage_at_exit: None,
+            death: None,
         })
     }
 
@@ -151,42 +164,53 @@ impl Child {
         self.pidfd.as_raw_fd()
     }
 
-    /// Reaps the child if it ended: how it ended, or `None` while it runs. Before reaping, reads
-    /// the CPU time it used ([`Child::cpu_at_exit`]): a zombie's `/proc/<pid>/stat` still
-    /// holds its final figures, which are gone once it is reaped.
+    /// Reaps the child if it ended: how it ended, or `None` while it runs. Reaped with
+    /// `wait4`, whose resource usage holds the CPU time it used and its peak resident memory
+    /// ([`Child::usage_at_exit`]), figures that are gone once it is reaped.
     pub fn try_reap(&mut self) -> io::Result<Option<Death>> {
-        if self.cpu_at_exit.is_none() && self.has_exited() {
-            self.cpu_at_exit = cpu_time(self.pid());
+        if let Some(death) = self.death {
+            return Ok(Some(death));
         }
-        Ok(self
-            .child
-            .try_wait()?
-            .map(|status| match (status.code(), status.signal()) {
-                (Some(code), _) => Death::Exited(code),
-                (None, Some(sig)) => Death::Signaled(sig),
-                (None, None) => Death::Exited(-1),
-            }))
+        let mut status: libc::c_int = 0;
+        // SAFETY: rusage is plain data for wait4 to fill.
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: wait4 on our own child's pid with WNOHANG; both pointers are to locals.
+        let r = unsafe {
+            libc::wait4(
+                self.pid() as libc::pid_t,
+                &mut status,
+                libc::WNOHANG,
+                &mut usage,
+            )
+        };
+        if r == 0 {
+            return Ok(None);
+        }
+        if r < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        let time = |t: libc::timeval| {
+            Duration::from_secs(t.tv_sec.max(0) as u64)
+                + Duration::from_micros(t.tv_usec.max(0) as u64)
+        };
+        self.usage_at_exit = Some(ExitUsage {
+            cpu: time(usage.ru_utime) + time(usage.ru_stime),
+            // Linux gives ru_maxrss in KiB.
+            peak_rss_kib: usage.ru_maxrss.max(0) as u64,
+        });
+        let status = std::process::ExitStatus::from_raw(status);
+        let death = match (status.code(), status.signal()) {
+            (Some(code), _) => Death::Exited(code),
+            (None, Some(sig)) => Death::Signaled(sig),
+            (None, None) => Death::Exited(-1),
+        };
+        self.death = Some(death);
+        Ok(Some(death))
     }
 
-    /// The CPU time (user + system, all threads) it used, once [`Child::try_reap`] has seen
-    /// it end; `None` before, or if `/proc` could not be read.
-    pub fn cpu_at_exit(&self) -> Option<std::time::Duration> {
-        self.cpu_at_exit
-    }
-
-    /// Whether it has ended, without reaping it (`waitid` with `WNOWAIT`).
-    fn has_exited(&self) -> bool {
-        // SAFETY: siginfo_t is plain data; waitid writes it and leaves the child waitable.
-        unsafe {
-            let mut info: libc::siginfo_t = std::mem::zeroed();
-            libc::waitid(
-                libc::P_PID,
-                self.pid() as libc::id_t,
-                &mut info,
-                libc::WEXITED | libc::WNOHANG | libc::WNOWAIT,
-            ) == 0
-                && info.si_pid() != 0
-        }
+    /// What it used over its life, once [`Child::try_reap`] has reaped it; `None` before.
+    pub fn usage_at_exit(&self) -> Option<ExitUsage> {
+        self.usage_at_exit
     }
 
     /// Sends `sig` to the child's whole process group (helpers it started go too). A group
@@ -195,27 +219,6 @@ impl Child {
         // SAFETY: kill with a negative pid signals that process group; no memory involved.
         unsafe { libc::kill(-(self.pid() as libc::pid_t), sig) };
     }
-}
-
-/// CPU time of process `pid` (utime + stime of `/proc/<pid>/stat`, fields 14 and 15).
-pub fn cpu_time(pid: u32) -> Option<std::time::Duration> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    parse_cpu_ticks(&stat).map(|ticks| {
-        // SAFETY: sysconf only reads a configuration value.
-        let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
-        std::time::Duration::from_nanos(ticks.saturating_mul(1_000_000_000) / hz)
-    })
-}
-
-/// utime + stime in clock ticks from a `/proc/<pid>/stat` line. The command name (field 2)
-/// is in parentheses and may itself hold spaces or ')', so fields are counted after the last
-/// ')': field 3 (state) is the first there, utime (14) the 12th.
-fn parse_cpu_ticks(stat: &str) -> Option<u64> {
-    let rest = &stat[stat.rfind(')')? + 1..];
-    let mut fields = rest.split_whitespace().skip(11);
-    let utime: u64 = fields.next()?.parse().ok()?;
-    let stime: u64 = fields.next()?.parse().ok()?;
-    Some(utime + stime)
 }
 
 /// Appends a marker line to a child's log before each start, so one file tells every
@@ -326,17 +329,27 @@ mod tests {
     }
 
     #[test]
-    fn the_cpu_a_child_used_is_read_before_it_is_reaped() {
+    fn the_cpu_and_memory_a_child_used_come_with_its_reaping() {
         let d = dir("cpu");
         // A shell loop of builtins only (no `date` to fork, whose CPU would be its children's)
         // burns its own CPU for a few hundred ms, then exits.
         let s = spec(&d, "i=0; while [ $i -lt 200000 ]; do i=$((i + 1)); done");
         let t = std::time::Instant::now();
         let mut c = Child::spawn(&s).unwrap();
-        assert_eq!(c.cpu_at_exit(), None);
+        assert_eq!(c.usage_at_exit(), None);
         wait_readable(&[c.pidfd()], Duration::from_secs(10)).unwrap();
         assert_eq!(c.try_reap().unwrap(), Some(Death::Exited(0)));
-        let cpu = c.cpu_at_exit().expect("read before reaping");
+        let usage = c.usage_at_exit().expect("read when reaped");
+        let cpu = usage.cpu;
+        // A shell's resident memory: more than a page table's worth, less than 100 MB.
+        assert!(
+            (500..100_000).contains(&usage.peak_rss_kib),
+            "{} KiB",
+            usage.peak_rss_kib
+        );
+        // Reaping again answers the same and keeps the figures.
+        assert_eq!(c.try_reap().unwrap(), Some(Death::Exited(0)));
+        assert_eq!(c.usage_at_exit(), Some(usage));
         // All of it the shell's own: at least some tens of ms, never more than the wall time.
         assert!(
             cpu >= Duration::from_millis(20) && cpu <= t.elapsed(),
@@ -344,15 +357,6 @@ mod tests {
             t.elapsed()
         );
         std::fs::remove_dir_all(d).unwrap();
-    }
-
-    #[test]
-    fn cpu_ticks_are_counted_after_the_command_name() {
-        // A command name with a space and a ')' must not shift the fields.
-        let stat = "4242 (we) ird) S 1 4242 4242 0 -1 4194560 100 0 0 0 37 5 0 0 20 0 1 0 99";
-        assert_eq!(parse_cpu_ticks(stat), Some(42));
-        assert_eq!(parse_cpu_ticks("garbage"), None);
-        assert_eq!(parse_cpu_ticks("1 (x) S 1 2"), None);
     }
 
     #[test]

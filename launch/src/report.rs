@@ -83,13 +83,17 @@ pub struct ProcessSummary {
 /// comparing runs want per process beyond latency.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ProcessUsage {
-    /// CPU time (user + system, every thread) over all its incarnations, s: read from
-    /// `/proc/<pid>/stat` when it ended, before launch reaped it (clock-tick resolution).
+    /// CPU time (user + system, every thread) over all its incarnations, s: the resource
+    /// usage `wait4` gives when launch reaps it.
     pub cpu_s: f64,
     /// Wall time it was alive over all its incarnations, s.
     pub alive_s: f64,
     /// `cpu_s / alive_s`, in percent of one core (`None` if it never ran).
     pub cpu_percent: Option<f64>,
+    /// The peak resident memory of its largest incarnation, KiB (`ru_maxrss` when it was
+    /// reaped; `None` if it never ran).
+    #[serde(default)]
+    pub peak_rss_kib: Option<u64>,
     /// From its last stats report (the last incarnation): samples published on its pipeline
     /// channel since it started.
     pub messages_published: Option<u64>,
@@ -712,8 +716,8 @@ impl Report {
                 .max(11);
             let _ = writeln!(
                 t,
-                "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  {:>6}  exits",
-                "process", "starts", "restarts", "final state", "gave up", "cpu"
+                "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  {:>6}  {:>8}  exits",
+                "process", "starts", "restarts", "final state", "gave up", "cpu", "peak mem"
             );
             for p in &self.processes {
                 let exits = if p.exits.is_empty() {
@@ -725,9 +729,13 @@ impl Report {
                     .usage
                     .cpu_percent
                     .map_or_else(|| "\u{2014}".to_string(), |c| format!("{c:.1} %"));
+                let mem = p.usage.peak_rss_kib.map_or_else(
+                    || "\u{2014}".to_string(),
+                    |k| format!("{:.1} MB", k as f64 * 1024.0 / 1e6),
+                );
                 let _ = writeln!(
                     t,
-                    "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  {cpu:>6}  {exits}",
+                    "  {:<pw$} {:>6} {:>8}  {:<sw$}  {:<7}  {cpu:>6}  {mem:>8}  {exits}",
                     p.name,
                     p.starts,
                     p.restarts,

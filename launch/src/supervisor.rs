@@ -89,6 +89,8 @@ struct Slot {
     cpu: Duration,
     /// Wall time its ended incarnations were alive.
     alive: Duration,
+    /// The highest peak resident memory of its ended incarnations, KiB.
+    peak_rss_kib: Option<u64>,
 }
 
 impl Slot {
@@ -107,6 +109,7 @@ impl Slot {
             cpu_s: self.cpu.as_secs_f64(),
             alive_s,
             cpu_percent: (alive_s > 0.0).then(|| 100.0 * self.cpu.as_secs_f64() / alive_s),
+            peak_rss_kib: self.peak_rss_kib,
             messages_published: last.map(|s| s.messages_published),
             messages_in: last.map(|s| s.messages_in),
             dropped: last.map(|s| s.dropped),
@@ -116,7 +119,9 @@ impl Slot {
 
     /// Counts an ended incarnation's CPU and lifetime.
     fn count_ended(&mut self, child: &Child, now_ns: u64) {
-        self.cpu += child.cpu_at_exit().unwrap_or_default();
+        let usage = child.usage_at_exit().unwrap_or_default();
+        self.cpu += usage.cpu;
+        self.peak_rss_kib = self.peak_rss_kib.max(Some(usage.peak_rss_kib));
         self.alive += Duration::from_nanos(now_ns.saturating_sub(self.started_ns));
     }
 
@@ -226,6 +231,7 @@ pub fn run(opts: Options, console: &Console) -> Result<Outcome> {
             last_pid: None,
             cpu: Duration::ZERO,
             alive: Duration::ZERO,
+            peak_rss_kib: None,
             note: String::new(),
         })
         .collect();

@@ -541,6 +541,10 @@ fn a_timed_run_ends_by_itself_and_python_reads_its_latency_logs() {
         // can use more than the machine over its life.
         assert!(cpu_s > 0.0 && cpu_s < alive_s * 2.0, "{name}: {u}");
         assert!(u["cpu_percent"].as_f64().unwrap() > 0.0, "{name}: {u}");
+        // Peak resident memory from the reaping: a process maps its shared memory and
+        // libraries (over 1 MB), and none of these holds a GB.
+        let rss_kib = u["peak_rss_kib"].as_u64().unwrap();
+        assert!((1_000..1_000_000).contains(&rss_kib), "{name}: {u}");
         assert!(u["messages_published"].as_u64().unwrap() > 0, "{name}: {u}");
     }
     let script = workspace().join("tests/python/check_hlog.py");
