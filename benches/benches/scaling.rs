@@ -19,17 +19,16 @@
 //! momac-benches --benches` runs one size at two rates, shortly, to check that it works.
 
 use std::collections::BTreeMap;
-use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use momac_benches::launch_run::{Report, build_binaries, run_launch, run_prefix, workspace};
+use momac_benches::launch_run::{
+    FrameCommand, REPLAY_PROCESSES, Report, build_binaries, frame_commands, record_frames,
+    replay_pipeline, run_in, scratch_dir, strings, workspace,
+};
 use momac_benches::results::{self, Results, Table, percentile, share_of};
 use momac_offline::report::chart::{Mark, Panel, Series, palette, render};
-use momac_recording_file::Session;
-use momac_recording_schema::json::ActuatorCommandJson;
-use momac_types::msg::trace::FirstOfFrame;
 use momac_types::thesis::VISION_PERIOD_NS;
 
 /// The image sizes, px.
@@ -40,17 +39,6 @@ const RATES_HZ: [u32; 4] = [30, 60, 120, 240];
 const RECORDED_HZ: u32 = 30;
 /// The stages whose CPU per pair is tabled and plotted.
 const STAGES: [&str; 4] = ["capture", "segment", "triangulate", "control"];
-/// Every process a run builds.
-const PROCESSES: [&str; 7] = [
-    "recorder",
-    "sim",
-    "bridge",
-    "capture",
-    "segment",
-    "triangulate",
-    "control",
-];
-const SCENARIO: &str = "config/scenarios/static-1500-ahead.toml";
 
 /// `config/rig.toml` scaled to `width × height`: the same cameras with `width / 640` times the
 /// pixels, cropped to `height` about the middle.
@@ -105,75 +93,6 @@ fn config_for(dir: &Path, width: u32, height: u32) -> Result<PathBuf> {
     Ok(config)
 }
 
-fn process(name: &str, args: &[String], cpu: u32, extra: &str) -> String {
-    let args = args
-        .iter()
-        .map(|a| format!("{a:?}"))
-        .collect::<Vec<_>>()
-        .join(", ");
-    // Required: a process that fails ends the run as a failure, so no row is measured
-    // without it.
-    format!(
-        "\n[[process]]\nname = \"{name}\"\nbinary = \"{name}\"\nargs = [{args}]\ncpu = {cpu}\nrequired = true\n{extra}"
-    )
-}
-
-fn header(name: &str, dir: &Path, config: &Path, duration_s: u32) -> String {
-    format!(
-        "[run]\nname = \"{name}\"\nsession_dir = \"{}\"\niox_prefix = \"{}\"\nheartbeat_period_ms = 250\nend_on_done = false\nduration_s = {duration_s}\n\n[defaults]\nconfig = \"{}\"\nrestart = \"never\"\n",
-        dir.join("sessions").display(),
-        run_prefix(),
-        config.display()
-    )
-}
-
-fn strings(a: &[&str]) -> Vec<String> {
-    a.iter().map(|s| (*s).to_owned()).collect()
-}
-
-/// Runs the launch file `text` in `dir`.
-fn run(bin: &Path, dir: &Path, text: &str) -> Result<(Report, PathBuf)> {
-    std::fs::create_dir_all(dir)?;
-    let file = dir.join("run.toml");
-    std::fs::write(&file, text)?;
-    run_launch(
-        bin,
-        &[OsString::from(&file)],
-        &dir.join("iox"),
-        &dir.join("sessions"),
-    )
-    .with_context(|| format!("{}", dir.display()))
-}
-
-/// Renders and records `seconds` of the default scenario at this size (sim and capture).
-fn record(bin: &Path, dir: &Path, config: &Path, seconds: u32) -> Result<PathBuf> {
-    let port = dir.join("robot.tty").display().to_string();
-    let mut text = header("record", dir, config, seconds);
-    text += &process(
-        "recorder",
-        &strings(&[
-            "--topics",
-            "/camera/left/image,/camera/right/image,/stereo/frame",
-        ]),
-        1,
-        "",
-    );
-    text += &process(
-        "sim",
-        &strings(&["--port", &port, "--scenario", SCENARIO]),
-        1,
-        "",
-    );
-    text += &process(
-        "capture",
-        &strings(&["--source", "sim", "--scenario", SCENARIO]),
-        1,
-        "",
-    );
-    let (_, session) = run(bin, dir, &text)?;
-    Ok(session.join("recording"))
-}
-
 /// One size at one rate.
 struct Point {
     size: (u32, u32),
@@ -191,40 +110,18 @@ struct Point {
 /// Commands from the first frames are left out of e2e.
 const WARM_UP_NS: u64 = 1_000_000_000;
 
-/// Capture instant → command published per frame (the first command of each frame:
-/// `E2E_PER_FRAME`, so control's re-issues of a held estimate do not count) in the recording
-/// in `dir`, after the first [`WARM_UP_NS`] of frames.
+/// Capture instant → command published per frame (the first command of each frame) in the
+/// recording in `dir`, after the first [`WARM_UP_NS`] of frames, sorted.
 fn command_e2e(dir: &Path) -> Result<Vec<u64>> {
-    let mut out = Vec::new();
-    let mut first_capture_ns = None;
-    let mut first_of_frame = FirstOfFrame::default();
-    let mut bad = 0usize;
-    Session::open(dir)?.for_each_message(|m| {
-        if m.topic == momac_recording_schema::topics::COMMAND.name {
-            match serde_json::from_slice::<ActuatorCommandJson>(m.data) {
-                Ok(c) => {
-                    let (capture, control) = (c.trace.stamps.capture_ns, c.trace.stamps.control_ns);
-                    let first = *first_capture_ns.get_or_insert(capture);
-                    // The first second is the pipeline warming up (caches, the first
-                    // allocations), not its steady state.
-                    if first_of_frame.is_first(capture)
-                        && capture >= first + WARM_UP_NS
-                        && control >= capture
-                    {
-                        out.push(control - capture);
-                    }
-                }
-                Err(_) => bad += 1,
-            }
-        }
-        Ok(())
-    })?;
-    if bad > 0 {
-        bail!(
-            "{}: {bad} /control/command records do not read back",
-            dir.display()
-        );
-    }
+    let commands = frame_commands(dir)?;
+    let first = commands.first().map_or(0, |c| c.capture_ns);
+    // The first second is the pipeline warming up (caches, the first allocations), not its
+    // steady state.
+    let mut out: Vec<u64> = commands
+        .iter()
+        .filter(|c| c.capture_ns >= first + WARM_UP_NS)
+        .map(FrameCommand::e2e_ns)
+        .collect();
     out.sort_unstable();
     Ok(out)
 }
@@ -238,42 +135,9 @@ fn replay_once(
     rate_hz: u32,
     seconds: u32,
 ) -> Result<(Report, PathBuf)> {
-    let port = dir.join("robot.tty").display().to_string();
     let factor = (rate_hz / RECORDED_HZ).to_string();
-    let source = format!("replay:{}", recording.display());
-    let mut text = header("replay", dir, config, seconds);
-    text += &process(
-        "recorder",
-        &strings(&["--topics", "/control/command", "--compression", "none"]),
-        1,
-        "",
-    );
-    text += &process(
-        "sim",
-        &strings(&["--port", &port, "--scenario", SCENARIO]),
-        1,
-        "",
-    );
-    text += &process("bridge", &strings(&["--port", &port]), 0, "priority = 80\n");
-    text += &process("segment", &[], 0, "");
-    text += &process("triangulate", &[], 0, "");
-    text += &process(
-        "control",
-        &strings(&["--trigger", "estimate"]),
-        0,
-        "priority = 70\n",
-    );
-    // Capture last: every stage is subscribed before the first frame.
-    text += &process(
-        "capture",
-        &strings(&[
-            "--source", &source, "--rate", &factor, "--loop", "--frames", "all", "--stamps",
-            "replay",
-        ]),
-        1,
-        "",
-    );
-    run(bin, dir, &text)
+    let text = replay_pipeline(dir, config, recording, &factor, seconds);
+    run_in(bin, dir, &text)
 }
 
 /// The run lengths each point is measured at: CPU per pair is the difference of the two
@@ -461,10 +325,8 @@ fn plot(points: &[Point]) -> Result<String> {
 
 fn main() -> Result<()> {
     let test_mode = results::test_mode();
-    let bin = build_binaries(&PROCESSES)?;
-    let root = std::env::temp_dir().join(format!("mbs-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root)?;
+    let bin = build_binaries(&REPLAY_PROCESSES)?;
+    let root = scratch_dir("mbs")?;
     let (sizes, rates, record_s, lengths): (&[(u32, u32)], &[u32], u32, Lengths) = if test_mode {
         (
             &SIZES[..1],
@@ -491,7 +353,7 @@ fn main() -> Result<()> {
         for &(w, h) in sizes {
             let dir = root.join(format!("{w}x{h}"));
             let config = config_for(&dir, w, h)?;
-            let recording = record(&bin, &dir.join("record"), &config, record_s)?;
+            let recording = record_frames(&bin, &dir.join("record"), &config, record_s)?;
             let floor_ns = read_floor_ns(w, h);
             for &rate in rates {
                 points.push(replay(

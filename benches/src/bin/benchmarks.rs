@@ -69,6 +69,14 @@ const BENCHES: &[Bench] = &[
         opencv: false,
     },
     Bench {
+        target: "peers",
+        results: &[(
+            "peers",
+            "8. momac beside dora-rs and copper-rs: the same pipeline on each",
+        )],
+        opencv: false,
+    },
+    Bench {
         target: "scaling",
         results: &[(
             "scaling",
@@ -88,6 +96,7 @@ const PAGE_ORDER: &[&str] = &[
     "recorder_codecs",
     "triangulate",
     "scaling",
+    "peers",
 ];
 
 /// Whether the `opencv` feature can be built here: OpenCV 4 found by pkg-config and a
