@@ -34,7 +34,7 @@ use momac_benches::launch_run::{
     replay_pipeline, scratch_dir, strings, workspace,
 };
 use momac_benches::results::{self, Results, Table, percentile};
-use momac_types::thesis::{CONTROL_PERIOD_NS, VISION_PERIOD_NS};
+use momac_types::thesis::VISION_PERIOD_NS;
 use serde_json::Value;
 
 /// momac's processes that carry the chain (what each peer's total is compared with).
@@ -114,6 +114,16 @@ impl Run {
             .iter()
             .map(|s| self.cpu_percent.get(*s))
             .sum::<Option<f64>>()
+    }
+
+    /// The stages' peak resident memory (segment, triangulate and control), MB; `None` for a
+    /// runtime without a process per stage.
+    fn stages_rss_mb(&self) -> Option<f64> {
+        let kib = STAGES
+            .iter()
+            .map(|s| self.peak_rss_kib.get(*s).copied())
+            .sum::<Option<u64>>()?;
+        Some(kib as f64 * 1024.0 / 1e6)
     }
 
     fn chain_rss_mb(&self) -> f64 {
@@ -329,6 +339,36 @@ fn peers_dir() -> PathBuf {
     workspace().join("benches/peers")
 }
 
+/// The environment a peer is built and run in: the user's shell's, without what `cargo bench`
+/// adds for its bench (`CARGO_*` of this package, `LD_LIBRARY_PATH`, …), which would make the
+/// peers' build scripts see a changed environment and rebuild them on every switch between
+/// `run.sh` by hand and this bench.
+fn peer_command(program: impl AsRef<std::ffi::OsStr>) -> Command {
+    const KEPT: [&str; 9] = [
+        "PATH",
+        "HOME",
+        "USER",
+        "TMPDIR",
+        "LANG",
+        "TERM",
+        "CARGO_HOME",
+        "CARGO_BUILD_JOBS",
+        "CARGO_NET_OFFLINE",
+    ];
+    let mut cmd = Command::new(program);
+    cmd.env_clear();
+    for (k, v) in std::env::vars_os() {
+        let name = k.to_string_lossy();
+        // Every `RUSTUP_*` too: without the user's toolchain choice (`RUSTUP_TOOLCHAIN`) and
+        // `RUSTUP_AUTO_INSTALL=0`, rustup's proxies may start installing a toolchain, each
+        // racing the others.
+        if KEPT.contains(&name.as_ref()) || name.starts_with("RUSTUP_") {
+            cmd.env(k, v);
+        }
+    }
+    cmd
+}
+
 /// Runs `cmd`, its output to our stderr, failing with `what` and how to skip it.
 fn build_step(what: &str, cmd: &mut Command) -> Result<()> {
     let status = cmd
@@ -354,13 +394,13 @@ fn build_peers() -> Result<f64> {
         );
         build_step(
             "python3 -m venv",
-            Command::new("python3")
+            peer_command("python3")
                 .args(["-m", "venv", ".venv"])
                 .current_dir(&dora),
         )?;
         build_step(
             "pip install dora-rs-cli==1.1.0",
-            Command::new(dora.join(".venv/bin/pip"))
+            peer_command(dora.join(".venv/bin/pip"))
                 .args(["install", "--quiet", "dora-rs-cli==1.1.0"])
                 .current_dir(&dora),
         )?;
@@ -370,13 +410,12 @@ fn build_peers() -> Result<f64> {
         eprintln!("peers: building {} (release)", here.display());
         build_step(
             &format!("cargo build of the {peer} peer"),
-            Command::new(env!("CARGO"))
+            peer_command(env!("CARGO"))
                 .args(["build", "--release", "--quiet"])
                 .current_dir(&here)
                 // Each peer is its own workspace with its own target folder (dora's dataflow
                 // names its nodes by that path).
-                .env("CARGO_TARGET_DIR", here.join("target"))
-                .env_remove("CARGO_MANIFEST_DIR"),
+                .env("CARGO_TARGET_DIR", here.join("target")),
         )?;
     }
     Ok(t.elapsed().as_secs_f64())
@@ -386,7 +425,7 @@ fn build_peers() -> Result<f64> {
 fn peer_json(peer: &str, args: &[&str]) -> Result<Value> {
     let here = peers_dir().join(peer);
     eprintln!("peers: {peer} {}", args.join(" "));
-    let out = Command::new(here.join("run.sh"))
+    let out = peer_command(here.join("run.sh"))
         .args(args)
         .env("CARGO_TARGET_DIR", here.join("target"))
         .stderr(Stdio::inherit())
@@ -460,7 +499,7 @@ fn dora_from(v: &Value) -> Result<Run> {
         peak_rss_kib: map_of(&v["peak_rss_kb"], Value::as_u64),
         startup_ms: num(v, "dora", "startup_ms")?,
         notes: vec![format!(
-            "dora: pre-render {:.0} ms of the start-up",
+            "start-up includes pre-rendering the frames, {:.0} ms",
             num(v, "dora", "render_ms").unwrap_or(0.0)
         )],
     })
@@ -498,7 +537,7 @@ fn copper_run(rate: Rate, seconds: f64, log: bool) -> Result<Run> {
         chain: vec![process],
         startup_ms: num(&v, p, "startup_ms")?,
         notes: vec![format!(
-            "copper: pre-render {:.0} ms of the start-up",
+            "start-up includes pre-rendering the frames, {:.0} ms",
             num(&v, p, "prerender_ms").unwrap_or(0.0)
         )],
     })
@@ -545,7 +584,7 @@ fn dora_fault(seconds: f64) -> Result<Fault> {
 fn copper_fault(seconds: f64) -> Result<Fault> {
     let exe = peers_dir().join("copper/target/release/momac-copper-peer");
     ensure!(exe.is_file(), "{} not built", exe.display());
-    let mut child = Command::new(&exe)
+    let mut child = peer_command(&exe)
         .args(["--rate", "30", "--seconds", &seconds.to_string()])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -682,10 +721,16 @@ fn side_by_side(rate: Rate, cols: &[Column], not_run: &str) -> Table {
             "–".into(),
         ),
         (
+            "peak resident memory of segment + triangulate + control, MB",
+            Run::stages_rss_mb,
+            1,
+            "–".into(),
+        ),
+        (
             "start-up: start → first command, ms",
             |r| Some(r.startup_ms),
             0,
-            format!("control every {} ms", CONTROL_PERIOD_NS / 1_000_000),
+            "–".into(),
         ),
     ];
     let rows = measures
@@ -694,9 +739,11 @@ fn side_by_side(rate: Rate, cols: &[Column], not_run: &str) -> Table {
             let mut row = vec![(*label).to_owned()];
             let values: Vec<Option<f64>> =
                 cols.iter().map(|c| c.run.as_ref().and_then(f)).collect();
-            row.extend(values.iter().map(|v| match v {
-                Some(x) => format!("{x:.digits$}", digits = *digits),
-                None => not_run.to_owned(),
+            row.extend(cols.iter().zip(&values).map(|(c, v)| match (&c.run, v) {
+                (_, Some(x)) => format!("{x:.digits$}", digits = *digits),
+                // Run, but it has no such figure (copper has no process per stage).
+                (Some(_), None) => "–".to_owned(),
+                (None, None) => not_run.to_owned(),
             }));
             row.extend(values[1..].iter().map(|v| match (values[0], v) {
                 (Some(m), Some(p)) => ratio(m, *p),
@@ -709,14 +756,15 @@ fn side_by_side(rate: Rate, cols: &[Column], not_run: &str) -> Table {
     let mut notes = vec![
         "e2e per frame: the frame's capture stamp → the first command derived from it at control's output (CLOCK_MONOTONIC), every runtime the same way; momac's from the recorded /control/command traces in its window, the peers' from their sink's HDR histogram over the whole run".into(),
         "the chain: momac's capture, segment, triangulate and control (not sim, bridge or the recorder that measures); dora's nodes but the sink, with its daemon and coordinator; copper's one process; momac : peer is momac's figure ÷ the peer's (below 1: momac's is lower)".into(),
-        "momac's frames: a recording replayed looped (capture decompresses and copies each pair into shared memory); the peers': 64 pairs rendered before the first frame, copied into their transport per frame; same renderer, camera profile and scenario".into(),
+        "memory of the chain: the peers' sources pre-render their frames with momac's renderer, whose peak stays in their figure; momac's capture replays a recording and renders nothing; the stages' row compares like with like".into(),
+        "momac's frames: a recording (uncompressed) replayed looped, capture copying each pair from the file's pages into shared memory; the peers': 64 pairs rendered before the first frame, copied into their transport per frame; same renderer, camera profile and scenario; copper's rows have no per-stage figure (one process)".into(),
     ];
     if rate == Rate::Max {
         notes.push("max: each runtime's next frame goes out when the last one has been answered by segment (momac's replay --rate max and dora's ack) or when the last CopperList ended (copper): the most each sustains with nothing queued".into());
     }
     for c in cols {
         if let Some(r) = &c.run {
-            notes.extend(r.notes.iter().cloned());
+            notes.extend(r.notes.iter().map(|n| format!("{}: {n}", c.name)));
         }
     }
     Table {

@@ -253,7 +253,7 @@ fn sim_entry(dir: &Path) -> String {
 
 /// Renders and records `seconds` of [`SCENARIO`] at timing.toml's rate with the configuration
 /// in `config` (sim and capture only: the robot stands still, so every frame shows the same
-/// scene with fresh sensor noise); returns the recording's folder.
+/// scene with fresh sensor noise), uncompressed; returns the recording's folder.
 ///
 /// # Errors
 ///
@@ -262,9 +262,13 @@ pub fn record_frames(bin: &Path, dir: &Path, config: &Path, seconds: u32) -> Res
     let mut text = run_header("record", dir, config, seconds);
     text += &process_entry(
         "recorder",
+        // Uncompressed: replaying it costs capture a copy of each pair, as a camera driver's
+        // buffer would, not a decompression.
         &strings(&[
             "--topics",
             "/camera/left/image,/camera/right/image,/stereo/frame",
+            "--compression",
+            "none",
         ]),
         Some(1),
         "",
