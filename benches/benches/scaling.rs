@@ -9,10 +9,12 @@
 //! and control (`--trigger estimate`) with sim and bridge, pinned as `launch/sim.toml` pins.
 //! A recorder keeps only `/control/command`, whose traces give capture instant → command
 //! published for the first command of every frame (e2e per frame at control, the figure the
-//! peers' runtimes are compared on; the first second left out). CPU per stereo pair per stage is the difference of two
-//! runs' CPU time (4 s and 10 s) over the difference of their frames, so start-up drops out.
-//! Beside each size, the floor: the time to read a stereo pair of that size once (a byte sum
-//! over both images, median of many), measured in the same run.
+//! peers' runtimes are compared on; the first second left out). CPU per stereo pair per
+//! stage is the difference of two runs' CPU time (4 s and 10 s) over the difference of their
+//! frames, so start-up drops out. Beside each size, two floors measured in the same run: the
+//! time to read a stereo pair of that size once from cache (every byte, vectorised, median of
+//! many: the frame as it reaches segment, just written by capture on the same core), and the
+//! same bytes at the read bandwidth of a buffer larger than the caches (from DRAM).
 //!
 //! Writes `scaling.json` (the table) and `scaling.svg` (the plot) in the results folder.
 //! `cargo bench -p momac-benches --bench scaling` (about 8 minutes); `cargo test -p
@@ -104,7 +106,16 @@ struct Point {
     /// CPU time per stereo pair sent, ns, per stage.
     cpu_per_pair_ns: BTreeMap<&'static str, f64>,
     /// The stereo pair read once, ns.
-    floor_ns: f64,
+    floor: Floor,
+}
+
+/// The time to read a stereo pair once, ns.
+#[derive(Debug, Clone, Copy)]
+struct Floor {
+    /// The pair in cache.
+    cached_ns: f64,
+    /// The pair's bytes at the read bandwidth of a buffer larger than the caches.
+    dram_ns: f64,
 }
 
 /// Commands from the first frames are left out of e2e.
@@ -156,7 +167,7 @@ fn replay(
     recording: &Path,
     (size, rate_hz): ((u32, u32), u32),
     lengths: &Lengths,
-    floor_ns: f64,
+    floor: Floor,
 ) -> Result<Point> {
     eprintln!("scaling: {}x{} at {rate_hz} fps", size.0, size.1);
     let (short, _) = replay_once(
@@ -192,27 +203,37 @@ fn replay(
         frames: frames(&long),
         e2e_ns: command_e2e(&session.join("recording"))?,
         cpu_per_pair_ns,
-        floor_ns,
+        floor,
     })
 }
 
-/// The time to read a `width × height` stereo pair once: a byte sum over both images, the
-/// median of many, ns.
+/// The time to read a `width × height` stereo pair once (every byte, vectorised: the
+/// segmentation bench's read floor), the median of many, ns.
 fn read_floor_ns(width: u32, height: u32) -> f64 {
-    let pair = vec![1u8; 2 * width as usize * height as usize];
-    let mut times: Vec<f64> = (0..41)
+    let pair: Vec<u8> = (0..2 * width as usize * height as usize)
+        .map(|i| (i % 251) as u8)
+        .collect();
+    median_read_ns(&pair, 41)
+}
+
+/// The median of `times` reads of every byte of `buffer`, ns.
+fn median_read_ns(buffer: &[u8], times: usize) -> f64 {
+    let mut ns: Vec<f64> = (0..times)
         .map(|_| {
             let t = Instant::now();
-            let sum: u64 = std::hint::black_box(&pair)
-                .chunks(8)
-                .map(|c| c.iter().map(|&b| u64::from(b)).sum::<u64>())
-                .sum();
-            std::hint::black_box(sum);
+            std::hint::black_box(momac_benches::max_of_bytes(std::hint::black_box(buffer)));
             t.elapsed().as_nanos() as f64
         })
         .collect();
-    times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    ns.sort_by(f64::total_cmp);
+    ns[ns.len() / 2]
+}
+
+/// Read bandwidth from DRAM, bytes/ns: a buffer of `mib` MiB (larger than any cache here),
+/// written once, read whole 5 times, the median.
+fn dram_read_bytes_per_ns(mib: usize) -> f64 {
+    let buffer: Vec<u8> = (0..mib << 20).map(|i| (i % 251) as u8).collect();
+    buffer.len() as f64 / median_read_ns(&buffer, 5)
 }
 
 fn us(ns: f64) -> String {
@@ -229,8 +250,9 @@ fn table(points: &[Point]) -> Table {
         "e2e per frame p99 ms",
     ]);
     columns.extend(STAGES.iter().map(|s| format!("{s} CPU µs / pair")));
-    columns.push("floor: one read of the pair, µs".into());
-    columns.push("segment / floor".into());
+    columns.push("floor: one read of the pair in cache, µs".into());
+    columns.push("floor: from DRAM, µs".into());
+    columns.push("segment / floor in cache".into());
     columns.push("e2e p99 / 180 ms".into());
     let rows = points
         .iter()
@@ -248,11 +270,12 @@ fn table(points: &[Point]) -> Table {
                     .iter()
                     .map(|s| p.cpu_per_pair_ns.get(s).map_or("–".into(), |ns| us(*ns))),
             );
-            row.push(format!("{:.0}", p.floor_ns / 1e3));
+            row.push(us(p.floor.cached_ns));
+            row.push(us(p.floor.dram_ns));
             row.push(
                 p.cpu_per_pair_ns
                     .get("segment")
-                    .map_or("–".into(), |ns| format!("{:.1}×", ns / p.floor_ns)),
+                    .map_or("–".into(), |ns| format!("{:.1}×", ns / p.floor.cached_ns)),
             );
             row.push(share_of(
                 percentile(&p.e2e_ns, 0.99) as f64,
@@ -267,14 +290,75 @@ fn table(points: &[Point]) -> Table {
         rows,
         notes: vec![
             "each row: the size's 3 s recording (sim and capture at 30 fps, the rig scaled to the size) replayed looped at the rate through segment, triangulate and control (--trigger estimate) with sim and bridge, pinned as launch/sim.toml; e2e per frame: capture instant → the first command derived from the frame published (control's stamp), from the recorded /control/command traces".into(),
-            "CPU µs / pair: the difference of two runs' CPU time (user + system, 4 s and 10 s of replay; what a process spends once drops out) ÷ the difference of the stereo pairs capture sent (capture's includes decompressing the recording); e2e leaves out the first second of frames; floor: one read of both images (a byte sum), median of 41, in this process".into(),
+            "CPU µs / pair: the difference of two runs' CPU time (user + system, 4 s and 10 s of replay; what a process spends once drops out) ÷ the difference of the stereo pairs capture sent (capture's includes reading the uncompressed recording and copying each pair into shared memory); e2e leaves out the first second of frames; floors: one read of both images (every byte, vectorised, as the segmentation bench's read floor) in cache, median of 41, in this process, and the pair's bytes at the read bandwidth of a 256 MiB buffer (from DRAM, median of 5); segment below 1× the cache floor reads less than the whole pair (its tracking window)".into(),
             "ratio: e2e p99 against the thesis's vision period (180 ms)".into(),
-        ],
+        ]
+        .into_iter()
+        .chain(growth(points))
+        .collect(),
     }
 }
 
+/// What the table says about where cost grows, in this run's figures: each stage's CPU per
+/// pair and e2e p99 from the smallest size to the largest at the lowest rate (against the
+/// growth of the pixels), and from the lowest rate to the highest at 640×480.
+fn growth(points: &[Point]) -> Vec<String> {
+    let at =
+        |size: (u32, u32), rate: u32| points.iter().find(|p| p.size == size && p.rate_hz == rate);
+    let (Some(&small), Some(&large)) = (
+        points.iter().map(|p| p.size).min().as_ref(),
+        points.iter().map(|p| p.size).max().as_ref(),
+    ) else {
+        return vec![];
+    };
+    let (Some(low), Some(high)) = (
+        points.iter().map(|p| p.rate_hz).min(),
+        points.iter().map(|p| p.rate_hz).max(),
+    ) else {
+        return vec![];
+    };
+    let factor = |a: &Point, b: &Point| -> String {
+        let mut parts: Vec<String> = STAGES
+            .iter()
+            .filter_map(|s| {
+                let (x, y) = (a.cpu_per_pair_ns.get(s)?, b.cpu_per_pair_ns.get(s)?);
+                (*x > 0.0).then(|| format!("{s} ×{:.1}", y / x))
+            })
+            .collect();
+        let p99 = |p: &Point| percentile(&p.e2e_ns, 0.99) as f64;
+        if p99(a) > 0.0 {
+            parts.push(format!("e2e p99 ×{:.1}", p99(b) / p99(a)));
+        }
+        parts.join(", ")
+    };
+    let mut out = Vec::new();
+    if let (Some(a), Some(b)) = (at(small, low), at(large, low))
+        && small != large
+    {
+        let pixels = f64::from(large.0 * large.1) / f64::from(small.0 * small.1);
+        out.push(format!(
+            "from {}×{} to {}×{} at {low} fps ({pixels:.0}× the pixels): CPU per pair {}; a stage whose factor stays far below the pixels' is paying per frame (waking, its messages, its statistics), not per pixel",
+            small.0,
+            small.1,
+            large.0,
+            large.1,
+            factor(a, b)
+        ));
+    }
+    let mid = (640, 480);
+    if let (Some(a), Some(b)) = (at(mid, low), at(mid, high))
+        && low != high
+    {
+        out.push(format!(
+            "from {low} to {high} fps at 640×480: CPU per pair {}; a factor below 1 is what a stage spends per second (timers, heartbeats, statistics) spread over more frames, and caches kept warm",
+            factor(a, b)
+        ));
+    }
+    out
+}
+
 /// The plot: CPU per pair of each stage against the pixels of a pair at 30 fps, with the
-/// floor; e2e p99 against the rate, one line per size.
+/// floors; e2e p99 against the rate, one line per size.
 fn plot(points: &[Point]) -> Result<String> {
     let at30: Vec<&Point> = points.iter().filter(|p| p.rate_hz == 30).collect();
     let mpx = |p: &Point| 2.0 * f64::from(p.size.0) * f64::from(p.size.1) / 1e6;
@@ -289,12 +373,18 @@ fn plot(points: &[Point]) -> Result<String> {
             .collect();
         cpu = cpu.with(Series::new(*s, Mark::Line, colour, pts));
     }
-    let floor = at30.iter().map(|p| (mpx(p), p.floor_ns / 1e3)).collect();
+    let floor = |f: fn(&Floor) -> f64| at30.iter().map(|p| (mpx(p), f(&p.floor) / 1e3)).collect();
     cpu = cpu.with(Series::new(
-        "floor: one read of the pair",
+        "floor: one read of the pair in cache",
         Mark::Dashed,
         palette::INK,
-        floor,
+        floor(|f| f.cached_ns),
+    ));
+    cpu = cpu.with(Series::new(
+        "floor: one read from DRAM",
+        Mark::Dashed,
+        palette::PURPLE,
+        floor(|f| f.dram_ns),
     ));
     let mut e2e = Panel::new(
         "frames per second asked",
@@ -349,12 +439,16 @@ fn main() -> Result<()> {
         )
     };
     let outcome = (|| -> Result<()> {
+        let dram_bytes_per_ns = dram_read_bytes_per_ns(if test_mode { 64 } else { 256 });
         let mut points = Vec::new();
         for &(w, h) in sizes {
             let dir = root.join(format!("{w}x{h}"));
             let config = config_for(&dir, w, h)?;
             let recording = record_frames(&bin, &dir.join("record"), &config, record_s)?;
-            let floor_ns = read_floor_ns(w, h);
+            let floor = Floor {
+                cached_ns: read_floor_ns(w, h),
+                dram_ns: 2.0 * f64::from(w) * f64::from(h) / dram_bytes_per_ns,
+            };
             for &rate in rates {
                 points.push(replay(
                     &bin,
@@ -363,7 +457,7 @@ fn main() -> Result<()> {
                     &recording,
                     ((w, h), rate),
                     &lengths,
-                    floor_ns,
+                    floor,
                 )?);
             }
         }

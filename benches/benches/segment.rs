@@ -91,7 +91,7 @@ impl ReadKernel {
     /// Reads every byte of `buffer` once, vectorised; the result depends on every byte.
     fn read(self, buffer: &[u8]) -> u64 {
         match self {
-            Self::MaxOfBytes => u64::from(buffer.iter().fold(0u8, |m, &p| m.max(p))),
+            Self::MaxOfBytes => u64::from(momac_benches::max_of_bytes(buffer)),
             Self::SumOfWords => {
                 let words = buffer.chunks_exact(8);
                 let tail = words.remainder().iter().map(|&b| u64::from(b)).sum::<u64>();

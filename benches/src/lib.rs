@@ -6,3 +6,9 @@
 pub mod criterion_estimates;
 pub mod launch_run;
 pub mod results;
+
+/// Reads every byte of `buffer` once (their maximum, vectorised): the floor of any pass over
+/// a frame, at the memory's read bandwidth.
+pub fn max_of_bytes(buffer: &[u8]) -> u8 {
+    buffer.iter().fold(0u8, |m, &p| m.max(p))
+}
