@@ -10,7 +10,13 @@
 //! is run with `cargo bench`, its JSON collected from a fresh folder, and the page written:
 //! the machine first (CPU, cores, memory, kernel: what the figures are figures of), then one
 //! section per benchmark with its tables. `--quick` runs each in its `--test` mode (a smoke
-//! run: the page says so on every table).
+//! run: the page says so on every table; the `peers` bench then measures momac's rows only and
+//! builds no peer).
+//!
+//! Each section's results are also kept in `docs/benchmarks/results/<name>.json` beside the
+//! page (not by `--quick` or `--out`): `--only NAME` runs those benchmarks and takes every
+//! other section from its kept results, so rerunning one section leaves the others on the page
+//! as they were measured, and the run notes say which sections ran when.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -85,6 +91,29 @@ const BENCHES: &[Bench] = &[
         opencv: false,
     },
 ];
+
+/// Where each section's results are kept, under the workspace (beside the plots).
+const RESULTS_DIR: &str = "docs/benchmarks/results";
+
+/// Keeps `value`, the results `name` gave, in `store`.
+fn keep(store: &Path, name: &str, value: &serde_json::Value) -> Result<()> {
+    std::fs::create_dir_all(store).with_context(|| format!("creating {}", store.display()))?;
+    let path = store.join(format!("{name}.json"));
+    let text = serde_json::to_string_pretty(value).expect("JSON values serialize");
+    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
+/// The results `name` gave when last kept, if they were.
+fn kept(store: &Path, name: &str) -> Result<Option<serde_json::Value>> {
+    let path = store.join(format!("{name}.json"));
+    match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text)
+            .map(Some)
+            .with_context(|| format!("{}: not valid JSON", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
 
 /// The sections in page order (they run in [`BENCHES`] order).
 const PAGE_ORDER: &[&str] = &[
@@ -269,6 +298,8 @@ fn main() -> Result<()> {
     let opencv_missing = opencv_missing();
     let mut run_notes = Vec::new();
     let mut results = BTreeMap::new();
+    // The kept results: only for the page itself, from full measurements.
+    let store = (value("--out").is_none() && !quick).then(|| workspace.join(RESULTS_DIR));
     for bench in BENCHES {
         if only
             .as_ref()
@@ -285,16 +316,18 @@ fn main() -> Result<()> {
         );
         let t = Instant::now();
         run_bench(&workspace, bench.target, &dir, quick, opencv)?;
-        run_notes.push(format!(
+        let run_note = format!(
             "`{}`: {:.0} s (build and run){}",
             bench.target,
             t.elapsed().as_secs_f64(),
             match (&opencv_missing, bench.opencv) {
-                (Some(why), true) => format!("; OpenCV row not built: {why} (scripts/install-opencv.sh installs it)"),
+                (Some(why), true) =>
+                    format!("; OpenCV row not built: {why} (scripts/install-opencv.sh installs it)"),
                 (None, true) => "; with OpenCV (feature `opencv`)".to_owned(),
                 _ => String::new(),
             }
-        ));
+        );
+        run_notes.push(run_note.clone());
         for (name, title) in bench.results {
             let path = dir.join(format!("{name}.json"));
             let text = std::fs::read_to_string(&path).with_context(|| {
@@ -316,7 +349,42 @@ fn main() -> Result<()> {
                     .with_context(|| format!("copying {} to {}", svg.display(), dest.display()))?;
                 value["plot"] = serde_json::Value::String(rel);
             }
+            if let Some(store) = &store {
+                value["run_note"] = serde_json::Value::String(run_note.clone());
+                keep(store, name, &value)?;
+            }
             results.insert(*name, ((*title).to_owned(), value));
+        }
+    }
+    // With --only, every other section as it was last measured in full.
+    if only.is_some()
+        && let Some(store) = &store
+    {
+        for bench in BENCHES {
+            // One run note per benchmark, naming every file its sections came from.
+            let mut note = None;
+            let mut files = Vec::new();
+            for (name, title) in bench.results {
+                if results.contains_key(name) {
+                    continue;
+                }
+                if let Some(value) = kept(store, name)? {
+                    note.get_or_insert_with(|| {
+                        value["run_note"]
+                            .as_str()
+                            .unwrap_or(bench.target)
+                            .to_owned()
+                    });
+                    files.push(format!("{RESULTS_DIR}/{name}.json"));
+                    results.insert(*name, ((*title).to_owned(), value));
+                }
+            }
+            if let Some(note) = note {
+                run_notes.push(format!(
+                    "{note}; kept from an earlier run ({})",
+                    files.join(", ")
+                ));
+            }
         }
     }
     run_notes.insert(
@@ -325,7 +393,7 @@ fn main() -> Result<()> {
             "this page: {:.1} min for {}{}",
             started.elapsed().as_secs_f64() / 60.0,
             if only.is_some() {
-                "some of the benchmarks (--only)"
+                "some of the benchmarks (--only); the other sections are kept results"
             } else {
                 "every benchmark"
             },
@@ -398,6 +466,20 @@ mod tests {
         assert!(!md.contains("Smoke run"), "{md}");
         let md = markdown(&results(serde_json::json!([]), true), &[]).unwrap();
         assert!(md.contains("Smoke run"), "{md}");
+    }
+
+    #[test]
+    fn kept_results_read_back_as_written_and_a_bad_file_is_named() {
+        let store = std::env::temp_dir().join(format!("momac-kept-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&store);
+        assert!(kept(&store, "peers").unwrap().is_none());
+        let value = serde_json::json!({"benchmark": "peers", "run_note": "`peers`: 132 s"});
+        keep(&store, "peers", &value).unwrap();
+        assert_eq!(kept(&store, "peers").unwrap(), Some(value));
+        std::fs::write(store.join("scaling.json"), "{ not json").unwrap();
+        let e = format!("{:#}", kept(&store, "scaling").unwrap_err());
+        assert!(e.contains("scaling.json: not valid JSON"), "{e}");
+        std::fs::remove_dir_all(&store).unwrap();
     }
 
     #[test]
