@@ -14,7 +14,8 @@
 //!   after launch started; memory: the session report's peak resident memory per process.
 //! - **dora, copper**: `benches/peers/{dora,copper}/run.sh` (their READMEs say what each runs
 //!   and how), built here first; each prints one JSON line of the same measures. Their frames
-//!   are 64 pairs rendered at start by the same renderer, profile and scenario.
+//!   are 64 pairs rendered at start by the same renderer, profile, scenario and seed (one
+//!   crate, `benches/peers/common`, so both peers send the same pixels).
 //!
 //! E2e is per frame at control's output: the frame's capture stamp → the first command
 //! derived from it (`CLOCK_MONOTONIC`), so bridge's serial write is not in it for any runtime.
@@ -757,7 +758,7 @@ fn side_by_side(rate: Rate, cols: &[Column], not_run: &str) -> Table {
         "e2e per frame: the frame's capture stamp → the first command derived from it at control's output (CLOCK_MONOTONIC), every runtime the same way; momac's from the recorded /control/command traces in its window, the peers' from their sink's HDR histogram over the whole run".into(),
         "the chain: momac's capture, segment, triangulate and control (not sim, bridge or the recorder that measures); dora's nodes but the sink, with its daemon and coordinator; copper's one process; momac : peer is momac's figure ÷ the peer's (below 1: momac's is lower)".into(),
         "memory of the chain: the peers' sources pre-render their frames with momac's renderer, whose peak stays in their figure; momac's capture replays a recording and renders nothing; the stages' row compares like with like".into(),
-        "momac's frames: a recording (uncompressed) replayed looped, capture copying each pair from the file's pages into shared memory; the peers': 64 pairs rendered before the first frame, copied into their transport per frame; same renderer, camera profile and scenario; copper's rows have no per-stage figure (one process)".into(),
+        "momac's frames: a recording (uncompressed) replayed looped, capture copying each pair from the file's pages into shared memory; the peers': the same 64 pairs for both (benches/peers/common), rendered before the first frame and copied into their transport per frame; same renderer, camera profile, scenario and seed as momac's recording, not its exact frames; copper's rows have no per-stage figure (one process)".into(),
     ];
     if rate == Rate::Max {
         notes.push("max: each runtime's next frame goes out when the last one has been answered by segment (momac's replay --rate max and dora's ack) or when the last CopperList ended (copper): the most each sustains with nothing queued".into());
