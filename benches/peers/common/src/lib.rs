@@ -4,14 +4,18 @@
 //! framework) shares, so that the runtimes differ only in how the messages travel:
 //!
 //! - [`FrameSet`]: N distinct stereo pairs rendered once, before the run, by momac's own
-//!   simulated camera (`momac-capture`'s [`SimSource`]) in one scenario and camera profile —
-//!   the same pixels for every runtime. A source emits them cycling ([`FrameSet::frame`]),
-//!   each stamped with the instant it is emitted, so no runtime pays for rendering.
+//!   simulated camera (`momac-capture`'s [`SimSource`], seeded as `capture --source sim`)
+//!   in one scenario and camera profile — the same pixels for every runtime. A source emits
+//!   them cycling ([`FrameSet::frame`], [`FrameCycle`]), each stamped with the instant it is
+//!   emitted, so no runtime pays for rendering.
+//! - [`Rate`]: how fast a source emits, as every peer's command line takes it.
 //! - [`monotonic_ns`]: the clock of every momac stamp (`CLOCK_MONOTONIC`).
 //! - [`bytes_of`] / [`read_message`]: a `#[repr(C)]` momac message as the bytes a peer
 //!   framework carries, and back.
 
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Duration;
 
 use momac_capture::SimSource;
 use momac_capture::sim_source::SimOptions;
@@ -20,13 +24,18 @@ use momac_sim::scenario::{RobotTruth, World, load_scenario_for};
 use momac_types::config::{Config, ConfigError, ConfigPaths, load_camera_profiles};
 use momac_types::msg::{FrameSource, Message, StereoFrameHeader};
 
-/// The scenario the frames show unless told otherwise (relative to the repository root).
-pub const DEFAULT_SCENARIO: &str = "config/scenarios/static-1500-ahead.toml";
+/// The scenario the frames show unless told otherwise (relative to the configuration folder).
+pub const DEFAULT_SCENARIO: &str = "scenarios/static-1500-ahead.toml";
 /// The camera profile of `config/sim.toml` the frames are rendered through by default.
 pub const DEFAULT_CAMERA_PROFILE: &str = "lab";
 /// Distinct pairs rendered by default: enough that the noise, skew and blur differ from one
 /// frame to the next over a second at 30 fps, few enough to render in about a second.
 pub const DEFAULT_FRAME_COUNT: usize = 64;
+/// The seed `capture --source sim` renders with by default (`--seed 1`).
+const CAPTURE_SEED: u64 = 1;
+/// How far apart the two world truths given to the renderer for each frame are (sim's truth
+/// period): the renderer moves the world between the last two, and the world is static.
+const TRUTH_PERIOD_NS: u64 = 5_000_000;
 
 /// Why the frames could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -35,12 +44,14 @@ pub enum FramesError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     /// `config/sim.toml` has no camera profile of that name.
-    #[error("{file}: no [camera_profiles.{name}]")]
+    #[error("{}: no [camera_profiles.{name}] (known: {known})", file.display())]
     UnknownProfile {
         /// `sim.toml`.
         file: PathBuf,
         /// The profile asked for.
         name: String,
+        /// The profiles it has, comma-separated.
+        known: String,
     },
     /// The simulated camera refused its setup or a buffer.
     #[error("simulated camera: {0}")]
@@ -65,11 +76,11 @@ pub struct FrameSpec {
 
 impl FrameSpec {
     /// The defaults ([`DEFAULT_SCENARIO`], [`DEFAULT_CAMERA_PROFILE`], [`DEFAULT_FRAME_COUNT`])
-    /// in the repository at `repo_root`.
-    pub fn defaults(repo_root: &Path) -> Self {
+    /// of the configuration folder `config_dir` (momac's `config/`).
+    pub fn defaults(config_dir: &Path) -> Self {
         Self {
-            config_dir: repo_root.join("config"),
-            scenario: repo_root.join(DEFAULT_SCENARIO),
+            config_dir: config_dir.to_path_buf(),
+            scenario: config_dir.join(DEFAULT_SCENARIO),
             camera_profile: DEFAULT_CAMERA_PROFILE.to_owned(),
             count: DEFAULT_FRAME_COUNT,
         }
@@ -100,10 +111,11 @@ pub struct Frame<'a> {
 }
 
 impl FrameSet {
-    /// Renders `spec.count` pairs with the simulated camera: the scenario's world at t = 0
-    /// (robot at its start pose, LED where the scenario puts it) seen at successive frame
-    /// instants one `timing.toml` frame period apart, so each pair has its own noise, skew
-    /// and blur samples while the LED stays put.
+    /// Renders `spec.count` pairs with the simulated camera, as `capture --source sim
+    /// --camera-profile PROFILE` would: the scenario's world at t = 0 (robot at its start
+    /// pose, LED where the scenario puts it) seen at successive frame instants one
+    /// `timing.toml` frame period apart, so each pair has its own noise, skew and blur
+    /// samples while the LED stays put.
     ///
     /// # Errors
     ///
@@ -121,9 +133,13 @@ impl FrameSet {
                 .ok_or_else(|| FramesError::UnknownProfile {
                     file: sim_toml.clone(),
                     name: spec.camera_profile.clone(),
+                    known: profiles.names().collect::<Vec<_>>().join(", "),
                 })?;
         let scenario = load_scenario_for(&spec.scenario, &config.robot)?;
-        let options = SimOptions::default();
+        let options = SimOptions {
+            seed: CAPTURE_SEED,
+            ..SimOptions::default()
+        };
         let source_err = |e: momac_capture::source::SourceError| FramesError::Source(e.to_string());
         options
             .check_threshold(config.controller.segment.threshold())
@@ -146,9 +162,9 @@ impl FrameSet {
         let mut pairs = Vec::with_capacity(spec.count);
         for k in 0..spec.count as u64 {
             let at_ns = t0_ns + k * period_ns;
-            // The world is still: the truth at the frame's instant, its neighbours for the
-            // sub-exposures before and after it.
-            for t in [at_ns.saturating_sub(period_ns), at_ns, at_ns + period_ns] {
+            // The world is still: two truths one sim period apart, the last at the frame's
+            // instant, as sim publishes them.
+            for t in [at_ns - TRUTH_PERIOD_NS, at_ns] {
                 sim.observe(&world.truth(&robot, t, t, [0.0; 2]));
             }
             let mut payload = vec![0u8; 2 * image_len];
@@ -195,6 +211,80 @@ impl FrameSet {
             payload,
         }
     }
+
+    /// A cycle through the frames, from the first.
+    pub fn cycle(&self) -> FrameCycle<'_> {
+        FrameCycle {
+            frames: self,
+            emitted: 0,
+        }
+    }
+}
+
+/// Hands out the frames of a [`FrameSet`] in turn, each as a new frame: sequence numbers
+/// count from 1 and the capture instant is the moment of emission.
+#[derive(Debug, Clone)]
+pub struct FrameCycle<'a> {
+    frames: &'a FrameSet,
+    emitted: u64,
+}
+
+impl<'a> FrameCycle<'a> {
+    /// The next frame, captured at `capture_ns` (`CLOCK_MONOTONIC`, as momac's stamps).
+    pub fn next_frame(&mut self, capture_ns: u64) -> Frame<'a> {
+        let frame = self.frames.frame(self.emitted, capture_ns);
+        self.emitted += 1;
+        frame
+    }
+
+    /// Frames handed out so far.
+    pub fn emitted(&self) -> u64 {
+        self.emitted
+    }
+}
+
+/// How fast a source emits: at a fixed rate, or as fast as the pipeline takes frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rate {
+    /// Frames per second.
+    Hz(f64),
+    /// The next frame as soon as the runtime is ready for one (the last one answered).
+    Max,
+}
+
+impl Rate {
+    /// The period between frames; `None` at `max`.
+    pub fn period(self) -> Option<Duration> {
+        match self {
+            Rate::Hz(hz) => Some(Duration::from_secs_f64(1.0 / hz)),
+            Rate::Max => None,
+        }
+    }
+}
+
+impl FromStr for Rate {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == "max" {
+            return Ok(Rate::Max);
+        }
+        match s.parse::<f64>() {
+            Ok(hz) if hz.is_finite() && hz > 0.0 && hz <= 100_000.0 => Ok(Rate::Hz(hz)),
+            _ => Err(format!(
+                "`{s}`: a rate is frames per second (above 0, at most 100000) or `max`"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Rate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Rate::Hz(hz) => write!(f, "{hz}"),
+            Rate::Max => f.write_str("max"),
+        }
+    }
 }
 
 /// The `CLOCK_MONOTONIC` time, ns: the clock of every momac stamp, so the peers' latencies
@@ -238,7 +328,7 @@ mod tests {
     fn frames_differ_and_cycle_with_fresh_stamps() {
         let spec = FrameSpec {
             count: 3,
-            ..FrameSpec::defaults(&repo_root())
+            ..FrameSpec::defaults(&repo_root().join("config"))
         };
         let set = FrameSet::render(&spec).unwrap();
         assert_eq!(set.len(), 3);
@@ -257,16 +347,36 @@ mod tests {
         // The LED saturates some pixels in both images.
         let (l, r) = a.payload.split_at(640 * 480);
         assert!(l.contains(&255) && r.contains(&255));
+        // A cycle hands out the same frames, numbered on.
+        let mut cycle = set.cycle();
+        let first = cycle.next_frame(50);
+        assert_eq!(first.payload, a.payload);
+        let second = cycle.next_frame(60);
+        assert_eq!(second.header.sequence(), 2);
+        assert_eq!(cycle.emitted(), 2);
     }
 
     #[test]
     fn unknown_profile_is_named() {
         let spec = FrameSpec {
             camera_profile: "nope".into(),
-            ..FrameSpec::defaults(&repo_root())
+            ..FrameSpec::defaults(&repo_root().join("config"))
         };
         let e = FrameSet::render(&spec).unwrap_err().to_string();
-        assert!(e.contains("camera_profiles.nope"), "{e}");
+        assert!(
+            e.contains("camera_profiles.nope") && e.contains("lab"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn rates_parse() {
+        assert_eq!("max".parse::<Rate>(), Ok(Rate::Max));
+        assert_eq!("30".parse::<Rate>(), Ok(Rate::Hz(30.0)));
+        assert!("0".parse::<Rate>().is_err());
+        assert!("fast".parse::<Rate>().is_err());
+        assert_eq!(Rate::Hz(30.0).to_string(), "30");
+        assert_eq!(Rate::Max.period(), None);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! `momac-copper-peer`: momac's vision → control pipeline as a copper-rs application
 //! (`copperconfig.ron`), run for `--seconds S` at `--rate HZ|max`, then ONE JSON line on
-//! stdout (`momac_peer_frames::PeerReport`): frames emitted and commanded, end to end (capture
+//! stdout (`report::PeerReport`): frames emitted and commanded, end to end (capture
 //! stamp → control output) p50/p99/p99.9/max, CPU, peak RSS, start-up.
 //!
 //! ```text
@@ -15,6 +15,7 @@
 //! Exit codes: 0 the run happened, 2 bad arguments or configuration, 1 the run failed.
 
 mod msgs;
+mod report;
 mod setup;
 mod tasks;
 
@@ -36,8 +37,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use cu29::prelude::*;
-use momac_peer_frames::{FrameSpec, Frames, PeerReport, Rate, RunWindow};
+use momac_peer_frames::{FrameSet, FrameSpec, Rate};
 use momac_types::config::{Config, ConfigPaths};
+use report::{PeerReport, RunWindow};
 
 #[copper_runtime(config = "copperconfig.ron")]
 struct MomacCopperApp {}
@@ -129,7 +131,7 @@ fn parse_args() -> Result<Args> {
         spec.count = n;
     }
     if let Some(p) = profile {
-        spec.profile = p;
+        spec.camera_profile = p;
     }
     if let Some(s) = scenario {
         spec.scenario = s;
@@ -161,8 +163,9 @@ fn copper_config(file: &str, rate: Rate) -> Result<CuConfig> {
 fn run(args: &Args) -> Result<PeerReport> {
     let config = Config::load(&ConfigPaths::in_dir(&args.spec.config_dir))
         .with_context(|| format!("loading {}", args.spec.config_dir.display()))?;
-    let frames = Frames::render(&args.spec)?;
-    let prerender_ms = frames.render_time.as_secs_f64() * 1e3;
+    let started = std::time::Instant::now();
+    let frames = FrameSet::render(&args.spec).context("rendering the frames")?;
+    let prerender_ms = started.elapsed().as_secs_f64() * 1e3;
     let frame_count = frames.len();
     setup::install(setup::Setup { config, frames });
 
@@ -213,7 +216,7 @@ fn run(args: &Args) -> Result<PeerReport> {
             format!("cu29 {CU29_VERSION}, default features, one process, one thread"),
             format!(
                 "{frame_count} pre-rendered frames ({}, {}), copied into a copper pool buffer per frame",
-                args.spec.profile,
+                args.spec.camera_profile,
                 args.spec.scenario.display()
             ),
             if args.copper_log {

@@ -6,7 +6,9 @@ use std::sync::Mutex;
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use momac_peer_frames::{E2eRecorder, Frames};
+use momac_peer_frames::FrameSet;
+
+use crate::report::E2eRecorder;
 use momac_types::config::Config;
 
 /// Frame buffers in the source's pool: more than the CopperLists (2) that can hold one.
@@ -18,7 +20,7 @@ pub struct Setup {
     /// binary loads it.
     pub config: Config,
     /// The pre-rendered frames.
-    pub frames: Frames,
+    pub frames: FrameSet,
 }
 
 static SETUP: OnceLock<Setup> = OnceLock::new();

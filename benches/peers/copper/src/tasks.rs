@@ -7,12 +7,12 @@
 use std::sync::Arc;
 
 use cu29::prelude::*;
-use momac_peer_frames::report::monotonic_ns;
-use momac_peer_frames::{E2eRecorder, FrameCycle};
+use momac_peer_frames::{FrameCycle, monotonic_ns};
 use momac_triangulate::Triangulate as Triangulator;
 use momac_types::msg::Stage;
 
 use crate::msgs::{Blobs, Command, Estimate, Frame, Plain};
+use crate::report::E2eRecorder;
 use crate::setup::{self, Setup};
 use crate::{control_tick, segment_frames};
 
@@ -55,11 +55,11 @@ impl CuSrcTask for StereoSource {
             output.clear_payload();
             return Ok(());
         };
-        let (header, image) = self.cycle.next_frame(monotonic_ns());
-        pixels.with_inner_mut(|buffer| buffer.copy_from_slice(image));
+        let frame = self.cycle.next_frame(monotonic_ns());
+        pixels.with_inner_mut(|buffer| buffer.copy_from_slice(frame.payload));
         output.tov = Tov::Time(ctx.now());
         output.set_payload(Frame {
-            header: Plain(header),
+            header: Plain(frame.header),
             pixels,
         });
         setup::count_emitted();

@@ -31,7 +31,7 @@ use momac_types::config::{Config, ConfigPaths};
 use momac_types::msg::{Message, StereoFrameHeader};
 use serde::{Deserialize, Serialize};
 
-pub use momac_peer_frames::{bytes_of, monotonic_ns, read_message};
+pub use momac_peer_frames::{Rate, bytes_of, monotonic_ns, read_message};
 
 /// Bytes of the frame header that precedes the pixels in a frame message.
 pub const FRAME_HEADER_LEN: usize = size_of::<StereoFrameHeader>();
@@ -97,39 +97,6 @@ pub fn split_frame(bytes: &[u8]) -> Result<(StereoFrameHeader, &[u8])> {
         );
     }
     Ok((header, payload))
-}
-
-/// The source's pace: frames per second, or as fast as segment answers.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Rate {
-    /// Self-paced at this many frames per second.
-    Hz(f64),
-    /// The next frame as soon as segment's blob pair for the last one arrives.
-    Max,
-}
-
-impl std::str::FromStr for Rate {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        if s == "max" {
-            return Ok(Rate::Max);
-        }
-        match s.parse::<f64>() {
-            Ok(hz) if hz.is_finite() && hz > 0.0 && hz <= 10_000.0 => Ok(Rate::Hz(hz)),
-            _ => Err(format!(
-                "{s:?}: a rate is `max` or frames per second in (0, 10000]"
-            )),
-        }
-    }
-}
-
-impl std::fmt::Display for Rate {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Rate::Hz(hz) => write!(f, "{hz}"),
-            Rate::Max => f.write_str("max"),
-        }
-    }
 }
 
 /// What the source did, written when it stops.
@@ -278,15 +245,6 @@ mod tests {
             r.observe(seq);
         }
         assert_eq!((r.received, r.skipped), (6, 4));
-    }
-
-    #[test]
-    fn rates_parse_and_print() {
-        assert_eq!("30".parse::<Rate>(), Ok(Rate::Hz(30.0)));
-        assert_eq!("max".parse::<Rate>(), Ok(Rate::Max));
-        assert!("0".parse::<Rate>().is_err());
-        assert!("fast".parse::<Rate>().unwrap_err().contains("fast"));
-        assert_eq!(Rate::Hz(30.0).to_string(), "30");
     }
 
     #[test]

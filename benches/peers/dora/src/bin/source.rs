@@ -34,8 +34,7 @@ where
 
 fn main() -> Result<()> {
     let rate: Rate = env_or("MOMAC_RATE", Rate::Hz(30.0))?;
-    let mut spec = FrameSpec::defaults(&momac_peer_frames::repo_root());
-    spec.config_dir = momac_dora_peer::config_dir();
+    let mut spec = FrameSpec::defaults(&momac_dora_peer::config_dir());
     spec.count = env_or("MOMAC_FRAME_COUNT", spec.count)?;
     if let Ok(p) = std::env::var("MOMAC_SCENARIO") {
         spec.scenario = PathBuf::from(p);

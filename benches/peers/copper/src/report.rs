@@ -10,7 +10,8 @@ use hdrhistogram::Histogram;
 use momac_types::msg::{ActuatorCommand, Stage};
 use serde::Serialize;
 
-use crate::frames::Rate;
+use momac_peer_frames::Rate;
+pub use momac_peer_frames::monotonic_ns;
 
 /// The hops of a command's trace, each one stage's stamp minus the previous one's (as
 /// momac's "where the e2e time goes" table): name, from, to.
@@ -222,11 +223,6 @@ impl PeerReport {
     pub fn to_json_line(&self) -> String {
         serde_json::to_string(self).expect("a report serializes")
     }
-}
-
-/// `CLOCK_MONOTONIC`, ns: the clock of every momac stamp.
-pub fn monotonic_ns() -> u64 {
-    clock_ns(libc::CLOCK_MONOTONIC)
 }
 
 fn clock_ns(clock: libc::clockid_t) -> u64 {
