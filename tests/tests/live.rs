@@ -28,13 +28,18 @@ fn free_port() -> u16 {
 /// The closed loop with the recorder and `live` on `port` (with `live_args`), sim on the
 /// shipped static scenario.
 fn launch_file(run: &Run, port: u16, live_args: &[&str]) -> PathBuf {
+    launch_file_with(run, port, live_args, &launch_files::static_scenario())
+}
+
+/// As [`launch_file`], sim on `scenario`.
+fn launch_file_with(run: &Run, port: u16, live_args: &[&str], scenario: &Path) -> PathBuf {
     let bind = format!("127.0.0.1:{port}");
     let mut args = vec!["--bind", bind.as_str()];
     args.extend_from_slice(live_args);
     let processes = [
         launch_files::process("recorder", &[], "restart = \"always\""),
         launch_files::process("live", &args, "restart = \"always\""),
-        launch_files::closed_loop(run, &launch_files::static_scenario()),
+        launch_files::closed_loop(run, scenario),
     ]
     .concat();
     launch_files::launch_file(run, "live", &processes)
@@ -96,7 +101,17 @@ fn a_viewer_sees_every_recorded_topic_and_hostile_or_stalled_ones_change_nothing
     }
     let run = Run::new("live-watch");
     let port = free_port();
-    let file = launch_file(&run, port, &[]);
+    // The target 1 m further than the shipped scenario's: the run ends at the grip, and its
+    // viewers (watching, hostile, stalled) must all have had their turn before it.
+    let shipped = std::fs::read_to_string(launch_files::static_scenario()).unwrap();
+    let far = shipped.replace(
+        "position_mm = [1650.0, 39.0, 150.0]",
+        "position_mm = [2650.0, 39.0, 150.0]",
+    );
+    assert_ne!(far, shipped, "the shipped scenario's target line");
+    let scenario = run.dir.join("static-2500-ahead.toml");
+    std::fs::write(&scenario, far).unwrap();
+    let file = launch_file_with(&run, port, &[], &scenario);
     let mut launch = Launch::start(&run, &file, &["--no-status"]);
     launch.wait_for_log("capture: up", Duration::from_secs(60));
     let url = format!("ws://127.0.0.1:{port}");
