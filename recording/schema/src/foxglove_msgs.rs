@@ -48,6 +48,8 @@ use momac_types::msg::{
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
+use crate::flatten::{self, Flatten};
+
 /// Millimetres per metre: momac lengths are mm, Foxglove's are m.
 pub const MM_PER_M: f64 = 1000.0;
 
@@ -148,22 +150,24 @@ pub fn mono8_image(
     }
 }
 
-/// [`raw_image`]'s protobuf bytes written into `out` (cleared first; its capacity is reused):
-/// byte for byte what [`encode`] makes of it, without first copying the pixels into the
-/// message. prost writes fields in tag order and omits empty ones, and the pixels (`data`,
-/// tag 6) come just before the last field (`frame_id`, tag 7): the fields up to tag 5 are
-/// encoded alone, then the two are appended.
+/// [`raw_image`]'s protobuf bytes written into `out` (cleared first; its capacity is reused),
+/// its pixels filtered by `flatten` on the way: with [`Flatten::EXACT`], byte for byte what
+/// [`encode`] makes of it, without first copying the pixels into the message. prost writes
+/// fields in tag order and omits empty ones, and the pixels (`data`, tag 6) come just before
+/// the last field (`frame_id`, tag 7): the fields up to tag 5 are encoded alone, then the two
+/// are appended. The number of blocks flattened.
 pub fn encode_raw_image_into(
     header: &StereoFrameHeader,
     side: Side,
     pixels: &[u8],
     stamp_epoch_ns: u64,
+    flatten: Flatten,
     out: &mut Vec<u8>,
-) {
+) -> usize {
     /// `RawImage.data`'s and `RawImage.frame_id`'s keys: wire type 2 (length-delimited).
     const DATA_KEY: u8 = (6 << 3) | 2;
     const FRAME_ID_KEY: u8 = (7 << 3) | 2;
-    fn field(out: &mut Vec<u8>, key: u8, bytes: &[u8]) {
+    fn field(out: &mut Vec<u8>, key: u8, bytes: &[u8], append: impl FnOnce(&mut Vec<u8>, &[u8])) {
         if bytes.is_empty() {
             return;
         }
@@ -174,7 +178,7 @@ pub fn encode_raw_image_into(
             len >>= 7;
         }
         out.push(len as u8);
-        out.extend_from_slice(bytes);
+        append(out, bytes);
     }
     out.clear();
     let mut head = raw_image(header, side, &[], stamp_epoch_ns);
@@ -185,8 +189,21 @@ pub fn encode_raw_image_into(
     if let Err(e) = foxglove::Encode::encode(&head, out) {
         panic!("encoding into a growable buffer failed: {e}");
     }
-    field(out, DATA_KEY, pixels);
-    field(out, FRAME_ID_KEY, frame_id.as_bytes());
+    let mut flattened = 0;
+    field(out, DATA_KEY, pixels, |out, px| {
+        flattened = flatten::flatten_into(
+            px,
+            header.width_px as usize,
+            header.height_px as usize,
+            header.stride_bytes as usize,
+            flatten,
+            out,
+        );
+    });
+    field(out, FRAME_ID_KEY, frame_id.as_bytes(), |out, b| {
+        out.extend_from_slice(b)
+    });
+    flattened
 }
 
 /// A JPEG of camera `side` as `foxglove.CompressedImage`.
@@ -973,6 +990,7 @@ mod tests {
                 Side::Left,
                 &pixels,
                 1_700_000_000_000_000_001,
+                Flatten::EXACT,
                 &mut out,
             );
             assert_eq!(out, encode(&img), "{w}×{h}");

@@ -11,6 +11,8 @@
 //!   whose floats read back bit for bit;
 //! - [`foxglove_msgs`]: the camera images as `foxglove.RawImage`, and the robot, arm, cameras
 //!   and target as `foxglove.FrameTransforms` / `SceneUpdate` for the 3D panel;
+//! - [`flatten`]: the images' featureless dark blocks stored as their mean, what makes a
+//!   recording of noisy camera images small;
 //! - [`annotations`]: what segment found, drawn over each image (`foxglove.ImageAnnotations`);
 //! - [`tap`]: one sample in, its MCAP records out, with [`clock`] (monotonic → epoch, one
 //!   offset per run) and [`missed`] (gaps in the publishers' own sequence numbers).
@@ -21,6 +23,7 @@
 
 pub mod annotations;
 pub mod clock;
+pub mod flatten;
 pub mod foxglove_msgs;
 pub mod json;
 pub mod missed;

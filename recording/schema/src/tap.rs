@@ -7,6 +7,7 @@
 
 use foxglove::messages::{FrameTransforms, SceneUpdate};
 use momac_types::config::Config;
+use momac_types::config::tunable::SEGMENT_THRESHOLD_KEY;
 use momac_types::msg::{
     ActuatorCommand, BlobPair, ConfigStatus, ConfigUpdate, Heartbeat, OperatorRequest,
     ProcessStats, RobotTelemetry, Stage, StereoFrameHeader, TargetEstimate, Trace, WorldTruth,
@@ -14,6 +15,7 @@ use momac_types::msg::{
 
 use crate::annotations::OverlayModel;
 use crate::clock::EpochClock;
+use crate::flatten::{self, Flatten};
 use crate::foxglove_msgs::{self, SceneModel, Side};
 use crate::json::{self, MissedJson};
 use crate::missed::MissedCounter;
@@ -124,6 +126,10 @@ pub struct Tap {
     telemetry: Option<RobotTelemetry>,
     tf_period_ns: u64,
     annotation_downscale: u32,
+    flatten: Flatten,
+    flattened_blocks: u64,
+    image_blocks: u64,
+    images: u64,
     last_tf_ns: Option<u64>,
 }
 
@@ -142,8 +148,44 @@ impl Tap {
             telemetry: None,
             tf_period_ns,
             annotation_downscale: 1,
+            flatten: Flatten::EXACT,
+            flattened_blocks: 0,
+            image_blocks: 0,
+            images: 0,
             last_tf_ns: None,
         }
+    }
+
+    /// The same tap storing the images' featureless dark blocks as their mean
+    /// ([`crate::flatten`]): blocks spanning at most `max_range_grey` grey levels, none above
+    /// `config`'s segmentation threshold, nor, from the moment one is asked for on
+    /// `/config/update`, above any lower threshold. 0: every pixel exact (the default).
+    pub fn with_flatten(mut self, max_range_grey: u8, config: &Config) -> Self {
+        self.flatten = Flatten {
+            max_range_grey,
+            at_most_grey: config.controller.segment.threshold(),
+        };
+        self
+    }
+
+    /// The image filter in force now.
+    pub fn flatten(&self) -> Flatten {
+        self.flatten
+    }
+
+    /// Blocks flattened so far, of both cameras.
+    pub fn flattened_blocks(&self) -> u64 {
+        self.flattened_blocks
+    }
+
+    /// What to tell the user about the filter so far ([`crate::flatten::advice`]).
+    pub fn flatten_advice(&self) -> Option<String> {
+        flatten::advice(
+            self.flatten,
+            self.flattened_blocks,
+            self.image_blocks,
+            self.images,
+        )
     }
 
     /// The same tap drawing its image annotations for images shown `downscale` times smaller
@@ -209,6 +251,15 @@ impl Tap {
             Derives::Nothing
         } else if any.is::<BlobPair>() {
             Derives::Annotations
+        } else if let Some(u) = any.downcast_ref::<ConfigUpdate>() {
+            // Asked, not yet applied: the floor goes down before segment sees the new
+            // threshold, and stays down if segment refuses it (never a block across one).
+            if u.key() == SEGMENT_THRESHOLD_KEY
+                && let Ok(t) = u.value().trim().parse::<i64>()
+            {
+                self.flatten.lower_to(t.clamp(0, 255) as u8);
+            }
+            Derives::Nothing
         } else {
             Derives::Nothing
         }
@@ -249,8 +300,17 @@ impl Tap {
     ) -> Vec<Encoded> {
         let head = self.frame_header(header, now_ns);
         let [left_buf, right_buf] = buffers;
-        let image = |side: Side, px: &[u8], mut buf: Vec<u8>| -> Encoded {
-            foxglove_msgs::encode_raw_image_into(header, side, px, head.publish_time_ns, &mut buf);
+        let flatten = self.flatten;
+        let mut flattened = 0;
+        let mut image = |side: Side, px: &[u8], mut buf: Vec<u8>| -> Encoded {
+            flattened += foxglove_msgs::encode_raw_image_into(
+                header,
+                side,
+                px,
+                head.publish_time_ns,
+                flatten,
+                &mut buf,
+            );
             Encoded {
                 topic: image_topic(side),
                 data: buf,
@@ -260,6 +320,11 @@ impl Tap {
         let mut out = Vec::with_capacity(3);
         out.extend(left_buf.map(|b| image(Side::Left, left, b)));
         out.extend(right_buf.map(|b| image(Side::Right, right, b)));
+        let encoded = out.len() as u64;
+        self.flattened_blocks += flattened as u64;
+        self.images += encoded;
+        self.image_blocks += encoded
+            * flatten::blocks_of(header.width_px as usize, header.height_px as usize) as u64;
         out.push(head);
         out
     }
@@ -466,6 +531,56 @@ mod tests {
         );
         let j: json::StereoFrameJson = serde_json::from_slice(&head.data).unwrap();
         assert_eq!(StereoFrameHeader::from(&j), h);
+    }
+
+    #[test]
+    fn a_lower_threshold_asked_for_keeps_its_pixels_exact_from_then_on() {
+        let config = config();
+        let threshold = config.controller.segment.threshold();
+        let mut tap = Tap::new(EpochClock::from_pair(0, 0), &config, 0).with_flatten(16, &config);
+        assert_eq!(tap.flatten().at_most_grey, threshold);
+        // One 8 × 8 block of noise just below the configured threshold.
+        let noisy: Vec<u8> = (0..64)
+            .map(|i| threshold - 10 + (i * 5 % 9) as u8)
+            .collect();
+        let h = StereoFrameHeader::mono8(1, 10, 8, 8);
+        let pixels_of = |e: &Encoded| {
+            foxglove_msgs::decode_raw_image(&e.data)
+                .unwrap()
+                .data
+                .to_vec()
+        };
+        let [l, _, _] = tap.frame(&h, &noisy, &noisy, 20);
+        let flat = pixels_of(&l);
+        assert!(
+            flat.iter().all(|&p| p == flat[0]),
+            "below the threshold: flattened"
+        );
+        assert_eq!(tap.flattened_blocks(), 2);
+        // Asked to segment from below the block: its pixels are the segmenter's now, and
+        // stay exact even if segment refused the value.
+        let ask =
+            ConfigUpdate::new(1, SEGMENT_THRESHOLD_KEY, &(threshold - 20).to_string(), 30).unwrap();
+        tap.message(&ask, 30, &mut Vec::new());
+        assert_eq!(tap.flatten().at_most_grey, threshold - 20);
+        let [l, r, _] = tap.frame(&h, &noisy, &noisy, 40);
+        assert_eq!(
+            (pixels_of(&l), pixels_of(&r)),
+            (noisy.clone(), noisy.clone())
+        );
+        // Another key, or a value that is no number, changes nothing.
+        for (key, value) in [
+            ("segment.min_area_px", "3"),
+            (SEGMENT_THRESHOLD_KEY, "\"x\""),
+        ] {
+            tap.message(
+                &ConfigUpdate::new(2, key, value, 50).unwrap(),
+                50,
+                &mut Vec::new(),
+            );
+        }
+        assert_eq!(tap.flatten().at_most_grey, threshold - 20);
+        assert_eq!(tap.flattened_blocks(), 2);
     }
 
     #[test]

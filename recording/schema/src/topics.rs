@@ -192,6 +192,11 @@ pub const METADATA_CONFIG: &str = "momac.config";
 /// The metadata record of the recording's selection: `topics`, `exclude`, `max_hz` as given,
 /// and `left_out`, the topics left out entirely by choice.
 pub const METADATA_SELECTION: &str = "momac.selection";
+/// The metadata record of how the images were stored: `flatten_max_range_grey` (0: every
+/// pixel exact), `flatten_at_most_grey` (the segmentation threshold when the recording
+/// started; it goes down with every lower one asked on `/config/update`), `flatten_block_px`
+/// and `rule`, in words ([`crate::flatten`]).
+pub const METADATA_IMAGES: &str = "momac.images";
 
 /// The topic of `name`, if it is one of momac's.
 pub fn by_name(name: &str) -> Option<Topic> {

@@ -144,13 +144,16 @@ impl Tunable {
 const SELECTIONS: &[&str] = &["global", "largest", "tracking", "scored"];
 const PREDICTORS: &[&str] = &["none", "linear", "kalman", "alpha_beta"];
 
+/// The segmentation threshold's key (the recorder keeps what segment can see exact by it).
+pub const SEGMENT_THRESHOLD_KEY: &str = "segment.threshold";
+
 /// Every key that may change while running, by owner. A key is here only if its owner really
 /// applies it between two steps; the others (the rig, the triangulation method and bounds —
 /// segment's stereo check uses them too —, the tracking gate — triangulate's skew compensation
 /// bounds its velocity by it —, the joint laws, which the firmware holds) need a restart.
 pub const TUNABLE: &[Tunable] = &[
     Tunable {
-        key: "segment.threshold",
+        key: SEGMENT_THRESHOLD_KEY,
         owner: Owner::Segment,
         kind: Kind::Integer,
         doc: "pixels strictly brighter are the LED, grey level",
