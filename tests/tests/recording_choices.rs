@@ -147,15 +147,24 @@ fn a_full_disk_stops_the_recording_not_the_recorder_and_leaves_files_that_read_b
         return;
     };
     // Two recorders: one guarded (stops cleanly 24 MB short of full), one unguarded (writes
-    // until the disk refuses).
+    // until the disk refuses). Both keep every pixel, so that seconds fill the disks.
+    let exact = ["--flatten-grey", "0"];
     let guarded = launch_files::process(
         "recorder",
-        &["--out", low.to_str().unwrap(), "--min-free-mb", "24"],
+        &[
+            &["--out", low.to_str().unwrap(), "--min-free-mb", "24"][..],
+            &exact,
+        ]
+        .concat(),
         "restart = \"always\"",
     );
     let unguarded = launch_files::process(
         "recorder",
-        &["--out", full.to_str().unwrap(), "--min-free-mb", "0"],
+        &[
+            &["--out", full.to_str().unwrap(), "--min-free-mb", "0"][..],
+            &exact,
+        ]
+        .concat(),
         "restart = \"always\"",
     )
     .replace("name = \"recorder\"", "name = \"recorder2\"");

@@ -56,6 +56,10 @@ use recorder::Recorder;
 use selection::Selection;
 use settings::Rotation;
 
+/// `--flatten-grey`'s default: the span of the sim's sensor noise (±6 grey levels) with
+/// room for a gradient, a real camera's σ ≈ 3 (8×8 samples span ≈ 4.7σ).
+const DEFAULT_FLATTEN_GREY: u8 = 16;
+
 /// Records every channel into MCAP files.
 #[derive(Parser, Debug)]
 #[command(name = "recorder", version, about)]
@@ -70,15 +74,23 @@ struct Args {
     /// with `--session`, else `./recording`.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Chunk compression: zstd (the default), lz4 or none. Measured on camera images in
-    /// BENCHMARKS.md ("recorder compression").
-    #[arg(long, default_value_t = Compression::Zstd)]
+    /// Chunk compression: lz4 (the default), zstd or none. Measured on camera images in
+    /// BENCHMARKS.md ("recorder compression"): lz4 on flattened images (--flatten-grey) is
+    /// the cheapest and smallest; zstd halves exact ones (--flatten-grey 0).
+    #[arg(long, default_value_t = Compression::default())]
     compression: Compression,
     /// The codec's level: zstd 1–22 (1: the fastest, the default), lz4 0–12; 0: the codec's
     /// own default.
     #[arg(long, default_value_t = WriterOptions::DEFAULT_COMPRESSION_LEVEL,
           value_parser = clap::value_parser!(u32).range(0..=22))]
     compression_level: u32,
+    /// Store every 8×8 image block that spans at most this many grey levels and holds no
+    /// pixel above the segmentation threshold as its mean: a dark background's sensor noise,
+    /// which no lossless codec compresses (BENCHMARKS.md, "recorder compression"). A pixel
+    /// moves by at most this; every pixel segment can see stays exact, so a replay finds what
+    /// the live run found. 0: every pixel exact.
+    #[arg(long, default_value_t = DEFAULT_FLATTEN_GREY)]
+    flatten_grey: u8,
     /// Threads that compress chunks beside the writer thread (zstd; 0: the writer compresses).
     /// They move the work to another core; they do not make it less.
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=8))]
@@ -183,6 +195,10 @@ fn run(
         epoch_minus_monotonic_ns: clock.offset_ns(),
     });
     metadata.push((topics::METADATA_SELECTION.to_owned(), selection.metadata()));
+    let tap = Tap::new(clock, &config, args.tf_period_ms * 1_000_000)
+        .with_flatten(args.flatten_grey, &config);
+    metadata.push((topics::METADATA_IMAGES.to_owned(), tap.flatten().metadata()));
+    info!("recorder: images: {}", tap.flatten().metadata()["rule"]);
     let left_out = selection.left_out(&topics::ALL);
     if !left_out.is_empty() {
         info!("recorder: leaving out by choice: {}", left_out.join(", "));
@@ -265,11 +281,7 @@ fn run(
             }
         })
     });
-    let mut rec = Recorder::new(
-        Tap::new(clock, &config, args.tf_period_ms * 1_000_000),
-        sink,
-        selection,
-    );
+    let mut rec = Recorder::new(tap, sink, selection);
     let mut last_progress = 0;
     let black_box = args.snapshot_s.is_some();
     process.ready()?;

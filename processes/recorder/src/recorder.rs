@@ -20,6 +20,7 @@ pub struct Recorder {
     selection: Selection,
     batch: Vec<Encoded>,
     warned_full: bool,
+    advised_flatten: bool,
     reported_missed: u64,
 }
 
@@ -43,6 +44,7 @@ impl Recorder {
             selection,
             batch: Vec::new(),
             warned_full: false,
+            advised_flatten: false,
             reported_missed: 0,
         }
     }
@@ -137,6 +139,12 @@ impl Recorder {
         let frame_seq = header.trace.frame_seq;
         for e in self.tap.frame_into(header, left, right, now_ns, buffers) {
             self.write(e, frame_seq)?;
+        }
+        if !self.advised_flatten
+            && let Some(advice) = self.tap.flatten_advice()
+        {
+            self.advised_flatten = true;
+            warn!("recorder: {advice} (said once)");
         }
         self.sink.send();
         Ok(())

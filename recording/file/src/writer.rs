@@ -29,12 +29,14 @@ pub const PROFILE: &str = "momac";
 pub enum Compression {
     /// Not compressed.
     None,
-    /// LZ4: fast on text, but it finds almost nothing to take out of camera images (their
-    /// sensor noise) and costs more than Zstandard at level 1 doing so.
-    Lz4,
-    /// Zstandard, the default: at level 1 it halves camera images for less CPU than LZ4
-    /// (BENCHMARKS.md, "recorder compression").
+    /// LZ4, the default: the cheapest and, on the recorder's images (their featureless
+    /// blocks flattened), the smallest; it finds almost nothing to take out of exact camera
+    /// images (their sensor noise).
     #[default]
+    Lz4,
+    /// Zstandard: at level 1 it halves exact camera images (the entropy of their noise bounds
+    /// any lossless codec), for more CPU than LZ4 on flattened ones (BENCHMARKS.md, "recorder
+    /// compression").
     Zstd,
 }
 
@@ -133,8 +135,9 @@ pub struct WriterOptions {
 }
 
 impl WriterOptions {
-    /// The default level: zstd 1. Higher levels cost 5–15× the CPU for 1–6 % smaller files
-    /// on camera images (BENCHMARKS.md, "recorder compression").
+    /// The default level: 1, LZ4's fast mode and zstd's fastest. Higher zstd levels cost
+    /// 5–15× the CPU for 1–6 % smaller files on camera images (BENCHMARKS.md, "recorder
+    /// compression").
     pub const DEFAULT_COMPRESSION_LEVEL: u32 = 1;
     /// The default chunk size, 4 MiB.
     pub const DEFAULT_CHUNK_BYTES: u64 = 4 * 1024 * 1024;
@@ -636,7 +639,7 @@ mod tests {
             assert!(err.contains(c.name()), "{err}");
         }
         assert!(err.contains("gzip"));
-        assert_eq!(Compression::default(), Compression::Zstd);
+        assert_eq!(Compression::default(), Compression::Lz4);
     }
 
     #[test]
