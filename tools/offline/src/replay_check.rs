@@ -146,9 +146,21 @@ pub struct CheckReport {
     pub max_abs_diff_mm: f64,
     /// The updates accepted while running that were applied, in the order applied.
     pub applied_updates: Vec<ConfigStatusJson>,
+    /// The recorder stored featureless image blocks at or below this grey level as their
+    /// mean (`momac.images`); `None`: every pixel exact, or a recording that does not say.
+    pub images_flattened_at_most_grey: Option<u8>,
+    /// The segmentation threshold the check started with.
+    pub threshold_checked: u8,
 }
 
 impl CheckReport {
+    /// The recording's images were flattened above the threshold the check segments at:
+    /// pixels between the two are not the camera's.
+    pub fn flattened_above_the_threshold(&self) -> Option<u8> {
+        self.images_flattened_at_most_grey
+            .filter(|&floor| floor > self.threshold_checked)
+    }
+
     /// Something was compared, and everything recomputed is what was recorded.
     pub fn is_identical(&self) -> bool {
         self.compared > 0
@@ -203,6 +215,15 @@ impl fmt::Display for CheckReport {
             "  estimates:      {} compared, {} identical, {} missing",
             self.compared, self.identical, self.missing
         )?;
+        if !self.is_identical()
+            && let Some(floor) = self.flattened_above_the_threshold()
+        {
+            writeln!(
+                f,
+                "  note: the recorder stored featureless image blocks at or below grey {floor} as their mean (momac.images); segmenting at {} sees pixels the live run never had: check at the run's threshold, or record with --flatten-grey 0",
+                self.threshold_checked
+            )?;
+        }
         if !self.applied_updates.is_empty() {
             let list: Vec<String> = self
                 .applied_updates
@@ -317,6 +338,25 @@ pub fn check(recording: &Path, opts: &CheckOptions) -> Result<CheckReport, Check
     check_with_progress(recording, opts, &mut Progress::hidden())
 }
 
+/// The grey level at or below which the recorder flattened featureless image blocks, from
+/// the recording's `momac.images` metadata (`None`: every pixel exact, or not said).
+fn flatten_floor(session: &Session) -> Result<Option<u8>, CheckError> {
+    let metadata = session.metadata()?;
+    let images = metadata
+        .iter()
+        .find(|(name, _)| name == topics::METADATA_IMAGES)
+        .map(|(_, m)| m);
+    let field = |key: &str| {
+        images
+            .and_then(|m| m.get(key))
+            .and_then(|v| v.parse::<u8>().ok())
+    };
+    Ok(match field("flatten_max_range_grey") {
+        Some(range) if range > 0 => field("flatten_at_most_grey"),
+        _ => None,
+    })
+}
+
 /// [`check`] advancing `progress` by the messages read (each is read twice: once for the
 /// recorded results, once for the frames).
 ///
@@ -386,6 +426,8 @@ pub fn check_with_progress(
             missing: 0,
             max_abs_diff_mm: 0.0,
             applied_updates: Vec::new(),
+            images_flattened_at_most_grey: flatten_floor(&session)?,
+            threshold_checked: opts.config.controller.segment.threshold(),
         },
         recorded,
     };

@@ -156,11 +156,23 @@ fn live_run_tuned(config: &Config, controller_text: &str, updates: &[Update]) ->
 }
 
 fn write(path: &Path, items: &[Item]) {
+    write_with_metadata(path, items, &[]);
+}
+
+fn write_with_metadata(path: &Path, items: &[Item], metadata: &[(&str, BTreeMap<String, String>)]) {
     let file = BufWriter::new(File::create(path).unwrap());
     let mut writer: Writer<_> = WriteOptions::new()
         .compression(Some(Compression::Lz4))
         .create(file)
         .unwrap();
+    for (name, m) in metadata {
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: (*name).to_owned(),
+                metadata: m.clone(),
+            })
+            .unwrap();
+    }
     let mut channels = BTreeMap::new();
     for t in topics::ALL {
         let schema = writer
@@ -339,6 +351,49 @@ fn another_configuration_gives_other_estimates() {
             .any(|f| f.field == "predictor"),
         "{report}"
     );
+}
+
+#[test]
+fn a_check_below_the_recorders_flattening_floor_says_why_it_differs() {
+    let config = config();
+    let items = live_run(&config);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let floor = config.controller.segment.threshold();
+    let images: BTreeMap<String, String> = [
+        ("flatten_max_range_grey", "16".to_owned()),
+        ("flatten_at_most_grey", floor.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_owned(), v))
+    .collect();
+    write_with_metadata(&path, &items, &[(topics::METADATA_IMAGES, images)]);
+    let opts = |c: &Config| CheckOptions {
+        config: c.clone(),
+        controller_text: None,
+    };
+    // At the run's threshold: identical, nothing to say.
+    let same = check(&path, &opts(&config)).unwrap();
+    assert!(same.is_identical(), "{same}");
+    assert_eq!(same.images_flattened_at_most_grey, Some(floor));
+    assert_eq!(same.flattened_above_the_threshold(), None);
+    assert!(!same.to_string().contains("note:"), "{same}");
+    // Below the background (grey 20): everything differs, and the report says why it may.
+    let mut low = config.clone();
+    low.controller.segment = low.controller.segment.with_threshold(10).unwrap();
+    let lower = check(&path, &opts(&low)).unwrap();
+    assert!(!lower.is_identical());
+    assert_eq!(lower.flattened_above_the_threshold(), Some(floor));
+    assert!(
+        lower
+            .to_string()
+            .contains(&format!("at or below grey {floor} as their mean")),
+        "{lower}"
+    );
+    // A recording that does not say (exact, or older): nothing either.
+    let exact = check_items(&items, &low);
+    assert_eq!(exact.images_flattened_at_most_grey, None);
+    assert!(!exact.to_string().contains("note:"), "{exact}");
 }
 
 #[test]
