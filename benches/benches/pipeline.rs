@@ -7,12 +7,13 @@
 //!
 //! The runs, one after another:
 //! - **30 fps in simulation** (`capture --source sim`), 12 s each (the first, whose recording
-//!   the max-rate runs replay, 30 s): recorder on (zstd, its default) and off,
+//!   the max-rate runs replay, 30 s): recorder on (as it ships: lz4, images flattened) and off,
 //!   pinned as `launch/sim.toml` pins (pipeline on core 0, sim/capture/recorder on core 1) and
 //!   not pinned (same real-time priorities, any core);
 //! - **where the time goes**: pinned, no recorder, control answering each estimate
 //!   (`--trigger estimate`) instead of on its 20 ms tick;
-//! - **the recorder** with `--compression none` and `lz4` (zstd is the first run);
+//! - **the recorder** as it ships (the first run), with zstd instead of lz4, and keeping every
+//!   pixel (`--flatten-grey 0`) with zstd, lz4 and no compression;
 //! - **max rate**: the first run's recording replayed (`capture --source replay:… --rate max`:
 //!   the next frame goes out when segment has answered the last and the recorder's writer has
 //!   taken in all but its subscription's buffer), recorder on and off, pinned and not;
@@ -80,8 +81,8 @@ struct Variant {
     source: Source,
     /// Pinned as `launch/sim.toml` (else no `cpu` key: the scheduler places them).
     pinned: bool,
-    /// The recorder's `--compression`, or no recorder.
-    recorder: Option<&'static str>,
+    /// The recorder's settings, or no recorder.
+    recorder: Option<Recorder>,
     /// Control answers each estimate (`--trigger estimate`) instead of its 20 ms tick.
     on_estimate: bool,
     /// Run length (sim source; a replay ends when the recording does).
@@ -90,6 +91,46 @@ struct Variant {
     /// the bench's own (the other fields only label it).
     shipped: bool,
 }
+
+/// A recorder's settings in a run.
+#[derive(Clone, Copy)]
+struct Recorder {
+    /// What the recorder table calls it.
+    label: &'static str,
+    /// Its `args` in the launch file.
+    args: &'static [&'static str],
+}
+
+/// The recorder as it ships: its defaults (lz4, featureless dark blocks flattened).
+const RECORDER_DEFAULT: Recorder = Recorder {
+    label: "lz4, flatten 16 grey (the default)",
+    args: &[],
+};
+
+/// The recorder settings the recorder table compares with the default: run name, label,
+/// args.
+const RECORDER_OTHERS: [(&str, &str, &[&str]); 4] = [
+    (
+        "rec_zstd",
+        "zstd 1, flatten 16 grey",
+        &["--compression", "zstd"],
+    ),
+    (
+        "rec_zstd_exact",
+        "zstd 1, every pixel exact (the old default)",
+        &["--compression", "zstd", "--flatten-grey", "0"],
+    ),
+    (
+        "rec_lz4_exact",
+        "lz4, every pixel exact",
+        &["--flatten-grey", "0"],
+    ),
+    (
+        "rec_none_exact",
+        "none, every pixel exact",
+        &["--compression", "none", "--flatten-grey", "0"],
+    ),
+];
 
 /// What one run gave.
 struct RunResult {
@@ -171,9 +212,11 @@ restart = "never"
         // when capture says the recording is done.
         end_on_done = matches!(v.source, Source::ReplayMax(_)),
     );
-    if let Some(compression) = v.recorder {
+    if let Some(recorder) = v.recorder {
+        let args: Vec<String> = recorder.args.iter().map(|a| format!("{a:?}")).collect();
         text += &format!(
-            "\n[[process]]\nname = \"recorder\"\nbinary = \"recorder\"\nargs = [\"--compression\", \"{compression}\"]\n{}",
+            "\n[[process]]\nname = \"recorder\"\nbinary = \"recorder\"\nargs = [{}]\n{}",
+            args.join(", "),
             cpu(1)
         );
     }
@@ -594,7 +637,7 @@ fn recorded(session: &Path) -> Result<Recorded> {
 
 fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
     let columns: Vec<String> = [
-        "compression",
+        "recorder",
         "on disk MB/s",
         "of the raw frame rate",
         "recorder CPU %",
@@ -615,7 +658,7 @@ fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
             .filter(|_| rec.frames > 0)
             .map(|c| c / rec.frames as f64 * 1e9);
         rows.push(vec![
-            r.variant.recorder.unwrap_or("?").to_owned(),
+            r.variant.recorder.map_or("?", |x| x.label).to_owned(),
             format!("{mb_s:.1}"),
             format!("{:.0} %", 100.0 * mb_s / raw_mb_s),
             opt(r.cpu_percent("recorder"), |c| format!("{c:.1}")),
@@ -638,6 +681,7 @@ fn recorder_table(runs: &[&RunResult]) -> Result<Table> {
             "each row a 30 fps simulated run, pinned, recorder on core 1 with sim and capture; MB/s = bytes of the session's .mcap files / span of their messages' log times; raw frame rate = frames recorded × 2 × 307200 B over the same span (images only, so the states' JSON can make a file exceed 100 %)".into(),
             "recorder CPU: its user + system time over its life (launch's report.json); missed: the last /recorder/missed report's total (gaps in the publishers' sequence numbers, and samples its writer's full queue turned away), of all it recorded + missed".into(),
             "ratio: the recorder's CPU time per stereo pair against the thesis's vision period (180 ms)".into(),
+            "flatten 16 grey: the recorder's --flatten-grey 16 (its default): every 8×8 image block spanning at most 16 grey levels with no pixel above the segmentation threshold stored as its mean, every other pixel exact; every pixel exact: --flatten-grey 0".into(),
         ],
     })
 }
@@ -658,9 +702,9 @@ fn variants(test_mode: bool) -> Vec<Variant> {
         shipped: true,
         ..sim(
             "shipped",
-            "as shipped: launch/sim.toml (live view and recorder zstd on)",
+            "as shipped: launch/sim.toml (live view and recorder on)",
             true,
-            Some("zstd"),
+            Some(RECORDER_DEFAULT),
             false,
         )
     };
@@ -668,9 +712,9 @@ fn variants(test_mode: bool) -> Vec<Variant> {
         return vec![
             sim(
                 "pin_rec",
-                "pinned, recorder zstd",
+                "pinned, recorder",
                 true,
-                Some("zstd"),
+                Some(RECORDER_DEFAULT),
                 false,
             ),
             shipped,
@@ -682,9 +726,9 @@ fn variants(test_mode: bool) -> Vec<Variant> {
         duration_s: 30,
         ..sim(
             "pin_rec",
-            "pinned, recorder zstd",
+            "pinned, recorder",
             true,
-            Some("zstd"),
+            Some(RECORDER_DEFAULT),
             false,
         )
     };
@@ -693,9 +737,9 @@ fn variants(test_mode: bool) -> Vec<Variant> {
         sim("pin", "pinned, no recorder", true, None, false),
         sim(
             "unpin_rec",
-            "not pinned, recorder zstd",
+            "not pinned, recorder",
             false,
-            Some("zstd"),
+            Some(RECORDER_DEFAULT),
             false,
         ),
         sim("unpin", "not pinned, no recorder", false, None, false),
@@ -706,16 +750,15 @@ fn variants(test_mode: bool) -> Vec<Variant> {
             None,
             true,
         ),
-        sim(
-            "rec_none",
-            "pinned, recorder none",
-            true,
-            Some("none"),
-            false,
-        ),
-        sim("rec_lz4", "pinned, recorder lz4", true, Some("lz4"), false),
-        shipped,
     ]
+    .into_iter()
+    .chain(
+        RECORDER_OTHERS.iter().map(|&(name, label, args)| {
+            sim(name, label, true, Some(Recorder { label, args }), false)
+        }),
+    )
+    .chain([shipped])
+    .collect()
 }
 
 fn replays(source: &Path, test_mode: bool) -> Vec<Variant> {
@@ -740,16 +783,16 @@ fn replays(source: &Path, test_mode: bool) -> Vec<Variant> {
     vec![
         replay(
             "max_pin_rec",
-            "max rate, pinned, recorder zstd",
+            "max rate, pinned, recorder",
             true,
-            Some("zstd"),
+            Some(RECORDER_DEFAULT),
         ),
         replay("max_pin", "max rate, pinned, no recorder", true, None),
         replay(
             "max_unpin_rec",
-            "max rate, not pinned, recorder zstd",
+            "max rate, not pinned, recorder",
             false,
-            Some("zstd"),
+            Some(RECORDER_DEFAULT),
         ),
         replay(
             "max_unpin",
@@ -845,7 +888,10 @@ fn measure(bin: &Path, root: &Path, test_mode: bool) -> Result<()> {
         test_mode,
         tables,
     })?;
-    let recorder_runs = pick(&["rec_none", "rec_lz4", "pin_rec"]);
+    let recorder_names: Vec<&str> = std::iter::once("pin_rec")
+        .chain(RECORDER_OTHERS.iter().map(|(name, _, _)| *name))
+        .collect();
+    let recorder_runs = pick(&recorder_names);
     results::write(&Results {
         benchmark: "recorder".into(),
         test_mode,

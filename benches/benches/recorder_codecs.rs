@@ -1,7 +1,7 @@
 //! The recorder's compression, chosen by measurement: every codec and level the writer offers,
-//! and chunk sizes, on two kinds of 640 × 480 stereo frames written through the recorder's own
-//! writer (`Recording`: MCAP chunks, CRCs, the page cache) exactly as the recorder encodes them
-//! (`foxglove.RawImage`).
+//! chunk sizes, and the image filter (`--flatten-grey`: featureless dark blocks stored as their
+//! mean), on two kinds of 640 × 480 stereo frames encoded and written as the recorder does
+//! (`foxglove.RawImage` through its own writer, `Recording`: MCAP chunks, CRCs, the page cache).
 //!
 //! - **simulated**: the sim renderer's frames (the `lab` profile). Its background is one
 //!   pre-generated noise buffer copied from a frame-dependent offset (a memcpy per image), so
@@ -10,11 +10,13 @@
 //! - **camera-like**: the same scene with fresh sensor noise drawn for every pixel of every
 //!   frame (triangular, ±6 grey levels around 25, the sim's statistics), as a real camera's
 //!   images and a replay of a real recording are. No codec can find a repeat here; the
-//!   noise's entropy (3.4 bits/pixel) bounds any lossless codec to ≈ 2.35×.
+//!   noise's entropy (3.4 bits/pixel) bounds any lossless codec to ≈ 2.35×: exact images
+//!   cannot go below ≈ 8 MB/s at 2 × 30 fps, and only the filter gets under that.
 //!
-//! Each row: 300 stereo pairs (10 s at 30 fps); CPU = the writer thread's user + system time
-//! (`CLOCK_PROCESS_CPUTIME_ID`: compression, CRC, the copy into the page cache), per stereo
-//! pair and as % of one core at 30 fps; MB/s on disk at 30 fps. Medians of 3 runs.
+//! Each row: 300 stereo pairs (10 s at 30 fps); CPU = the process's user + system time
+//! (`CLOCK_PROCESS_CPUTIME_ID`: encoding and filter, compression, CRC, the copy into the page
+//! cache), per stereo pair and as % of one core at 30 fps; MB/s on disk at 30 fps; the largest
+//! change of any pixel. Medians of 3 runs.
 //!
 //! `cargo bench -p momac-benches --bench recorder_codecs`
 
@@ -24,10 +26,11 @@ use std::time::Duration;
 use momac_benches::results::{self, Results, Table};
 use momac_capture::sim_source::{SimOptions, SimRenderer, SimSource};
 use momac_recording_file::writer::{ChannelId, Compression, Recording, WriterOptions};
+use momac_recording_schema::flatten::{self, Flatten};
 use momac_recording_schema::foxglove_msgs::{self, Side};
 use momac_recording_schema::tap;
 use momac_recording_schema::topics;
-use momac_types::config::{Source, parse_camera_profiles};
+use momac_types::config::{Config, ConfigPaths, Source, parse_camera_profiles};
 use momac_types::geometry::{ArmMount, StereoRig};
 use momac_types::msg::{StereoFrameHeader, WorldTruth};
 use momac_types::thesis::VISION_PERIOD_NS;
@@ -116,19 +119,11 @@ fn process_cpu_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// The encoded images of every pair, as the recorder hands them to its writer.
-fn encoded(pairs: &[Vec<u8>]) -> Vec<[Vec<u8>; 2]> {
-    let header = StereoFrameHeader::mono8(1, 10, W as u32, H as u32);
-    pairs
-        .iter()
-        .map(|p| {
-            let (l, r) = p.split_at(W * H);
-            [
-                foxglove_msgs::encode(&foxglove_msgs::raw_image(&header, Side::Left, l, 0)),
-                foxglove_msgs::encode(&foxglove_msgs::raw_image(&header, Side::Right, r, 0)),
-            ]
-        })
-        .collect()
+/// How one row encodes and writes: the writer's options, and the images' filter.
+struct Choice {
+    name: String,
+    writer: WriterOptions,
+    flatten_grey: u8,
 }
 
 struct Row {
@@ -136,36 +131,69 @@ struct Row {
     disk_bytes_per_pair: f64,
 }
 
-fn measure(images: &[[Vec<u8>; 2]], opts: &WriterOptions) -> Row {
+/// Every pair encoded as the recorder encodes it (`foxglove.RawImage`, the filter applied, into
+/// reused buffers) and written, inside the CPU window: the encoding is the recorder's work too.
+fn measure(pairs: &[Vec<u8>], choice: &Choice, threshold: u8) -> Row {
     let left = ChannelId(tap::channel_index(&topics::LEFT_IMAGE));
     let right = ChannelId(tap::channel_index(&topics::RIGHT_IMAGE));
+    let header = StereoFrameHeader::mono8(1, 10, W as u32, H as u32);
+    let flatten = Flatten {
+        max_range_grey: choice.flatten_grey,
+        at_most_grey: threshold,
+    };
     let mut cpu = Vec::new();
     let mut disk = Vec::new();
+    let (mut l_buf, mut r_buf) = (Vec::new(), Vec::new());
     for _ in 0..RUNS {
         let dir = tempfile::tempdir().unwrap();
         let o = WriterOptions {
             dir: dir.path().to_owned(),
-            ..opts.clone()
+            ..choice.writer.clone()
         };
         let mut rec = Recording::create(o, tap::channel_specs(), Vec::new()).unwrap();
         let start = process_cpu_ns();
-        for (i, [l, r]) in images.iter().enumerate() {
+        for (i, pair) in pairs.iter().enumerate() {
+            let (l, r) = pair.split_at(W * H);
             let t = (i as u64 + 1) * 33 * MS;
-            rec.write(left, i as u32, t, t, l).unwrap();
-            rec.write(right, i as u32, t, t, r).unwrap();
+            foxglove_msgs::encode_raw_image_into(&header, Side::Left, l, t, flatten, &mut l_buf);
+            foxglove_msgs::encode_raw_image_into(&header, Side::Right, r, t, flatten, &mut r_buf);
+            rec.write(left, i as u32, t, t, &l_buf).unwrap();
+            rec.write(right, i as u32, t, t, &r_buf).unwrap();
         }
         let files = rec.finish().unwrap();
-        cpu.push((process_cpu_ns() - start) as f64 / 1e6 / images.len() as f64);
+        cpu.push((process_cpu_ns() - start) as f64 / 1e6 / pairs.len() as f64);
         let bytes: u64 = files
             .iter()
             .map(|f| std::fs::metadata(f).unwrap().len())
             .sum();
-        disk.push(bytes as f64 / images.len() as f64);
+        disk.push(bytes as f64 / pairs.len() as f64);
     }
     Row {
         cpu_per_pair_ms: median(cpu),
         disk_bytes_per_pair: median(disk),
     }
+}
+
+/// The largest change of any pixel under `flatten_grey`, over every pair (0: exact).
+fn max_error_grey(pairs: &[Vec<u8>], flatten_grey: u8, threshold: u8) -> u8 {
+    let f = Flatten {
+        max_range_grey: flatten_grey,
+        at_most_grey: threshold,
+    };
+    let mut out = Vec::new();
+    pairs
+        .iter()
+        .map(|p| {
+            out.clear();
+            flatten::flatten_into(p, W, 2 * H, W, f, &mut out);
+            p.iter()
+                .zip(&out)
+                .map(|(a, b)| a.abs_diff(*b))
+                .max()
+                .unwrap_or(0)
+        })
+        .max()
+        .unwrap_or(0)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -179,49 +207,89 @@ fn main() {
         return;
     }
     let mib = 1024 * 1024;
-    let options: Vec<(String, WriterOptions)> = {
+    let options: Vec<Choice> = {
         let base = WriterOptions::new("/unused");
         let mut v = Vec::new();
-        let mut add = |name: String, f: &dyn Fn(&mut WriterOptions)| {
-            let mut o = base.clone();
-            f(&mut o);
-            v.push((name, o));
+        let mut add = |name: String, flatten_grey: u8, f: &dyn Fn(&mut WriterOptions)| {
+            let mut writer = base.clone();
+            f(&mut writer);
+            v.push(Choice {
+                name,
+                writer,
+                flatten_grey,
+            });
         };
-        add("none".into(), &|o| o.compression = Compression::None);
-        add("lz4 (the old default), 4 MiB chunks".into(), &|o| {
+        add("none".into(), 0, &|o| o.compression = Compression::None);
+        add("lz4, 4 MiB chunks".into(), 0, &|o| {
             o.compression = Compression::Lz4;
             o.compression_level = 0;
         });
         for chunk_mib in [1u64, 4, 16] {
-            let chosen = if chunk_mib == 4 { " (the default)" } else { "" };
-            add(format!("zstd 1, {chunk_mib} MiB chunks{chosen}"), &|o| {
+            let old = if chunk_mib == 4 {
+                " (the old default)"
+            } else {
+                ""
+            };
+            add(format!("zstd 1, {chunk_mib} MiB chunks{old}"), 0, &|o| {
                 o.compression = Compression::Zstd;
                 o.compression_level = 1;
                 o.chunk_bytes = chunk_mib * mib;
             });
         }
         for level in [3u32, 6] {
-            add(format!("zstd {level}, 4 MiB chunks"), &|o| {
+            add(format!("zstd {level}, 4 MiB chunks"), 0, &|o| {
                 o.compression = Compression::Zstd;
                 o.compression_level = level;
             });
         }
-        add("zstd 1, 4 MiB chunks, 1 compression thread".into(), &|o| {
+        add(
+            "zstd 1, 4 MiB chunks, 1 compression thread".into(),
+            0,
+            &|o| {
+                o.compression = Compression::Zstd;
+                o.compression_level = 1;
+                o.compression_threads = 1;
+            },
+        );
+        for grey in [8u8, 12, 16, 24] {
+            let chosen = if grey == 16 { " (the default)" } else { "" };
+            add(
+                format!("lz4, 4 MiB chunks, flatten {grey} grey{chosen}"),
+                grey,
+                &|o| {
+                    o.compression = Compression::Lz4;
+                    o.compression_level = 1;
+                },
+            );
+        }
+        add("zstd 1, 4 MiB chunks, flatten 16 grey".into(), 16, &|o| {
             o.compression = Compression::Zstd;
             o.compression_level = 1;
-            o.compression_threads = 1;
+        });
+        add("none, flatten 16 grey".into(), 16, &|o| {
+            o.compression = Compression::None;
         });
         v
     };
+    let config_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+    let threshold = Config::load(&ConfigPaths::in_dir(&config_dir))
+        .unwrap_or_else(|e| panic!("{e}"))
+        .controller
+        .segment
+        .threshold();
     let raw_pair = (2 * W * H) as f64;
     let mut tables = Vec::new();
     for (kind, fresh) in [("simulated", false), ("camera-like", true)] {
-        let images = encoded(&frames(fresh));
+        let pairs = frames(fresh);
         let mut rows = Vec::new();
-        for (name, o) in &options {
-            let r = measure(&images, o);
+        for choice in &options {
+            let r = measure(&pairs, choice, threshold);
             rows.push(vec![
-                name.clone(),
+                choice.name.clone(),
+                match max_error_grey(&pairs, choice.flatten_grey, threshold) {
+                    0 => "exact".to_owned(),
+                    e => format!("≤ {e} grey"),
+                },
                 format!("{:.2}", raw_pair / r.disk_bytes_per_pair),
                 format!("{:.1}", r.disk_bytes_per_pair * FPS / 1e6),
                 format!("{:.3}", r.cpu_per_pair_ms),
@@ -231,13 +299,14 @@ fn main() {
         }
         rows.push(results::thesis_row(
             "thesis: vision period 180 ms",
-            6,
+            7,
             "100 %",
         ));
         tables.push(Table {
             title: format!("recorder compression on {kind} frames: 2 × 640×480 mono8 images a pair, written as the recorder writes them"),
             columns: [
                 "option",
+                "pixels",
                 "ratio to raw",
                 "on disk MB/s at 30 fps",
                 "CPU per stereo pair ms",
@@ -248,7 +317,8 @@ fn main() {
             .to_vec(),
             rows,
             notes: vec![
-                format!("{PAIRS} stereo pairs through momac_recording_file::Recording (MCAP chunks, CRCs, the page cache), medians of {RUNS} runs; CPU: the process's user + system time (CLOCK_PROCESS_CPUTIME_ID, the compression threads included)"),
+                format!("{PAIRS} stereo pairs encoded as foxglove.RawImage (the filter applied) and written through momac_recording_file::Recording (MCAP chunks, CRCs, the page cache), medians of {RUNS} runs; CPU: the process's user + system time (CLOCK_PROCESS_CPUTIME_ID, the compression threads included)"),
+                format!("flatten N grey: every 8×8 block spanning at most N grey levels with no pixel above the segmentation threshold ({threshold}, config/controller.toml) stored as its mean (the recorder's --flatten-grey); pixels: the largest change of any pixel over every pair, exact: none changed"),
                 if fresh {
                     "camera-like: the lab profile's scene with fresh triangular noise (±6 grey levels) drawn for every pixel of every frame, as a real sensor's; its entropy bounds any lossless codec to about 2.35×".to_owned()
                 } else {

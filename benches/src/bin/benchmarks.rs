@@ -2,6 +2,7 @@
 //! (generated, never typed).
 //!
 //! `cargo run --release -p momac-benches --bin benchmarks [-- --quick] [--only NAME,…] [--out FILE]`
+//! (`-- --help` says what each does; `--only` repeats, or takes a comma-separated list)
 //!
 //! The segmentation benchmark is built with `--features opencv` when OpenCV 4 and libclang
 //! are installed (scripts/install-opencv.sh); without them its OpenCV row says "not built".
@@ -24,6 +25,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use clap::Parser;
 
 /// A bench target of `momac-benches` and the result files it writes (name, page section),
 /// in run order.
@@ -265,17 +267,31 @@ fn markdown(results: &[(String, serde_json::Value)], run_notes: &[String]) -> Re
     Ok(md)
 }
 
+/// Runs momac's benchmarks and writes BENCHMARKS.md from what they measured.
+#[derive(Parser, Debug)]
+#[command(
+    name = "benchmarks",
+    about = "Runs momac's benchmarks and writes BENCHMARKS.md from what they measured"
+)]
+struct Args {
+    /// Each benchmark in its `--test` mode: a smoke run, whose page says the figures mean
+    /// nothing (and no kept results are written).
+    #[arg(long)]
+    quick: bool,
+    /// Run only these benchmarks (repeat, or separate with commas); every other section of
+    /// the page is taken from its kept results (docs/benchmarks/results/).
+    #[arg(long, value_name = "NAME", value_delimiter = ',')]
+    only: Vec<String>,
+    /// Write the page here instead of BENCHMARKS.md (and keep no results).
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
 fn main() -> Result<()> {
     let started = Instant::now();
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let quick = args.iter().any(|a| a == "--quick");
-    let value = |flag: &str| {
-        args.iter()
-            .position(|a| a == flag)
-            .and_then(|i| args.get(i + 1).cloned())
-    };
-    let only: Option<Vec<String>> =
-        value("--only").map(|s| s.split(',').map(str::to_owned).collect());
+    let args = Args::parse();
+    let quick = args.quick;
+    let only: Option<Vec<String>> = (!args.only.is_empty()).then(|| args.only.clone());
     if let Some(o) = &only
         && let Some(bad) = o
             .iter()
@@ -291,7 +307,10 @@ fn main() -> Result<()> {
         );
     }
     let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let out_file = value("--out").map_or_else(|| workspace.join("BENCHMARKS.md"), PathBuf::from);
+    let out_file = args
+        .out
+        .clone()
+        .unwrap_or_else(|| workspace.join("BENCHMARKS.md"));
     let dir = std::env::temp_dir().join(format!("momac-benchmarks-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -299,7 +318,7 @@ fn main() -> Result<()> {
     let mut run_notes = Vec::new();
     let mut results = BTreeMap::new();
     // The kept results: only for the page itself, from full measurements.
-    let store = (value("--out").is_none() && !quick).then(|| workspace.join(RESULTS_DIR));
+    let store = (args.out.is_none() && !quick).then(|| workspace.join(RESULTS_DIR));
     for bench in BENCHES {
         if only
             .as_ref()
