@@ -85,6 +85,10 @@ fn a_six_scenario_campaign_runs_and_writes_its_page() {
         &[
             "--count",
             "6",
+            // Two runs side by side (each its own prefix, pty and session): what --jobs is
+            // for, and half the wall time.
+            "--jobs",
+            "2",
             "--seed",
             "2026",
             "--distribution",
